@@ -1,0 +1,37 @@
+"""Hook specifications of stridelab's plugins (pluggy project ``stridelab``).
+
+A plugin is a module or object with functions marked ``@stridelab.hookimpl``; a third-party
+package exposes it through the entry-point group ``stridelab``::
+
+    [project.entry-points.stridelab]
+    myengine = "myengine.plugin"
+
+Each hook receives a ``register`` callback and calls it once per thing it provides.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import pluggy
+
+PROJECT = "stridelab"
+hookspec = pluggy.HookspecMarker(PROJECT)
+hookimpl = pluggy.HookimplMarker(PROJECT)
+
+
+@hookspec
+def stridelab_register_backends(register: Callable[[str, type], None]) -> None:
+    """Register `Plant` subclasses: ``register(name, cls)``; ``cls(robot, settings, **opts)``."""
+
+
+@hookspec
+def stridelab_register_controllers(register: Callable[[str, Callable], None]) -> None:
+    """Register controller factories: ``register(name, factory)``;
+    ``factory(robot, **params)`` returns a `Controller`."""
+
+
+@hookspec
+def stridelab_register_grounds(register: Callable[[str, Callable], None]) -> None:
+    """Register ground models: ``register(name, factory)``; ``factory(**params)`` returns a
+    `GroundModel`."""

@@ -1,0 +1,248 @@
+"""The engine-neutral `Plant` interface, its settings and the foot-contact report."""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .errors import CapabilityMissing, InvalidInput, InvalidParameter
+from .robot import SIDES, RobotParams, Side
+from .state import RobotState
+
+#: Capability names a backend may declare (`Plant.capabilities`).
+CAPABILITIES: frozenset[str] = frozenset(
+    {
+        "rigid_contact",  # unilateral rigid contact with friction
+        "soft_contact",  # a compliant ground model (settings.ground == "soft")
+        "snapshot",  # snapshot()/restore() reproduce a run bit for bit
+        "contact_points",  # foot_contacts() lists per-point forces
+        "forward_dynamics",  # mass_matrix()/bias_forces() of the engine's own model
+        "body_contacts",  # body_contacts() reports non-sole links touching the ground
+    }
+)
+
+
+@dataclass(frozen=True)
+class GroundModel:
+    """The ground a plant simulates. ``kind`` is ``"rigid"`` or ``"soft"``.
+
+    Soft-ground defaults: 8 sole corners carry the robot's 273 N when it stands, 34 N each;
+    ``stiffness = 3.4e4 N/m`` per contact point makes the standing robot sink about 1 mm,
+    the order of a rubber sole on a gym mat. ``damping = 300 N s/m`` per point gives a
+    damping ratio of about 0.5 for the robot's mass on the 8 springs
+    (c / (2 sqrt(8 k m)) with m = 27.8 kg), so the bounce dies within a few oscillations.
+    """
+
+    kind: str = "rigid"
+    stiffness: float = 3.4e4
+    damping: float = 300.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("rigid", "soft"):
+            raise InvalidInput(f"unknown ground {self.kind!r}; valid: rigid, soft")
+        if not self.stiffness > 0:
+            raise InvalidParameter("ground.stiffness", self.stiffness, "must be positive (N/m)")
+        if not self.damping >= 0:
+            raise InvalidParameter("ground.damping", self.damping, "must be >= 0 (N s/m)")
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    """Settings every backend understands, with the same names and defaults.
+
+    ``friction = 0.7``: Coulomb coefficient of a rubber sole on a hard floor (measured values
+    for rubber on concrete or wood lie between 0.6 and 0.8); the paper does not give one.
+    ``solver_iterations`` is the iteration cap of iterative contact solvers (Bullet's
+    sequential impulses, DART's PGS); pivoting solvers ignore it.
+    """
+
+    dt: float = 1e-3
+    friction: float = 0.7
+    restitution: float = 0.0
+    ground: GroundModel = field(default_factory=GroundModel)
+    solver_iterations: int = 100
+    gravity: float = 9.81
+
+    def __post_init__(self) -> None:
+        if not (self.dt > 0 and self.dt <= 0.05):
+            raise InvalidParameter("dt", self.dt, "time step must be in (0, 0.05] s")
+        if not self.friction >= 0:
+            raise InvalidParameter("friction", self.friction, "must be >= 0")
+        if not 0 <= self.restitution <= 1:
+            raise InvalidParameter("restitution", self.restitution, "must be in [0, 1]")
+        if self.solver_iterations < 1:
+            raise InvalidParameter("solver_iterations", self.solver_iterations, "must be >= 1")
+        if isinstance(self.ground, str):
+            object.__setattr__(self, "ground", GroundModel(self.ground))
+
+    def replace(self, **kw: Any) -> PlantSettings:
+        return dataclasses.replace(self, **kw)
+
+
+@dataclass(frozen=True)
+class ContactPoint:
+    """One contact point on a foot: world position, unit ground normal, and the force the
+    ground exerts on the foot there (world), split into normal and friction parts."""
+
+    position: np.ndarray
+    normal: np.ndarray
+    force: np.ndarray
+
+    @property
+    def normal_force(self) -> float:
+        return float(self.force @ self.normal)
+
+    @property
+    def friction_force(self) -> np.ndarray:
+        return self.force - self.normal_force * self.normal
+
+
+@dataclass(frozen=True)
+class FootContact:
+    """What a robot's foot sensors would give: contact flag and the net ground wrench
+    [force, moment] on the foot at the sole centre ``origin``, world frame."""
+
+    side: Side
+    in_contact: bool
+    wrench: np.ndarray
+    origin: np.ndarray
+    points: tuple[ContactPoint, ...] = ()
+
+    @property
+    def force(self) -> np.ndarray:
+        return self.wrench[:3]
+
+    @property
+    def moment(self) -> np.ndarray:
+        return self.wrench[3:]
+
+    @staticmethod
+    def from_points(side: Side, origin: np.ndarray, points: tuple[ContactPoint, ...]) -> FootContact:
+        """Sum per-point forces into the wrench at ``origin``."""
+        w = np.zeros(6)
+        for p in points:
+            w[:3] += p.force
+            w[3:] += np.cross(p.position - origin, p.force)
+        return FootContact(side, len(points) > 0, w, np.asarray(origin, float), tuple(points))
+
+
+FootContacts = dict[Side, FootContact]
+
+
+class Plant(abc.ABC):
+    """A simulated biped on one physics engine.
+
+    Subclasses are constructed as ``Backend(robot, settings, **options)``; ``options`` are the
+    engine's own knobs (an unknown one raises `InvalidInput` naming the valid ones).
+    Torques are in canonical joint order (N m).
+    """
+
+    #: registered name of the backend
+    name: ClassVar[str] = "abstract"
+    #: what the backend supports (subset of `CAPABILITIES`)
+    capabilities: ClassVar[frozenset[str]] = frozenset()
+    #: engine-specific options and their defaults
+    default_options: ClassVar[dict[str, Any]] = {}
+
+    def __init__(self, robot: RobotParams, settings: PlantSettings, **options: Any) -> None:
+        self.robot = robot
+        self.settings = settings
+        bad = set(options) - set(self.default_options)
+        if bad:
+            raise InvalidInput(
+                f"unknown option(s) {', '.join(sorted(bad))} for backend {self.name!r}; "
+                f"valid: {', '.join(sorted(self.default_options)) or '(none)'}"
+            )
+        self.options = {**self.default_options, **options}
+        if settings.ground.kind == "soft" and "soft_contact" not in self.capabilities:
+            raise CapabilityMissing(self.name, "soft_contact", self.capabilities)
+
+    @property
+    def dt(self) -> float:
+        return self.settings.dt
+
+    def require(self, capability: str) -> None:
+        """Raise `CapabilityMissing` unless the backend declares ``capability``."""
+        if capability not in self.capabilities:
+            raise CapabilityMissing(self.name, capability, self.capabilities)
+
+    @abc.abstractmethod
+    def reset(self, state: RobotState) -> None:
+        """Put the robot exactly in ``state`` (time back to zero, contact caches cleared)."""
+
+    @abc.abstractmethod
+    def step(self, torques: np.ndarray) -> None:
+        """Apply joint torques (14, canonical order) for one time step ``dt``."""
+
+    @abc.abstractmethod
+    def state(self) -> RobotState:
+        """The current floating state."""
+
+    @abc.abstractmethod
+    def foot_contacts(self) -> FootContacts:
+        """Per foot, contact flag and ground wrench of the last step."""
+
+    @property
+    @abc.abstractmethod
+    def time(self) -> float:
+        """Simulated time since the last reset (s)."""
+
+    def body_contacts(self) -> frozenset[str]:
+        """Links other than the soles touching the ground (needs ``body_contacts``)."""
+        self.require("body_contacts")
+        return frozenset()
+
+    def snapshot(self) -> Any:
+        """An opaque object from which `restore` continues the run bit for bit."""
+        self.require("snapshot")
+        raise AssertionError("unreachable: a backend declaring 'snapshot' overrides this")
+
+    def restore(self, snapshot: Any) -> None:
+        self.require("snapshot")
+        raise AssertionError("unreachable: a backend declaring 'snapshot' overrides this")
+
+    def mass_matrix(self) -> np.ndarray:
+        """Engine's joint-space inertia matrix in `RobotState.generalized_velocity` coordinates."""
+        self.require("forward_dynamics")
+        raise AssertionError("unreachable")
+
+    def bias_forces(self) -> np.ndarray:
+        """Engine's Coriolis + gravity vector, same coordinates as `mass_matrix`."""
+        self.require("forward_dynamics")
+        raise AssertionError("unreachable")
+
+    def close(self) -> None:
+        """Release the engine's resources; the plant is unusable afterwards."""
+
+    def __enter__(self) -> Plant:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def check_torques(torques: np.ndarray) -> np.ndarray:
+    """Validate a torque vector (shape and finiteness), return it as float array."""
+    t = np.asarray(torques, dtype=float).reshape(-1)
+    if t.shape != (14,):
+        raise InvalidInput(f"torques need 14 numbers (canonical joint order), got {t.shape}")
+    if not np.all(np.isfinite(t)):
+        raise InvalidInput(f"torques must be finite, got {t}")
+    return t
+
+
+__all__ = [
+    "CAPABILITIES",
+    "ContactPoint",
+    "FootContact",
+    "FootContacts",
+    "GroundModel",
+    "Plant",
+    "PlantSettings",
+    "SIDES",
+    "check_torques",
+]
