@@ -1,0 +1,58 @@
+"""The engine-neutral `Controller` interface."""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .plant import FootContacts
+from .robot import RobotParams, Side
+from .state import RobotState
+
+
+@dataclass(frozen=True)
+class StepEvent:
+    """A touchdown of the swing foot: the legs exchange roles."""
+
+    time: float
+    step_index: int
+    new_stance: Side
+    state: RobotState
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+class Controller(abc.ABC):
+    """A torque law that sees only what the robot's sensors give: the floating state and the
+    foot contacts (flags, wrenches), never engine internals.
+
+    The simulation loop calls `reset` once, then `torques` every tick, and `on_touchdown`
+    when the swing foot lands (only if `walks` is true: a standing controller keeps its
+    stance side).
+    """
+
+    name: ClassVar[str] = "abstract"
+    #: whether touchdown of the swing foot exchanges the legs
+    walks: ClassVar[bool] = False
+
+    def __init__(self, robot: RobotParams) -> None:
+        self.robot = robot
+        self.stance: Side = "right"
+
+    def reset(self, state: RobotState, stance: Side) -> None:
+        """Start from ``state`` with ``stance`` the supporting foot."""
+        self.stance = stance
+
+    @abc.abstractmethod
+    def torques(self, state: RobotState, contacts: FootContacts, t: float) -> np.ndarray:
+        """Joint torques (14, canonical order) for this tick."""
+
+    def on_touchdown(self, event: StepEvent) -> None:
+        """Leg exchange at an impact: per-step updates (impact corrections, steering)."""
+        self.stance = event.new_stance
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Per-tick figures the loop records (e.g. desired ZMP); empty by default."""
+        return {}

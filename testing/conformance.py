@@ -1,0 +1,208 @@
+"""Conformance checks every `Plant` backend must pass (gz-physics style).
+
+Each check takes a factory ``make(**settings) -> Plant`` and raises `AssertionError` with the
+measured figure when the backend falls short. Checks that need a capability call
+`Plant.require`, so a backend lacking it raises `CapabilityMissing` and the pytest wrapper
+(`tests/test_conformance.py`) skips by capability, not by name.
+
+Use it on your own engine::
+
+    from stridelab.testing import conformance
+    conformance.run_all(lambda **kw: make_plant("myengine", settings=kw))
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from ..core.plant import Plant
+from ..core.robot import N_JOINTS, RobotParams
+from ..core.state import RobotState
+
+PlantFactory = Callable[..., Plant]
+
+G = 9.81
+
+
+def hold_posture(plant: Plant, q_ref: np.ndarray, kp: float = 2000.0, kd: float = 50.0):
+    """Torques of a stiff joint PD around ``q_ref`` (N m/rad, N m s/rad: stiff enough that
+    the standing robot's joints sag by under 0.01 rad under its own weight)."""
+    s = plant.state()
+    return -kp * (s.q - q_ref) - kd * s.dq
+
+
+def random_state(rng: np.random.Generator, robot: RobotParams) -> RobotState:
+    """A floating state with every component non-trivial (for round-trip checks)."""
+    lo, hi = robot.joint_limits()
+    quat = rng.normal(size=4)
+    quat /= np.linalg.norm(quat)
+    return RobotState(
+        rng.uniform(-1, 1, 3) + np.array([0, 0, 2.0]),
+        quat,
+        rng.uniform(-1, 1, 3),
+        rng.uniform(-2, 2, 3),
+        rng.uniform(lo, hi),
+        rng.uniform(-3, 3, N_JOINTS),
+    )
+
+
+def check_round_trip(make: PlantFactory, n: int = 20, seed: int = 0) -> float:
+    """reset(state) -> state() returns the same numbers. Returns the worst error.
+
+    Tolerance 1e-9: the mappings (inertial frame offsets, rotation vectors, local/world
+    velocities) are a few floating-point operations on O(1) numbers; 1e-9 leaves room for
+    rotation-vector <-> quaternion conversions near pi while catching any convention error,
+    which shows up at O(0.01) or more.
+    """
+    rng = np.random.default_rng(seed)
+    with make() as plant:
+        worst = 0.0
+        for _ in range(n):
+            s = random_state(rng, plant.robot)
+            plant.reset(s)
+            r = plant.state()
+            b = r.as_vector()
+            if np.dot(r.base_quat, s.base_quat) < 0:
+                b[3:7] *= -1
+            err = float(np.max(np.abs(b - s.as_vector())))
+            worst = max(worst, err)
+            assert err < 1e-9, f"{plant.name}: round trip error {err:.3e} for {s}"
+        assert plant.time == 0.0, f"{plant.name}: reset must set time to 0, got {plant.time}"
+    return worst
+
+
+def check_free_fall(make: PlantFactory, duration: float = 0.2) -> dict:
+    """In the air, with zero torques and zero initial velocity, every body falls alike:
+    the base drops g t²/2 and the joints keep their configuration.
+
+    Tolerances: a first-order time stepper (semi-implicit Euler, Bullet, DART) lands within
+    g t dt of g t²/2 (the exact symplectic-Euler error is g t dt / 2); joints stay within
+    1e-6 rad, where only round-off of the engine's dynamics acts (gravity produces no joint
+    torque in free fall).
+    """
+    with make() as plant:
+        robot = plant.robot
+        lo, hi = robot.joint_limits()
+        q0 = 0.3 * (lo + hi) / 2 + 0.1 * (hi - lo) / 2 * np.sin(np.arange(N_JOINTS))
+        s0 = RobotState((0.1, -0.2, 3.0), (0, 0, 0, 1), np.zeros(3), np.zeros(3), q0,
+                        np.zeros(N_JOINTS))
+        plant.reset(s0)
+        n = int(round(duration / plant.dt))
+        for _ in range(n):
+            plant.step(np.zeros(N_JOINTS))
+        s = plant.state()
+        t = n * plant.dt
+        expect = s0.base_pos[2] - G * t * t / 2
+        dz = abs(s.base_pos[2] - expect)
+        dq = float(np.max(np.abs(s.q - q0)))
+        dxy = float(np.max(np.abs(s.base_pos[:2] - s0.base_pos[:2])))
+        assert dz <= G * t * plant.dt + 1e-9, (
+            f"{plant.name}: base z {s.base_pos[2]:.6f} after {t:.3f} s, expected {expect:.6f} "
+            f"(error {dz:.2e} > g t dt = {G * t * plant.dt:.2e})"
+        )
+        assert dxy < 1e-6, f"{plant.name}: free fall drifted horizontally by {dxy:.2e} m"
+        assert dq < 1e-6, f"{plant.name}: joints moved {dq:.2e} rad in free fall"
+        rot = float(np.max(np.abs(s.base_quat - s0.base_quat)))
+        assert rot < 1e-6, f"{plant.name}: base rotated in free fall ({rot:.2e})"
+        return {"z_error": dz, "joint_drift": dq}
+
+
+def check_standing_force(make: PlantFactory, settle: float = 0.6, measure: float = 0.2) -> float:
+    """Standing still on both soles with joints held, the ground carries the weight:
+    the total normal force equals m g. Returns the relative error of the mean over
+    ``measure`` seconds after ``settle`` seconds.
+
+    Tolerance 1 %: at rest the vertical momentum is constant, so the time-mean of the
+    normal force is m g up to the residual vertical acceleration of the body, which after
+    0.6 s of a PD-held stance is far under 1 % of g on a rigid or soft ground; a wrong
+    sign, a missing body or a per-point force counted twice errs by 10 % or more.
+    """
+    with make() as plant:
+        robot = plant.robot
+        q_ref = np.zeros(N_JOINTS)
+        plant.reset(RobotState.standing(robot, q_ref))
+        n_settle = int(round(settle / plant.dt))
+        n_meas = int(round(measure / plant.dt))
+        for _ in range(n_settle):
+            plant.step(hold_posture(plant, q_ref))
+        fz = []
+        for _ in range(n_meas):
+            plant.step(hold_posture(plant, q_ref))
+            c = plant.foot_contacts()
+            fz.append(sum(c[side].force[2] for side in ("right", "left")))
+            for side in ("right", "left"):
+                assert c[side].in_contact, f"{plant.name}: {side} foot lost contact standing"
+        mg = robot.total_mass * G
+        rel = abs(np.mean(fz) - mg) / mg
+        assert rel < 0.01, (
+            f"{plant.name}: mean normal force {np.mean(fz):.2f} N vs m g = {mg:.2f} N "
+            f"({100 * rel:.2f} % > 1 %)"
+        )
+        return float(rel)
+
+
+def _run(plant: Plant, n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    q_ref = np.zeros(N_JOINTS)
+    out = []
+    for _ in range(n):
+        tau = hold_posture(plant, q_ref) + rng.normal(0, 5.0, N_JOINTS)
+        plant.step(tau)
+        out.append(plant.state().as_vector())
+    return np.array(out)
+
+
+def check_snapshot(make: PlantFactory, n: int = 100) -> None:
+    """snapshot() then restore() reproduces the continuation bit for bit (in contact)."""
+    with make() as plant:
+        plant.require("snapshot")
+        plant.reset(RobotState.standing(plant.robot))
+        _run(plant, 50, seed=1)
+        snap = plant.snapshot()
+        t0 = plant.time
+        a = _run(plant, n, seed=2)
+        plant.restore(snap)
+        assert plant.time == t0, f"{plant.name}: restore gave time {plant.time}, expected {t0}"
+        b = _run(plant, n, seed=2)
+        diff = float(np.max(np.abs(a - b)))
+        assert np.array_equal(a, b), f"{plant.name}: restored run differs by {diff:.3e}"
+
+
+def check_independence(make: PlantFactory, n: int = 100) -> None:
+    """Two plants in one process, stepped in turn, each give what it gives alone."""
+    with make() as alone:
+        alone.reset(RobotState.standing(alone.robot))
+        ref = _run(alone, n, seed=3)
+    a, b = make(), make()
+    try:
+        a.reset(RobotState.standing(a.robot))
+        b.reset(RobotState.standing(b.robot, base_pos=(0.0, 0.0, 1.5)))
+        rng_a, rng_b = np.random.default_rng(3), np.random.default_rng(4)
+        out = []
+        for _ in range(n):
+            a.step(hold_posture(a, np.zeros(N_JOINTS)) + rng_a.normal(0, 5.0, N_JOINTS))
+            b.step(hold_posture(b, np.zeros(N_JOINTS)) + rng_b.normal(0, 5.0, N_JOINTS))
+            out.append(a.state().as_vector())
+        diff = float(np.max(np.abs(np.array(out) - ref)))
+        assert np.array_equal(np.array(out), ref), (
+            f"{a.name}: plant stepped beside another differs from alone by {diff:.3e}"
+        )
+    finally:
+        a.close()
+        b.close()
+
+
+CHECKS = {
+    "round_trip": check_round_trip,
+    "free_fall": check_free_fall,
+    "standing_force": check_standing_force,
+    "snapshot": check_snapshot,
+    "independence": check_independence,
+}
+
+
+def run_all(make: PlantFactory) -> dict[str, object]:
+    """Run every check; returns {check: result}. Raises on the first failure."""
+    return {name: fn(make) for name, fn in CHECKS.items()}
