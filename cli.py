@@ -180,5 +180,13 @@ def _print_summary(s: dict) -> None:
     Console().print(t)
 
 
+def _attach_subcommands() -> None:
+    from .analysis.gait_cli import gait
+
+    main.add_command(gait)
+
+
+_attach_subcommands()
+
 if __name__ == "__main__":
     main()

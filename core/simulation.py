@@ -146,7 +146,8 @@ def simulate(
             if not np.all(np.isfinite(tau)):
                 reason, detail = "diverged", "controller returned non-finite torques"
                 break
-            rec.add(**_row(model, state, contacts, tau, t, controller.stance, step_index))
+            rec.add(controller.diagnostics(),
+                    **_row(model, state, contacts, tau, t, controller.stance, step_index))
             plant.step(tau)
             if progress is not None and k % 200 == 0:
                 progress(t)

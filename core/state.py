@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .errors import InvalidInput
 from .robot import N_JOINTS
@@ -61,7 +60,14 @@ class RobotState:
     @property
     def rotation(self) -> np.ndarray:
         """Base orientation as a 3x3 rotation matrix, world from base."""
-        return Rotation.from_quat(self.base_quat).as_matrix()
+        x, y, z, w = self.base_quat
+        return np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
 
     def generalized_velocity(self) -> np.ndarray:
         """[base_lin_vel (world), base_ang_vel (world), dq]: 20 numbers."""

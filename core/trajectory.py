@@ -49,6 +49,8 @@ class Trajectory:
     step_index: np.ndarray
     events: list[dict[str, Any]] = field(default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)
+    #: per-tick controller diagnostics (`Controller.diagnostics`), name -> (N, ...) array
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.time)
@@ -69,6 +71,7 @@ class Trajectory:
             **{k: getattr(self, k) for k in _ARRAYS},
             events=np.array(json.dumps(self.events, default=_jsonable)),
             meta=np.array(json.dumps(self.meta, default=_jsonable)),
+            **{f"x_{k}": v for k, v in self.extras.items()},
         )
         return p
 
@@ -79,11 +82,12 @@ class Trajectory:
                 arrays = {k: z[k] for k in _ARRAYS}
                 events = json.loads(str(z["events"]))
                 meta = json.loads(str(z["meta"]))
+                extras = {k[2:]: z[k] for k in z.files if k.startswith("x_")}
         except FileNotFoundError:
             raise InvalidInput(f"trajectory file not found: {path}") from None
         except (KeyError, ValueError, OSError) as e:
             raise InvalidInput(f"not a stridelab trajectory file: {path}: {e}") from None
-        return cls(**arrays, events=events, meta=meta)
+        return cls(**arrays, events=events, meta=meta, extras=extras)
 
 
 def _jsonable(o: Any) -> Any:
@@ -103,11 +107,18 @@ class Recorder:
 
     def __init__(self) -> None:
         self._rows: dict[str, list] = {k: [] for k in _ARRAYS}
+        self._extras: dict[str, list] = {}
         self.events: list[dict[str, Any]] = []
 
-    def add(self, **row: Any) -> None:
+    def add(self, extras: dict[str, Any] | None = None, **row: Any) -> None:
         for k in _ARRAYS:
             self._rows[k].append(row[k])
+        n = len(self._rows["time"]) - 1
+        for k, v in (extras or {}).items():
+            col = self._extras.setdefault(k, [])
+            if len(col) < n:  # a key that appeared late: pad earlier ticks with NaN
+                col.extend([np.full(np.shape(v), np.nan)] * (n - len(col)))
+            col.append(np.asarray(v, float))
 
     def __len__(self) -> int:
         return len(self._rows["time"])
@@ -130,4 +141,10 @@ class Recorder:
         arrays["in_contact"] = arrays["in_contact"].astype(bool)
         arrays["stance"] = arrays["stance"].astype(np.int8)
         arrays["step_index"] = arrays["step_index"].astype(np.int32)
-        return Trajectory(**arrays, events=list(self.events), meta=meta)
+        n = len(self._rows["time"])
+        extras = {}
+        for k, col in self._extras.items():
+            if len(col) < n:
+                col = col + [np.full(np.shape(col[0]), np.nan)] * (n - len(col))
+            extras[k] = np.array(col)
+        return Trajectory(**arrays, events=list(self.events), meta=meta, extras=extras)

@@ -1,0 +1,256 @@
+"""`wang2012`: the control law of §4 — ZMP controller, swing-ankle rotation controller and
+partial joint-angle controller stacked into one torque law (eq. 30–31, torques by eq. 1).
+
+Everything comes from the controller's own stance-chain model (`core.stance.StanceChain`) in
+the paper's coordinates, rooted at the stance sole, which the law assumes flat and fixed:
+
+* ZMP rows (eq. 3–6, 11): the ground wrench on the stance foot is affine in q̈ — the root
+  rows of the stance-chain dynamics, F = M_r q̈ + h_r — so the horizontal moment about
+  P = ZMP_d(θ) is W q̈ + H.
+* Swing-ankle rows (eq. 12–17, 28): ξ from the orientation of the frame after q13 against the
+  same frame at q_d = h_d(θ); ω̇ = J_ω q̈ + drift, and ω̇_d = J_ω(q_d) q̈_d + drift_d with
+  q̈_d = h'' θ̇² + h' θ̈, θ̈ = q̈3 + q̈4/2: affine in q̈.
+* Partial joint rows (eq. 19–22, 29): u = Q + M1 q2 tracks u_d(θ) + u_c(θ).
+
+The paper builds W, H, W_s, H_s by calling Newton–Euler with unit accelerations (eq. 4–5,
+B.3–B.4); the closed forms here (CRBA, nonlinear effects, Jacobians, drift terms) give the
+same numbers — `tests/test_wang2012.py` checks it on hypothesis-chosen states.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from ..core.controller import Controller, StepEvent
+from ..core.errors import InvalidParameter, SimulationFailed
+from ..core.hookspecs import hookimpl
+from ..core.plant import FootContacts
+from ..core.robot import RobotParams
+from ..core.stance import Q_INDEX, THETA_WEIGHTS, StanceChain, theta
+from ..core.state import RobotState
+from .reference import Correction, ReferencePath
+
+
+@dataclass(frozen=True)
+class Wang2012Gains:
+    """Gains of eq. (16)/(28) (K1, K2) and (21)/(29) (Kd, Kp) with the time scale ε.
+
+    The paper does not print its values. Ours: each output error obeys
+    ÿ + (K/ε) ẏ + (Kp/ε²) y = 0; K1 = Kd = 2, K2 = Kp = 1 make it critically damped with
+    both poles at -1/ε; ε = 0.05 s puts them at -20 rad/s, a tenth of a 0.7 s step and far
+    below the 1 kHz control rate.
+    """
+
+    K1: float = 2.0
+    K2: float = 1.0
+    Kd: float = 2.0
+    Kp: float = 1.0
+    eps: float = 0.05
+
+    def __post_init__(self) -> None:
+        for k in ("K1", "K2", "Kd", "Kp", "eps"):
+            if not getattr(self, k) > 0:
+                raise InvalidParameter(k, getattr(self, k), "must be positive")
+
+
+def parse_m1(m1) -> np.ndarray:
+    """M1 (10 entries, paper indexing 1..10) from an array or {index: value} mapping."""
+    if m1 is None:
+        return np.zeros(10)
+    if isinstance(m1, dict):
+        out = np.zeros(10)
+        for k, v in m1.items():
+            i = int(k)
+            if not 1 <= i <= 10:
+                raise InvalidParameter(f"M1({i},1)", v, "row index must be in 1..10")
+            out[i - 1] = float(v)
+        return out
+    a = np.asarray(m1, float).reshape(-1)
+    if a.shape != (10,):
+        raise InvalidParameter("M1", m1, "needs 10 entries (u = Q + M1 q2, eq. 19)")
+    return a
+
+
+@dataclass
+class _StepMemory:
+    """Per-step data fixed at each impact: the corrections u_c and ξ_xyc."""
+
+    u_c: Correction = field(default_factory=lambda: Correction.zero(10))
+    xi_c: Correction = field(default_factory=lambda: Correction.zero(2))
+    theta_start: float = 0.0
+
+
+class Rows:
+    """The affine rows of the three controllers at one state (W q̈ + H = 0 each)."""
+
+    __slots__ = ("W", "H", "Ws", "Hs", "Wj", "Hj", "Mr", "hr", "Mj", "hj", "xi", "zmp_d")
+
+    def stack(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.vstack([self.W, self.Ws, self.Wj]), np.concatenate([self.H, self.Hs, self.Hj])
+
+
+class Wang2012Controller(Controller):
+    """The paper's walking law. ``reference`` gives h_d(θ) and ZMP_d(θ) (default: the shipped
+    `analysis.reference_gait.ReferenceGait`); ``m1`` the 10 entries of M1 (paper indexing);
+    ``gains`` a `Wang2012Gains`."""
+
+    name = "wang2012"
+    walks = True
+
+    def __init__(self, robot: RobotParams, reference: ReferencePath | None = None, m1=None,
+                 gains: Wang2012Gains | None = None, correct_impacts: bool = True) -> None:
+        super().__init__(robot)
+        if reference is None:
+            from ..analysis.reference_gait import ReferenceGait
+
+            reference = ReferenceGait.load()
+        self.ref = reference
+        self.m1 = parse_m1(m1)
+        self.gains = gains or Wang2012Gains()
+        self.correct_impacts = correct_impacts
+        self.chain = StanceChain(robot)
+        self._data_d = self.chain.model.createData()
+        self._ankle = self.chain.model.getJointId("swing_left_ankle_roll")
+        # S_u: u = S_u q  (u = Q + M1 q2)
+        S = np.zeros((10, 14))
+        S[np.arange(10), Q_INDEX] = 1.0
+        S[:, 1] += self.m1
+        self.S_u = S
+        self.mem = _StepMemory()
+        self.theta_m = 0.5 * (reference.theta_i + reference.theta_f)
+        self._last: dict[str, np.ndarray] = {}
+
+    # ------------------------------------------------------------------ events
+    def reset(self, state: RobotState, stance) -> None:
+        super().reset(state, stance)
+        c = self.chain.coordinates(state, stance)
+        self._start_step(c.q, c.dq)
+
+    def on_touchdown(self, event: StepEvent) -> None:
+        super().on_touchdown(event)
+        c = self.chain.coordinates(event.state, self.stance)
+        self._start_step(c.q, c.dq)
+
+    def _start_step(self, q: np.ndarray, dq: np.ndarray) -> None:
+        """Recompute u_c and ξ_xyc so the outputs start at zero error (eq. 27)."""
+        th = theta(q)
+        dth = float(THETA_WEIGHTS @ dq)
+        self.mem = _StepMemory(theta_start=th)
+        if not self.correct_impacts or not dth > 1e-6:
+            return
+        qd, dqd = self.ref.h(th), self.ref.dh(th) * dth
+        y3 = self.S_u @ (q - qd)
+        dy3 = self.S_u @ (dq - dqd)
+        xi, dxi = self._ankle_error(q, dq, qd, dqd)
+        self.mem.u_c = Correction(th, self.theta_m, y3, dy3 / dth)
+        self.mem.xi_c = Correction(th, self.theta_m, xi, dxi / dth)
+
+    # ------------------------------------------------------------------ kinematics
+    def _ankle_error(self, q, dq, qd, dqd) -> tuple[np.ndarray, np.ndarray]:
+        """ξ_xy (eq. 13) and ξ̇_xy = (ω_d - ω)_xy of the frame after q13."""
+        m, d, dd = self.chain.model, self.chain.data, self._data_d
+        qp, qpd = self.chain.pin_configuration(q), self.chain.pin_configuration(qd)
+        pin.forwardKinematics(m, d, qp, self.chain.pin_velocity(dq))
+        pin.forwardKinematics(m, dd, qpd, self.chain.pin_velocity(dqd))
+        R, Rd = d.oMi[self._ankle].rotation, dd.oMi[self._ankle].rotation
+        xi = 0.5 * (np.cross(R[:, 0], Rd[:, 0]) + np.cross(R[:, 1], Rd[:, 1])
+                    + np.cross(R[:, 2], Rd[:, 2]))
+        w = R @ d.v[self._ankle].angular
+        wd = Rd @ dd.v[self._ankle].angular
+        return xi[:2], (wd - w)[:2]
+
+    # ------------------------------------------------------------------ the rows
+    def rows(self, q: np.ndarray, dq: np.ndarray) -> Rows:
+        """W, H (ZMP), W_s, H_s (swing ankle), W_j, H_j (partial joints) at (q, q̇)."""
+        g = self.gains
+        ch, m, d, dd = self.chain, self.chain.model, self.chain.data, self._data_d
+        r = Rows()
+        th = theta(q)
+        dth = float(THETA_WEIGHTS @ dq)
+        h, dh, ddh = self.ref.h(th), self.ref.dh(th), self.ref.ddh(th)
+        qp = ch.pin_configuration(q)
+        vp = ch.pin_velocity(dq)
+        # --- dynamics: τ_full = M [0; q̈] + nle  (root rows: ground wrench in the sole frame)
+        M = pin.crba(m, d, qp)
+        M = np.triu(M) + np.triu(M, 1).T
+        nle = pin.nonLinearEffects(m, d, qp, vp)
+        r.Mr, r.hr = M[:6, 6:], nle[:6]
+        r.Mj, r.hj = M[6:, 6:], nle[6:]
+        # ZMP rows: moment about P = (px, py, 0): M_P = M_O - P × F
+        p = self.ref.zmp(th)
+        r.zmp_d = p
+        Fz_row, Fz0 = r.Mr[2], r.hr[2]
+        r.W = np.vstack([r.Mr[3] - p[1] * Fz_row, r.Mr[4] + p[0] * Fz_row])
+        r.H = np.array([r.hr[3] - p[1] * Fz0, r.hr[4] + p[0] * Fz0])
+        # --- swing ankle: actual angular velocity, Jacobian and drift of frame 13
+        a0 = np.zeros(20)
+        pin.forwardKinematics(m, d, qp, vp, a0)
+        pin.computeJointJacobians(m, d, qp)
+        J = pin.getJointJacobian(m, d, self._ankle, pin.LOCAL_WORLD_ALIGNED)[3:6, 6:]
+        R = d.oMi[self._ankle].rotation
+        w = R @ d.v[self._ankle].angular
+        drift = R @ d.a[self._ankle].angular
+        # desired: q_d = h, q̇_d = h' θ̇, q̈_d = h'' θ̇² + h' θ̈
+        qd = h
+        dqd = dh * dth
+        qpd = ch.pin_configuration(qd)
+        vpd = ch.pin_velocity(dqd)
+        pin.forwardKinematics(m, dd, qpd, vpd, np.concatenate([np.zeros(6), ddh * dth * dth]))
+        pin.computeJointJacobians(m, dd, qpd)
+        Jd = pin.getJointJacobian(m, dd, self._ankle, pin.LOCAL_WORLD_ALIGNED)[3:6, 6:]
+        Rd = dd.oMi[self._ankle].rotation
+        wd = Rd @ dd.v[self._ankle].angular
+        drift_d = Rd @ dd.a[self._ankle].angular  # includes J_d h'' θ̇²
+        xi = 0.5 * (np.cross(R[:, 0], Rd[:, 0]) + np.cross(R[:, 1], Rd[:, 1])
+                    + np.cross(R[:, 2], Rd[:, 2]))
+        dxi = wd - w
+        r.xi = xi[:2]
+        c = THETA_WEIGHTS
+        # ξ̈ = ω̇_d - ω̇ = (Jd h') c·q̈ + drift_d - J q̈ - drift
+        xi_c, dxi_c, ddxi_c = self.mem.xi_c(th)
+        Wx = np.outer((Jd @ dh)[:2], c) - J[:2] - np.outer(dxi_c, c)
+        Hx = (drift_d - drift)[:2] - ddxi_c * dth * dth
+        r.Ws = Wx
+        r.Hs = Hx + g.K1 / g.eps * (dxi[:2] - dxi_c * dth) + g.K2 / g.eps**2 * (xi[:2] - xi_c)
+        # --- partial joints: ü = S q̈; ü_d = S (h'' θ̇² + h' θ̈); ü_c = u_c'' θ̇² + u_c' θ̈
+        S = self.S_u
+        uc, duc, dduc = self.mem.u_c(th)
+        y = S @ (q - h) - uc
+        dy = S @ (dq - dh * dth) - duc * dth
+        r.Wj = S - np.outer(S @ dh + duc, c)
+        r.Hj = -(S @ ddh + dduc) * dth * dth + g.Kd / g.eps * dy + g.Kp / g.eps**2 * y
+        return r
+
+    def accelerations(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, Rows]:
+        """q̈ = -A⁻¹ B (eq. 30–31)."""
+        r = self.rows(q, dq)
+        A, B = r.stack()
+        try:
+            ddq = -np.linalg.solve(A, B)
+        except np.linalg.LinAlgError as e:
+            raise SimulationFailed(f"wang2012: A (eq. 30) is singular at q={q}: {e}") from None
+        return ddq, r
+
+    def paper_torques(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, Rows, np.ndarray]:
+        ddq, r = self.accelerations(q, dq)
+        return r.Mj @ ddq + r.hj, r, ddq
+
+    def torques(self, state: RobotState, contacts: FootContacts, t: float) -> np.ndarray:
+        c = self.chain.coordinates(state, self.stance)
+        tau_p, r, ddq = self.paper_torques(c.q, c.dq)
+        wrench = r.Mr @ ddq + r.hr
+        self._last = {"zmp_d": r.zmp_d, "theta": np.array([theta(c.q)]),
+                      "q2_error": np.array([c.q[1] - self.ref.h(theta(c.q))[1]]),
+                      "model_wrench": wrench}
+        return self.chain.paper_torques_to_canonical(tau_p, self.stance)
+
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        return self._last
+
+
+@hookimpl
+def stridelab_register_controllers(register) -> None:
+    register("wang2012", Wang2012Controller)

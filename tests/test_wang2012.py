@@ -1,0 +1,151 @@
+"""The paper's control law: closed-form rows equal the unit-acceleration construction
+(eq. 4–5, B.3–B.4), and the solved accelerations achieve every output equation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from stridelab.controllers.reference import Correction
+from stridelab.controllers.wang2012 import Wang2012Controller, parse_m1
+from stridelab.core.errors import InvalidParameter
+from stridelab.core.robot import RobotParams
+from stridelab.core.stance import THETA_WEIGHTS, theta
+
+ROBOT = RobotParams()
+
+
+class SmoothPath:
+    """A smooth joint path and ZMP path in θ (test input, not a gait): every joint moves."""
+
+    theta_i, theta_f = -0.25, 0.25
+
+    def __init__(self):
+        rng = np.random.default_rng(7)
+        self.a = rng.uniform(-0.2, 0.2, 14)
+        self.b = rng.uniform(-0.5, 0.5, 14)
+        self.w = rng.uniform(1.0, 4.0, 14)
+        self.a[2], self.a[3] = 0.0, 0.4  # stance ankle pitch and knee near a bent stance
+
+    def h(self, th):
+        return self.a + self.b * np.sin(self.w * th)
+
+    def dh(self, th):
+        return self.b * self.w * np.cos(self.w * th)
+
+    def ddh(self, th):
+        return -self.b * self.w**2 * np.sin(self.w * th)
+
+    def zmp(self, th):
+        return np.array([0.3 * th, 0.01 * np.cos(th)])
+
+
+def _controller(m1=None):
+    c = Wang2012Controller(ROBOT, reference=SmoothPath(), m1=m1)
+    return c
+
+
+joint = st.floats(-0.4, 0.4)
+rate = st.floats(-1.5, 1.5)
+vec14 = st.lists(joint, min_size=14, max_size=14).map(np.array)
+rvec14 = st.lists(rate, min_size=14, max_size=14).map(np.array)
+
+
+def _unit_construction(ctrl, q, dq):
+    """The paper's way: evaluate each output equation at q̈ = 0 and at q̈ = e_i."""
+    ch, m = ctrl.chain, ctrl.chain.model
+    d = m.createData()
+    g = ctrl.gains
+    th = theta(q)
+    dth = THETA_WEIGHTS @ dq
+    ref = ctrl.ref
+    p = ref.zmp(th)
+    xi_c, dxi_c, ddxi_c = ctrl.mem.xi_c(th)
+    uc, duc, dduc = ctrl.mem.u_c(th)
+    jid = ctrl._ankle
+
+    def frame13(qq, vv, aa):
+        pin.forwardKinematics(m, d, ch.pin_configuration(qq), ch.pin_velocity(vv),
+                              np.concatenate([np.zeros(6), aa]))
+        R = d.oMi[jid].rotation.copy()  # the data is reused for the desired frame
+        return R, R @ d.v[jid].angular, R @ d.a[jid].angular
+
+    def f(ddq):
+        _, wrench = ch.rnea(q, dq, ddq)
+        F, Mo = wrench[:3], wrench[3:]
+        zmp_rows = np.array([Mo[0] - p[1] * F[2], Mo[1] + p[0] * F[2]])
+        ddth = THETA_WEIGHTS @ ddq
+        qd, dqd = ref.h(th), ref.dh(th) * dth
+        ddqd = ref.ddh(th) * dth**2 + ref.dh(th) * ddth
+        R, w, dw = frame13(q, dq, ddq)
+        Rd, wd, dwd = frame13(qd, dqd, ddqd)
+        xi = 0.5 * sum(np.cross(R[:, k], Rd[:, k]) for k in range(3))[:2]
+        dxi, ddxi = (wd - w)[:2], (dwd - dw)[:2]
+        ankle = (ddxi - (ddxi_c * dth**2 + dxi_c * ddth)
+                 + g.K1 / g.eps * (dxi - dxi_c * dth) + g.K2 / g.eps**2 * (xi - xi_c))
+        S = ctrl.S_u
+        y = S @ (q - qd) - uc
+        dy = S @ (dq - dqd) - duc * dth
+        ddy = S @ (ddq - ddqd) - (dduc * dth**2 + duc * ddth)
+        joints = ddy + g.Kd / g.eps * dy + g.Kp / g.eps**2 * y
+        return zmp_rows, ankle, joints
+
+    H = f(np.zeros(14))
+    cols = [f(e) for e in np.eye(14)]
+    W = [np.array([c[k] - H[k] for c in cols]).T for k in range(3)]
+    return W, H
+
+
+@settings(max_examples=25, deadline=None)
+@given(vec14, rvec14, st.booleans())
+def test_closed_form_rows_equal_unit_acceleration_construction(q, dq, corrected):
+    ctrl = _controller(m1={6: 5.0})
+    if corrected:  # an impact correction in force, as at the start of a step
+        rng = np.random.default_rng(1)
+        ctrl.mem.u_c = Correction(theta(q) - 0.05, theta(q) + 0.2, rng.normal(0, 0.02, 10),
+                                  rng.normal(0, 0.1, 10))
+        ctrl.mem.xi_c = Correction(theta(q) - 0.05, theta(q) + 0.2, rng.normal(0, 0.02, 2),
+                                   rng.normal(0, 0.1, 2))
+    r = ctrl.rows(q, dq)
+    (W, Ws, Wj), (H, Hs, Hj) = _unit_construction(ctrl, q, dq)
+    # tolerance: both evaluate the same rigid-body terms; the unit construction subtracts
+    # two O(100 N m) evaluations, losing ~1e-13 relative; 1e-8 absolute is far below any
+    # modelling error (a wrong sign or frame is O(1))
+    for a, b in ((r.W, W), (r.H, H), (r.Ws, Ws), (r.Hs, Hs), (r.Wj, Wj), (r.Hj, Hj)):
+        np.testing.assert_allclose(a, b, atol=1e-8 * (1 + np.abs(b).max()))
+
+
+@settings(max_examples=15, deadline=None)
+@given(vec14, rvec14)
+def test_solution_puts_zmp_at_desired_and_torques_are_inverse_dynamics(q, dq):
+    ctrl = _controller()
+    tau, r, ddq = ctrl.paper_torques(q, dq)
+    tau_rnea, wrench = ctrl.chain.rnea(q, dq, ddq)
+    # eq. (1): the torques are the stance-chain inverse dynamics of the solved q̈
+    np.testing.assert_allclose(tau, tau_rnea, atol=1e-8 * (1 + np.abs(tau).max()))
+    # eq. (11): the ZMP of the resulting ground wrench is ZMP_d(θ) (if the foot is loaded)
+    if wrench[2] > 1.0:
+        zmp = np.array([-wrench[4] / wrench[2], wrench[3] / wrench[2]])
+        np.testing.assert_allclose(zmp, ctrl.ref.zmp(theta(q)), atol=1e-9)
+
+
+def test_m1_parsing_names_the_entry():
+    assert parse_m1({6: 5})[5] == 5.0
+    with pytest.raises(InvalidParameter, match=r"M1\(11,1\)"):
+        parse_m1({11: 1.0})
+    with pytest.raises(InvalidParameter, match="10 entries"):
+        parse_m1([1, 2, 3])
+
+
+def test_correction_polynomial_meets_eq27():
+    c = Correction(0.1, 0.5, np.array([0.2]), np.array([-0.3]))
+    p, dp, _ = c(0.1)
+    assert p[0] == pytest.approx(0.2) and dp[0] == pytest.approx(-0.3)
+    for th in (0.5, 0.7):
+        assert all(np.all(x == 0) for x in c(th))
+    # continuity of value, slope and curvature at the midpoint (footnote 1)
+    p, dp, ddp = c(0.5 - 1e-6)
+    assert abs(p[0]) < 1e-15 and abs(dp[0]) < 1e-10 and abs(ddp[0]) < 1e-4
