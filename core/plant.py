@@ -121,7 +121,9 @@ class FootContact:
         return self.wrench[3:]
 
     @staticmethod
-    def from_points(side: Side, origin: np.ndarray, points: tuple[ContactPoint, ...]) -> FootContact:
+    def from_points(
+        side: Side, origin: np.ndarray, points: tuple[ContactPoint, ...]
+    ) -> FootContact:
         """Sum per-point forces into the wrench at ``origin``."""
         w = np.zeros(6)
         for p in points:
@@ -215,7 +217,7 @@ class Plant(abc.ABC):
         self.require("forward_dynamics")
         raise AssertionError("unreachable")
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook, engines without resources skip it
         """Release the engine's resources; the plant is unusable afterwards."""
 
     def __enter__(self) -> Plant:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -19,6 +18,8 @@ BUILTIN_PLUGINS: tuple[str, ...] = (
     "stridelab.backends.dart",
     "stridelab.backends.pinocchio",
     "stridelab.controllers.stand",
+    "stridelab.controllers.wang2012",
+    "stridelab.controllers.computed_torque",
     "stridelab.core.grounds",
 )
 

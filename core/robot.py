@@ -302,7 +302,8 @@ def _inertial(b: Body) -> str:
     return (
         f'    <inertial>\n      <origin xyz="{_f(cx)} {_f(cy)} {_f(cz)}" rpy="0 0 0"/>\n'
         f'      <mass value="{_f(b.mass)}"/>\n'
-        f'      <inertia ixx="{_f(ixx)}" ixy="0" ixz="0" iyy="{_f(iyy)}" iyz="0" izz="{_f(izz)}"/>\n'
+        f'      <inertia ixx="{_f(ixx)}" ixy="0" ixz="0" iyy="{_f(iyy)}" iyz="0" '
+        f'izz="{_f(izz)}"/>\n'
         f"    </inertial>\n"
     )
 

@@ -24,7 +24,7 @@ def test_zmp_equals_cop_of_coplanar_point_forces(pts, origin_xy):
     pos = np.array([[x, y, 0.0] for x, y, *_ in pts])
     frc = np.array([[fx, fy, fz] for *_, fz, fx, fy in pts])
     origin = np.array([origin_xy[0], origin_xy[1], 0.0])
-    points = tuple(ContactPoint(p, np.array([0, 0, 1.0]), f) for p, f in zip(pos, frc))
+    points = tuple(ContactPoint(p, np.array([0, 0, 1.0]), f) for p, f in zip(pos, frc, strict=True))
     fc = FootContact.from_points("right", origin, points)
     # tolerance: a handful of products of O(100) numbers; relative round-off 1e-12
     np.testing.assert_allclose(zmp_from_wrench(fc.wrench, origin), cop_from_points(pos, frc),
