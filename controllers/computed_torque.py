@@ -17,7 +17,7 @@ from ..core.plant import FootContacts
 from ..core.robot import RobotParams
 from ..core.stance import THETA_WEIGHTS, StanceChain, theta
 from ..core.state import RobotState
-from .reference import Correction, ReferencePath
+from .reference import Correction, ReferencePath, zmp_world
 
 
 class ComputedTorqueController(Controller):
@@ -81,7 +81,8 @@ class ComputedTorqueController(Controller):
         ddq = self.accelerations(c.q, c.dq)
         tau, wrench = self.chain.rnea(c.q, c.dq, ddq)
         th = theta(c.q)
-        self._last = {"zmp_d": self.ref.zmp(th), "theta": np.array([th]),
+        zd = self.ref.zmp(th)
+        self._last = {"zmp_d": zd, "zmp_d_world": zmp_world(c, zd), "theta": np.array([th]),
                       "q2_error": np.array([c.q[1] - self.ref.h(th)[1]]),
                       "model_wrench": wrench}
         return self.chain.paper_torques_to_canonical(tau, self.stance)

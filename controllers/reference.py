@@ -58,3 +58,13 @@ class Correction:
         dp = (-3.0 * w**2 * (a + b * x) + w**3 * b) / L
         ddp = (6.0 * w * (a + b * x) - 6.0 * w**2 * b) / (L * L)
         return p, dp, ddp
+
+
+def zmp_world(coords, zmp_sole: np.ndarray) -> np.ndarray:
+    """A ZMP given in the stance-sole frame (x forward, y left) as a world point; ``coords``
+    are the `StanceCoordinates` the controller used (mirror image for left stance)."""
+    M = coords.sole_pose
+    p = M.rotation @ np.array([zmp_sole[0], zmp_sole[1], 0.0]) + M.translation
+    if coords.side == "left":
+        p[1] = -p[1]
+    return p

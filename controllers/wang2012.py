@@ -31,7 +31,7 @@ from ..core.plant import FootContacts
 from ..core.robot import RobotParams
 from ..core.stance import Q_INDEX, THETA_WEIGHTS, StanceChain, theta
 from ..core.state import RobotState
-from .reference import Correction, ReferencePath
+from .reference import Correction, ReferencePath, zmp_world
 
 
 @dataclass(frozen=True)
@@ -242,7 +242,8 @@ class Wang2012Controller(Controller):
         c = self.chain.coordinates(state, self.stance)
         tau_p, r, ddq = self.paper_torques(c.q, c.dq)
         wrench = r.Mr @ ddq + r.hr
-        self._last = {"zmp_d": r.zmp_d, "theta": np.array([theta(c.q)]),
+        self._last = {"zmp_d": r.zmp_d, "zmp_d_world": zmp_world(c, r.zmp_d),
+                      "theta": np.array([theta(c.q)]),
                       "q2_error": np.array([c.q[1] - self.ref.h(theta(c.q))[1]]),
                       "model_wrench": wrench}
         return self.chain.paper_torques_to_canonical(tau_p, self.stance)

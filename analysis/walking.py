@@ -1,0 +1,195 @@
+"""Walking runs: the initial state of §6.2 (perturbed, double support), the run, its figures."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from ..core.errors import InvalidInput, SimulationFailed
+from ..core.plant import PlantSettings
+from ..core.registry import make_controller, make_ground, make_plant
+from ..core.robot import SIDES, RobotParams
+from ..core.simulation import LoopSettings, SimulationResult, simulate
+from ..core.stance import THETA_WEIGHTS, StanceChain, StanceCoordinates, theta
+from ..core.state import RobotState
+
+#: Perturbation keys of `--perturb` and what they act on (§6.2).
+PERTURB_KEYS = ("q2", "dq2", "dtheta")
+
+
+def parse_perturbation(text: str | None) -> dict[str, float]:
+    """``"q2=0.01,dq2=0.01,dtheta=0.01"`` -> dict; ``"paper"`` is that exact perturbation."""
+    if not text:
+        return {}
+    if text == "paper":
+        return {"q2": 0.01, "dq2": 0.01, "dtheta": 0.01}
+    out = {}
+    for item in text.split(","):
+        if "=" not in item:
+            raise InvalidInput(f"perturbation {item!r} needs KEY=VALUE; keys: "
+                               f"{', '.join(PERTURB_KEYS)}")
+        k, v = (x.strip() for x in item.split("=", 1))
+        if k not in PERTURB_KEYS:
+            raise InvalidInput(f"unknown perturbation {k!r}; valid: {', '.join(PERTURB_KEYS)}")
+        try:
+            out[k] = float(v)
+        except ValueError:
+            raise InvalidInput(f"perturbation {k}={v!r} is not a number") from None
+    return out
+
+
+def initial_state(chain: StanceChain, gait, perturb: dict[str, float] | None = None,
+                  tol: float = 1e-12) -> RobotState:
+    """The gait's post-impact state in right stance with the stance sole at the origin,
+    perturbed as in §6.2: δq2, δq̇2 and δθ̇ (added to q̇3); the swing-leg joints q8..q13 are
+    then adjusted (Newton on the 6D swing-sole pose) so the robot starts in double support
+    with the swing sole exactly where the unperturbed gait has it."""
+    q, dq = (np.array(x, float) for x in gait.initial_state())
+    p = perturb or {}
+    m, d = chain.model, chain.model.createData()
+    fid = chain.swing_sole_frame
+    pin.framesForwardKinematics(m, d, chain.pin_configuration(q))
+    target = d.oMf[fid].copy()
+    q[1] += p.get("q2", 0.0)
+    dq[1] += p.get("dq2", 0.0)
+    dq[2] += p.get("dtheta", 0.0)
+    cols = np.arange(7, 13)  # q8..q13
+    for _ in range(50):
+        qp = chain.pin_configuration(q)
+        pin.framesForwardKinematics(m, d, qp)
+        err = pin.log6(target.actInv(d.oMf[fid])).vector
+        if np.max(np.abs(err)) < tol:
+            break
+        pin.computeJointJacobians(m, d, qp)
+        J = pin.getFrameJacobian(m, d, fid, pin.LOCAL)[:, 6 + cols]
+        q[cols] -= np.linalg.solve(J, err)
+    else:
+        raise SimulationFailed(f"could not place the swing sole for perturbation {p}")
+    c = StanceCoordinates("right", q, dq, pin.SE3.Identity(), np.zeros(6))
+    return chain.to_state(c)
+
+
+@dataclass
+class WalkResult:
+    """A walking run and its figures (see `metrics`)."""
+
+    sim: SimulationResult
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+
+def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 20,
+         ground: str = "rigid", m1=None, perturb: dict[str, float] | None = None,
+         dt: float = 1e-3, robot: RobotParams | None = None, gait=None,
+         options: dict[str, Any] | None = None, controller_params: dict[str, Any] | None = None,
+         progress=None) -> WalkResult:
+    """Walk ``steps`` steps from the gait's initial state on ``backend``."""
+    from .reference_gait import ReferenceGait
+
+    if steps < 1:
+        raise InvalidInput(f"steps must be >= 1, got {steps}")
+    robot = robot or RobotParams()
+    gait = gait or ReferenceGait.load()
+    params = dict(controller_params or {})
+    params["reference"] = gait
+    if controller == "wang2012":
+        params["m1"] = m1
+    elif m1 is not None and np.any(np.asarray(m1, float) != 0):
+        raise InvalidInput(f"--m1 applies to wang2012 only, not {controller!r}")
+    ctrl = make_controller(controller, robot, **params)
+    chain = StanceChain(robot)
+    s0 = initial_state(chain, gait, perturb)
+    settings = PlantSettings(dt=dt, ground=make_ground(ground))
+    with make_plant(backend, robot, settings, **(options or {})) as plant:
+        duration = steps * gait.duration * 1.6 + 0.5
+        sim = simulate(plant, ctrl, s0, "right", duration, max_steps=steps,
+                       settings=LoopSettings(), progress=progress,
+                       meta={"perturbation": perturb or {}, "m1": m1, "gait": gait.params})
+    return WalkResult(sim, walk_metrics(sim, chain, gait))
+
+
+def walk_metrics(sim: SimulationResult, chain: StanceChain, gait) -> dict[str, Any]:
+    """The figures of issue 8's ``--json``."""
+    tr = sim.trajectory
+    n = len(tr)
+    out: dict[str, Any] = {
+        "steps_completed": sim.steps_completed,
+        "fell": sim.fell,
+        "reason": sim.reason,
+        "detail": sim.detail,
+        "fall_time": sim.sim_time if sim.reason in ("fell", "diverged", "error") else None,
+        "sim_time": sim.sim_time,
+        "wall_time": sim.wall_time,
+        "realtime_factor": sim.realtime_factor,
+    }
+    if sim.reason in ("fell", "diverged", "error"):
+        out["fall_state"] = sim.summary()["end_state"]
+    if n == 0:
+        return out
+    st = tr.stance.astype(int)
+    idx = np.arange(n)
+    stance_contact = tr.in_contact[idx, st]
+    swing_contact = tr.in_contact[idx, 1 - st]
+    ss = stance_contact & ~swing_contact
+    zd = tr.extras.get("zmp_d_world")
+    if zd is not None and ss.any():
+        err = np.linalg.norm((tr.zmp[:, :2] - zd[:, :2])[ss], axis=1)
+        out["max_zmp_error"] = float(np.nanmax(err))
+        out["mean_zmp_error"] = float(np.nanmean(err))
+    if ss.any():
+        heights = tr.sole_corners[idx, st, :, 2][ss]
+        out["max_stance_corner_height"] = float(heights.max())
+        out["min_stance_corner_height"] = float(heights.min())
+        out["single_support_fraction"] = float(ss.mean())
+    # Poincaré section θ* = 0.4 θ_i + 0.6 θ_f, once per step
+    th_star = 0.4 * gait.theta_i + 0.6 * gait.theta_f
+    sections = poincare_crossings(tr, chain, th_star)
+    dq_star = gait.dq_of_time(gait.time_of_theta(th_star))
+    x_star = np.array([gait.h(th_star)[1], dq_star[1], float(THETA_WEIGHTS @ dq_star)])
+    out["theta_section"] = th_star
+    out["section_fixed_point"] = x_star.tolist()
+    out["sections"] = [
+        {"step": s["step"], "time": s["time"], "x": s["x"].tolist(),
+         "q2_error": float(s["x"][0] - x_star[0]),
+         "dq2_error": float(s["x"][1] - x_star[1]),
+         "dtheta_error": float(s["x"][2] - x_star[2])}
+        for s in sections
+    ]
+    out["q2_error_at_sections"] = [s["q2_error"] for s in out["sections"]]
+    td = [e for e in tr.events if e["kind"] == "touchdown"]
+    if len(td) >= 2:
+        i0 = int(np.searchsorted(tr.time, td[0]["time"]))
+        i1 = int(np.searchsorted(tr.time, td[-1]["time"])) - 1
+        p0, p1 = tr.states[i0, :2], tr.states[max(i1, i0), :2]
+        dtime = tr.time[max(i1, i0)] - tr.time[i0]
+        out["mean_speed"] = float(np.linalg.norm(p1 - p0) / dtime) if dtime > 0 else None
+    else:
+        out["mean_speed"] = None
+    out["gait_speed"] = gait.speed
+    return out
+
+
+def poincare_crossings(tr, chain: StanceChain, th_star: float) -> list[dict[str, Any]]:
+    """Per step, the reduced state x = [q2, q̇2, θ̇] where θ first crosses θ* upwards
+    (linear interpolation between the two ticks around the crossing)."""
+    out = []
+    seen = set()
+    for i in range(1, len(tr)):
+        step = int(tr.step_index[i])
+        if step in seen or tr.step_index[i - 1] != step:
+            continue
+        side = SIDES[int(tr.stance[i])]
+        ca = chain.coordinates(tr.state(i - 1), side)
+        cb = chain.coordinates(tr.state(i), side)
+        ta, tb = theta(ca.q), theta(cb.q)
+        if ta < th_star <= tb:
+            w = (th_star - ta) / (tb - ta)
+            q = (1 - w) * ca.q + w * cb.q
+            dq = (1 - w) * ca.dq + w * cb.dq
+            x = np.array([q[1], dq[1], float(THETA_WEIGHTS @ dq)])
+            out.append({"step": step, "time": float((1 - w) * tr.time[i - 1] + w * tr.time[i]),
+                        "x": x})
+            seen.add(step)
+    return out
