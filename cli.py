@@ -145,6 +145,98 @@ def simulate(backend, controller, duration, dt, ground, params, options, out, as
         sys.exit(1)
 
 
+@main.command()
+@click.option("--backend", default="pinocchio", show_default=True, help="physics engine")
+@click.option("--controller", default="wang2012", show_default=True,
+              help="wang2012 or computed-torque")
+@click.option("--steps", type=int, default=20, show_default=True, help="steps to walk")
+@click.option("--ground", default="rigid", show_default=True, help="rigid or soft")
+@click.option("--m1", default=None, help="M1 entries, paper indexing: '6=5' or '6=5,7=-1'")
+@click.option("--perturb", default=None,
+              help="initial error: 'q2=0.01,dq2=0.01,dtheta=0.01' or 'paper'")
+@click.option("--dt", type=float, default=1e-3, show_default=True, help="time step (s)")
+@click.option("--params", type=str, default=None, help="robot-parameter TOML file")
+@click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
+@click.option("--option", "options", multiple=True, help="backend option KEY=VALUE")
+@click.option("--seed", type=int, default=None, help="unused by deterministic engines; recorded")
+@click.option("--out", type=click.Path(dir_okay=False), default=None,
+              help="save the trajectory (.npz)")
+@click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
+              help="write the paper's figures (PNG) here")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def walk(backend, controller, steps, ground, m1, perturb, dt, params, gait_file, options, seed,
+         out, plot_dir, as_json) -> None:
+    """Walk the robot with a walking controller and report the paper's figures."""
+    from .analysis.walking import parse_perturbation
+    from .analysis.walking import walk as run_walk
+
+    robot = _load_robot(params)
+    gait = None
+    if gait_file:
+        from .analysis.reference_gait import ReferenceGait
+
+        gait = ReferenceGait.load(gait_file)
+    m1v = _parse_m1(m1)
+    est = steps * 0.8
+    res = run_walk(backend, controller, steps, ground, m1v, parse_perturbation(perturb), dt,
+                   robot, gait, _parse_options(options), progress=_progress(est))
+    metrics = dict(res.metrics)
+    metrics.update({"backend": backend, "controller": controller, "ground": ground,
+                    "m1": None if m1v is None else m1v.tolist(), "seed": seed})
+    if out:
+        res.sim.trajectory.save(out)
+    if plot_dir:
+        from .analysis.plots import plot_walk
+
+        metrics["plots"] = [str(p) for p in plot_walk(res.sim.trajectory, plot_dir, robot)]
+    if as_json:
+        click.echo(json.dumps(metrics, default=float))
+    else:
+        _print_walk(metrics)
+    if res.sim.reason in ("fell", "diverged", "error"):
+        click.echo(f"stridelab: run failed: {res.sim.reason}: {res.sim.detail}", err=True)
+        sys.exit(1)
+
+
+def _parse_m1(text: str | None):
+    if not text:
+        return None
+    from .controllers.wang2012 import parse_m1
+
+    entries = {}
+    for item in text.split(","):
+        if "=" not in item:
+            _bad(f"--m1 needs ROW=VALUE items (rows 1..10), got {item!r}")
+        k, v = item.split("=", 1)
+        try:
+            entries[int(k)] = float(v)
+        except ValueError:
+            _bad(f"--m1 item {item!r}: ROW must be an integer 1..10 and VALUE a number")
+    try:
+        return parse_m1(entries)
+    except StridelabError as e:
+        raise InvalidInput(str(e)) from None
+
+
+def _print_walk(m: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title="stridelab walk", show_header=False)
+    for k in ("backend", "controller", "ground", "m1", "steps_completed", "fell", "reason",
+              "detail", "max_zmp_error", "max_stance_corner_height", "mean_speed", "gait_speed",
+              "realtime_factor"):
+        if k in m and m[k] is not None:
+            v = m[k]
+            t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
+    q2 = m.get("q2_error_at_sections") or []
+    if q2:
+        t.add_row("q2 error at sections (rad)", " ".join(f"{e:+.2e}" for e in q2))
+    for p in m.get("plots", []):
+        t.add_row("plot", p)
+    Console().print(t)
+
+
 def _progress(duration: float):
     """A progress bar on stderr for runs longer than a few seconds."""
     if duration < 3.0 or not sys.stderr.isatty():
