@@ -33,6 +33,16 @@ from ..core.stance import Q_INDEX, THETA_WEIGHTS, StanceChain, theta
 from ..core.state import RobotState
 from .reference import Correction, ReferencePath, zmp_world
 
+_XYZQUAT_ID = np.array([0.0, 0, 0, 0, 0, 0, 1])
+_ZERO6 = np.zeros(6)
+_ZERO20 = np.zeros(20)
+
+
+def _orientation_error(R: np.ndarray, Rd: np.ndarray) -> np.ndarray:
+    """ξ_xy of eq. (13): ½ Σ_k r_k × r_k^d = ½ vex(R_d Rᵀ − R R_dᵀ), first two components."""
+    S = Rd @ R.T
+    return 0.5 * np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0]])
+
 
 @dataclass(frozen=True)
 class Wang2012Gains:
@@ -86,7 +96,7 @@ class _StepMemory:
 class Rows:
     """The affine rows of the three controllers at one state (W q̈ + H = 0 each)."""
 
-    __slots__ = ("W", "H", "Ws", "Hs", "Wj", "Hj", "Mr", "hr", "Mj", "hj", "xi", "zmp_d")
+    __slots__ = ("W", "H", "Ws", "Hs", "Wj", "Hj", "Mr", "hr", "xi", "zmp_d")
 
     def stack(self) -> tuple[np.ndarray, np.ndarray]:
         return np.vstack([self.W, self.Ws, self.Wj]), np.concatenate([self.H, self.Hs, self.Hj])
@@ -121,7 +131,7 @@ class Wang2012Controller(Controller):
         self.S_u = S
         self.mem = _StepMemory()
         self.theta_m = 0.5 * (reference.theta_i + reference.theta_f)
-        self._last: dict[str, np.ndarray] = {}
+        self._tick: tuple | None = None
 
     # ------------------------------------------------------------------ events
     def reset(self, state: RobotState, stance) -> None:
@@ -156,72 +166,65 @@ class Wang2012Controller(Controller):
         pin.forwardKinematics(m, d, qp, self.chain.pin_velocity(dq))
         pin.forwardKinematics(m, dd, qpd, self.chain.pin_velocity(dqd))
         R, Rd = d.oMi[self._ankle].rotation, dd.oMi[self._ankle].rotation
-        xi = 0.5 * (np.cross(R[:, 0], Rd[:, 0]) + np.cross(R[:, 1], Rd[:, 1])
-                    + np.cross(R[:, 2], Rd[:, 2]))
         w = R @ d.v[self._ankle].angular
         wd = Rd @ dd.v[self._ankle].angular
-        return xi[:2], (wd - w)[:2]
+        return _orientation_error(R, Rd), (wd - w)[:2]
 
     # ------------------------------------------------------------------ the rows
     def rows(self, q: np.ndarray, dq: np.ndarray) -> Rows:
         """W, H (ZMP), W_s, H_s (swing ankle), W_j, H_j (partial joints) at (q, q̇)."""
         g = self.gains
-        ch, m, d, dd = self.chain, self.chain.model, self.chain.data, self._data_d
+        m, d, dd = self.chain.model, self.chain.data, self._data_d
+        jid = self._ankle
         r = Rows()
-        th = theta(q)
-        dth = float(THETA_WEIGHTS @ dq)
+        th = q[2] + 0.5 * q[3]
+        dth = dq[2] + 0.5 * dq[3]
         h, dh, ddh = self.ref.h(th), self.ref.dh(th), self.ref.ddh(th)
-        qp = ch.pin_configuration(q)
-        vp = ch.pin_velocity(dq)
-        # --- dynamics: τ_full = M [0; q̈] + nle  (root rows: ground wrench in the sole frame)
+        qp = np.concatenate([_XYZQUAT_ID, q])
+        vp = np.concatenate([_ZERO6, dq])
+        # --- dynamics: τ_full = M [0; q̈] + nle; root rows are the ground wrench on the
+        # stance foot in the sole frame. crba fills the upper triangle, which holds M[:6, 6:].
         M = pin.crba(m, d, qp)
-        M = np.triu(M) + np.triu(M, 1).T
         nle = pin.nonLinearEffects(m, d, qp, vp)
-        r.Mr, r.hr = M[:6, 6:], nle[:6]
-        r.Mj, r.hj = M[6:, 6:], nle[6:]
+        r.Mr, r.hr = M[:6, 6:].copy(), nle[:6].copy()
         # ZMP rows: moment about P = (px, py, 0): M_P = M_O - P × F
         p = self.ref.zmp(th)
         r.zmp_d = p
-        Fz_row, Fz0 = r.Mr[2], r.hr[2]
-        r.W = np.vstack([r.Mr[3] - p[1] * Fz_row, r.Mr[4] + p[0] * Fz_row])
-        r.H = np.array([r.hr[3] - p[1] * Fz0, r.hr[4] + p[0] * Fz0])
-        # --- swing ankle: actual angular velocity, Jacobian and drift of frame 13
-        a0 = np.zeros(20)
-        pin.forwardKinematics(m, d, qp, vp, a0)
+        r.W = np.array([r.Mr[3] - p[1] * r.Mr[2], r.Mr[4] + p[0] * r.Mr[2]])
+        r.H = np.array([r.hr[3] - p[1] * r.hr[2], r.hr[4] + p[0] * r.hr[2]])
+        # --- swing ankle: angular velocity, Jacobian and drift of the frame after q13
+        pin.forwardKinematics(m, d, qp, vp, _ZERO20)
         pin.computeJointJacobians(m, d, qp)
-        J = pin.getJointJacobian(m, d, self._ankle, pin.LOCAL_WORLD_ALIGNED)[3:6, 6:]
-        R = d.oMi[self._ankle].rotation
-        w = R @ d.v[self._ankle].angular
-        drift = R @ d.a[self._ankle].angular
+        J = pin.getJointJacobian(m, d, jid, pin.LOCAL_WORLD_ALIGNED)[3:5, 6:]
+        R = d.oMi[jid].rotation
+        w = R @ d.v[jid].angular
+        drift = R @ d.a[jid].angular
         # desired: q_d = h, q̇_d = h' θ̇, q̈_d = h'' θ̇² + h' θ̈
-        qd = h
         dqd = dh * dth
-        qpd = ch.pin_configuration(qd)
-        vpd = ch.pin_velocity(dqd)
-        pin.forwardKinematics(m, dd, qpd, vpd, np.concatenate([np.zeros(6), ddh * dth * dth]))
+        qpd = np.concatenate([_XYZQUAT_ID, h])
+        pin.forwardKinematics(m, dd, qpd, np.concatenate([_ZERO6, dqd]),
+                              np.concatenate([_ZERO6, ddh * (dth * dth)]))
         pin.computeJointJacobians(m, dd, qpd)
-        Jd = pin.getJointJacobian(m, dd, self._ankle, pin.LOCAL_WORLD_ALIGNED)[3:6, 6:]
-        Rd = dd.oMi[self._ankle].rotation
-        wd = Rd @ dd.v[self._ankle].angular
-        drift_d = Rd @ dd.a[self._ankle].angular  # includes J_d h'' θ̇²
-        xi = 0.5 * (np.cross(R[:, 0], Rd[:, 0]) + np.cross(R[:, 1], Rd[:, 1])
-                    + np.cross(R[:, 2], Rd[:, 2]))
-        dxi = wd - w
-        r.xi = xi[:2]
+        Jd = pin.getJointJacobian(m, dd, jid, pin.LOCAL_WORLD_ALIGNED)[3:5, 6:]
+        Rd = dd.oMi[jid].rotation
+        wd = Rd @ dd.v[jid].angular
+        drift_d = Rd @ dd.a[jid].angular  # includes J_d h'' θ̇²
+        xi = _orientation_error(R, Rd)
+        dxi = (wd - w)[:2]
+        r.xi = xi
         c = THETA_WEIGHTS
-        # ξ̈ = ω̇_d - ω̇ = (Jd h') c·q̈ + drift_d - J q̈ - drift
+        # ξ̈ = ω̇_d - ω̇ = (J_d h') θ̈ + drift_d - J q̈ - drift;  θ̈ = cᵀ q̈
         xi_c, dxi_c, ddxi_c = self.mem.xi_c(th)
-        Wx = np.outer((Jd @ dh)[:2], c) - J[:2] - np.outer(dxi_c, c)
-        Hx = (drift_d - drift)[:2] - ddxi_c * dth * dth
-        r.Ws = Wx
-        r.Hs = Hx + g.K1 / g.eps * (dxi[:2] - dxi_c * dth) + g.K2 / g.eps**2 * (xi[:2] - xi_c)
+        r.Ws = np.outer(Jd @ dh - dxi_c, c) - J
+        r.Hs = ((drift_d - drift)[:2] - ddxi_c * (dth * dth)
+                + (g.K1 / g.eps) * (dxi - dxi_c * dth) + (g.K2 / g.eps**2) * (xi - xi_c))
         # --- partial joints: ü = S q̈; ü_d = S (h'' θ̇² + h' θ̈); ü_c = u_c'' θ̇² + u_c' θ̈
         S = self.S_u
         uc, duc, dduc = self.mem.u_c(th)
         y = S @ (q - h) - uc
-        dy = S @ (dq - dh * dth) - duc * dth
+        dy = S @ (dq - dqd) - duc * dth
         r.Wj = S - np.outer(S @ dh + duc, c)
-        r.Hj = -(S @ ddh + dduc) * dth * dth + g.Kd / g.eps * dy + g.Kp / g.eps**2 * y
+        r.Hj = -(S @ ddh + dduc) * (dth * dth) + (g.Kd / g.eps) * dy + (g.Kp / g.eps**2) * y
         return r
 
     def accelerations(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, Rows]:
@@ -235,21 +238,29 @@ class Wang2012Controller(Controller):
         return ddq, r
 
     def paper_torques(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, Rows, np.ndarray]:
+        """Γ by the stance-chain inverse dynamics of the solved q̈ (eq. 1)."""
         ddq, r = self.accelerations(q, dq)
-        return r.Mj @ ddq + r.hj, r, ddq
+        qp = np.concatenate([_XYZQUAT_ID, q])
+        tau = pin.rnea(self.chain.model, self.chain.data, qp, np.concatenate([_ZERO6, dq]),
+                       np.concatenate([_ZERO6, ddq]))
+        return tau[6:].copy(), r, ddq
 
     def torques(self, state: RobotState, contacts: FootContacts, t: float) -> np.ndarray:
-        c = self.chain.coordinates(state, self.stance)
-        tau_p, r, ddq = self.paper_torques(c.q, c.dq)
-        wrench = r.Mr @ ddq + r.hr
-        self._last = {"zmp_d": r.zmp_d, "zmp_d_world": zmp_world(c, r.zmp_d),
-                      "theta": np.array([theta(c.q)]),
-                      "q2_error": np.array([c.q[1] - self.ref.h(theta(c.q))[1]]),
-                      "model_wrench": wrench}
+        q, dq = self.chain.joint_coordinates(state, self.stance)
+        tau_p, r, ddq = self.paper_torques(q, dq)
+        self._tick = (state, q, r, ddq)
         return self.chain.paper_torques_to_canonical(tau_p, self.stance)
 
     def diagnostics(self) -> dict[str, np.ndarray]:
-        return self._last
+        """Desired ZMP (sole frame and world), θ, q2 error, the model's ground wrench."""
+        if self._tick is None:
+            return {}
+        state, q, r, ddq = self._tick
+        c = self.chain.coordinates(state, self.stance)
+        th = theta(q)
+        return {"zmp_d": r.zmp_d, "zmp_d_world": zmp_world(c, r.zmp_d),
+                "theta": np.array([th]), "q2_error": np.array([q[1] - self.ref.h(th)[1]]),
+                "model_wrench": r.Mr @ ddq + r.hr}
 
 
 @hookimpl

@@ -51,6 +51,11 @@ def _e_matrix() -> np.ndarray:
 
 E_MATRIX = _e_matrix()
 
+# left stance: paper q_j = sign_j * canonical q[index_j] (mirror: legs swapped, roll/yaw negated)
+_SWAP = np.concatenate([np.arange(7, 14), np.arange(7)])
+_LEFT_INDEX = _SWAP[PAPER_FROM_CANONICAL]
+_LEFT_SIGN = MIRROR_SIGN[PAPER_FROM_CANONICAL]
+
 
 def theta(q: np.ndarray) -> float:
     """θ = q3 + q4/2 (eq. 8), the angle of the virtual stance leg."""
@@ -184,6 +189,14 @@ class StanceChain:
         return m
 
     # ------------------------------------------------------------------ coordinates
+    def joint_coordinates(self, state: RobotState, side: Side) -> tuple[np.ndarray, np.ndarray]:
+        """(q, q̇) in paper coordinates only: what `coordinates` gives without kinematics."""
+        if side == "right":
+            return state.q[PAPER_FROM_CANONICAL], state.dq[PAPER_FROM_CANONICAL]
+        if side == "left":
+            return (state.q[_LEFT_INDEX] * _LEFT_SIGN, state.dq[_LEFT_INDEX] * _LEFT_SIGN)
+        raise InvalidInput(f"unknown stance side {side!r}; valid: right, left")
+
     def coordinates(self, state: RobotState, side: Side) -> StanceCoordinates:
         """Floating state + stance side -> paper coordinates and stance-sole pose/twist."""
         if side not in SIDES:
