@@ -108,6 +108,13 @@ class FloatingModel:
         )
         return np.concatenate([v.linear, v.angular])
 
+    def standing_state(self, q: np.ndarray, xy=(0.0, 0.0)) -> RobotState:
+        """Upright torso at rest with joints ``q``, lowered so the lowest sole corner touches
+        z = 0 (for a left-right symmetric posture both soles are then flat on the ground)."""
+        s = RobotState.standing(self.robot, q, base_pos=(xy[0], xy[1], 0.0))
+        low = min(self.sole_corners(s, side)[:, 2].min() for side in SIDES)
+        return s.replace(base_pos=np.array([xy[0], xy[1], -low]))
+
     def com(self, state: RobotState) -> np.ndarray:
         q, _ = self.to_pinocchio(state)
         return pin.centerOfMass(self.model, self.data, q).copy()

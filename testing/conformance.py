@@ -26,11 +26,21 @@ PlantFactory = Callable[..., Plant]
 G = 9.81
 
 
-def hold_posture(plant: Plant, q_ref: np.ndarray, kp: float = 2000.0, kd: float = 50.0):
-    """Torques of a stiff joint PD around ``q_ref`` (N m/rad, N m s/rad: stiff enough that
-    the standing robot's joints sag by under 0.01 rad under its own weight)."""
-    s = plant.state()
-    return -kp * (s.q - q_ref) - kd * s.dq
+class Holder:
+    """Gravity-compensating torques holding a posture: the `stand` controller (gravity
+    torques shared between the soles, PD scaled by the stance-chain inertia so it is stable
+    for explicit integrators at dt = 1 ms)."""
+
+    def __init__(self, plant: Plant, q_ref: np.ndarray | None = None) -> None:
+        from ..controllers.stand import StandController
+
+        self.plant = plant
+        self.ctrl = StandController(plant.robot, posture=q_ref)
+        self.ctrl.reset(plant.state(), "right")
+
+    def __call__(self) -> np.ndarray:
+        p = self.plant
+        return self.ctrl.torques(p.state(), p.foot_contacts(), p.time)
 
 
 def random_state(rng: np.random.Generator, robot: RobotParams) -> RobotState:
@@ -125,11 +135,12 @@ def check_standing_force(make: PlantFactory, settle: float = 0.6, measure: float
         plant.reset(RobotState.standing(robot, q_ref))
         n_settle = int(round(settle / plant.dt))
         n_meas = int(round(measure / plant.dt))
+        hold = Holder(plant, q_ref)
         for _ in range(n_settle):
-            plant.step(hold_posture(plant, q_ref))
+            plant.step(hold())
         fz = []
         for _ in range(n_meas):
-            plant.step(hold_posture(plant, q_ref))
+            plant.step(hold())
             c = plant.foot_contacts()
             fz.append(sum(c[side].force[2] for side in ("right", "left")))
             for side in ("right", "left"):
@@ -145,10 +156,10 @@ def check_standing_force(make: PlantFactory, settle: float = 0.6, measure: float
 
 def _run(plant: Plant, n: int, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
-    q_ref = np.zeros(N_JOINTS)
+    hold = Holder(plant)
     out = []
     for _ in range(n):
-        tau = hold_posture(plant, q_ref) + rng.normal(0, 5.0, N_JOINTS)
+        tau = hold() + rng.normal(0, 2.0, N_JOINTS)
         plant.step(tau)
         out.append(plant.state().as_vector())
     return np.array(out)
@@ -180,10 +191,11 @@ def check_independence(make: PlantFactory, n: int = 100) -> None:
         a.reset(RobotState.standing(a.robot))
         b.reset(RobotState.standing(b.robot, base_pos=(0.0, 0.0, 1.5)))
         rng_a, rng_b = np.random.default_rng(3), np.random.default_rng(4)
+        hold_a, hold_b = Holder(a), Holder(b)
         out = []
         for _ in range(n):
-            a.step(hold_posture(a, np.zeros(N_JOINTS)) + rng_a.normal(0, 5.0, N_JOINTS))
-            b.step(hold_posture(b, np.zeros(N_JOINTS)) + rng_b.normal(0, 5.0, N_JOINTS))
+            a.step(hold_a() + rng_a.normal(0, 2.0, N_JOINTS))
+            b.step(hold_b() + rng_b.normal(0, 2.0, N_JOINTS))
             out.append(a.state().as_vector())
         diff = float(np.max(np.abs(np.array(out) - ref)))
         assert np.array_equal(np.array(out), ref), (

@@ -18,8 +18,8 @@ BACKENDS = ("pybullet", "dart", "pinocchio")
 
 def _variants():
     for b in BACKENDS:
-        yield pytest.param(b, "rigid", id=f"{b}-rigid")
-        yield pytest.param(b, "soft", id=f"{b}-soft")
+        yield pytest.param((b, "rigid"), id=f"{b}-rigid")
+        yield pytest.param((b, "soft"), id=f"{b}-soft")
 
 
 @pytest.fixture(params=list(_variants()))
