@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -75,7 +78,8 @@ class PluginHost:
         self._loaded = True
         for modname in BUILTIN_PLUGINS:
             try:
-                mod = importlib.import_module(modname)
+                with _stdout_to_stderr():
+                    mod = importlib.import_module(modname)
             except Exception as e:  # noqa: BLE001 - reported by name, others still load
                 self.failures[modname] = f"{type(e).__name__}: {e}"
                 continue
@@ -161,6 +165,26 @@ class PluginHost:
         if kind not in regs:
             raise InvalidInput(f"unknown registry {kind!r}; valid: {', '.join(regs)}")
         return regs[kind].names()
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Engines print banners from C on file descriptor 1 at import (pybullet's build time);
+    send them to stderr so that stdout stays clean for ``--json``."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        os.dup2(sys.stderr.fileno(), fd)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, fd)
+        os.close(saved)
 
 
 _HOST: PluginHost | None = None
