@@ -22,6 +22,7 @@ CAPABILITIES: frozenset[str] = frozenset(
         "contact_points",  # foot_contacts() lists per-point forces
         "forward_dynamics",  # mass_matrix()/bias_forces() of the engine's own model
         "body_contacts",  # body_contacts() reports non-sole links touching the ground
+        "kinematics",  # foot_poses() from the engine's own kinematics
     }
 )
 
@@ -197,6 +198,12 @@ class Plant(abc.ABC):
         """Links other than the soles touching the ground (needs ``body_contacts``)."""
         self.require("body_contacts")
         return frozenset()
+
+    def foot_poses(self) -> dict[Side, tuple[np.ndarray, np.ndarray]]:
+        """World (position, rotation matrix) of each foot link frame (the ankle-yaw joint's
+        child frame of the URDF), from the engine's own kinematics (needs ``kinematics``)."""
+        self.require("kinematics")
+        raise AssertionError("unreachable: a backend declaring 'kinematics' overrides this")
 
     def snapshot(self) -> Any:
         """An opaque object from which `restore` continues the run bit for bit."""
