@@ -126,11 +126,17 @@ class FootContact:
         side: Side, origin: np.ndarray, points: tuple[ContactPoint, ...]
     ) -> FootContact:
         """Sum per-point forces into the wrench at ``origin``."""
+        o = np.asarray(origin, float)
         w = np.zeros(6)
-        for p in points:
-            w[:3] += p.force
-            w[3:] += np.cross(p.position - origin, p.force)
-        return FootContact(side, len(points) > 0, w, np.asarray(origin, float), tuple(points))
+        if points:
+            r = np.array([p.position for p in points]) - o
+            f = np.array([p.force for p in points])
+            w[:3] = f.sum(axis=0)
+            # Σ r × f written out: np.cross costs tens of µs per call on 3-vectors
+            w[3] = float((r[:, 1] * f[:, 2] - r[:, 2] * f[:, 1]).sum())
+            w[4] = float((r[:, 2] * f[:, 0] - r[:, 0] * f[:, 2]).sum())
+            w[5] = float((r[:, 0] * f[:, 1] - r[:, 1] * f[:, 0]).sum())
+        return FootContact(side, len(points) > 0, w, o, tuple(points))
 
 
 FootContacts = dict[Side, FootContact]

@@ -34,7 +34,7 @@ def test_runtime_registered_plugin_is_used_by_name():
     class Crouch:
         @hookimpl
         def stridelab_register_controllers(self, register):
-            register("crouch", lambda robot, **kw: StandController(robot, kp=100.0, **kw))
+            register("crouch", lambda robot, **kw: StandController(robot, omega=10.0, **kw))
 
     name = host().register(Crouch(), name="test-crouch")
     try:
@@ -42,7 +42,7 @@ def test_runtime_registered_plugin_is_used_by_name():
         s = RobotState.standing(RobotParams())
         c.reset(s, "right")
         tau = c.torques(s, {}, 0.0)
-        assert tau.shape == (14,) and c.kp == 100.0
+        assert tau.shape == (14,) and c.omega == 10.0
     finally:
         host().unregister(name)
     with pytest.raises(UnknownName):

@@ -1,0 +1,352 @@
+"""Cross-engine properties: where the backends agree with the model and with each other.
+
+Each property is a function ``check(make, example) -> Measurement`` where ``make(**settings)``
+builds a plant of one backend and ``example`` comes from the property's hypothesis strategy
+(`PROPERTIES[name].strategy`). A measurement carries the discrepancy, the tolerance it must
+stay under and the reason for that tolerance. `tests/test_cross_engine.py` drives them with
+hypothesis under pytest; ``stridelab validate`` runs the same checks outside pytest and prints
+the worst discrepancy per check and backend.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from hypothesis import strategies as st
+
+from ..core.impact import impact_map
+from ..core.models import FloatingModel
+from ..core.plant import Plant
+from ..core.robot import N_JOINTS, SIDES, RobotParams
+from ..core.state import RobotState
+from . import strategies as sls
+from .conformance import Holder
+
+G = 9.81
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One example's outcome: ``discrepancy`` must be <= ``tolerance``."""
+
+    discrepancy: float
+    tolerance: float
+    detail: str = ""
+
+    @property
+    def passed(self) -> bool:
+        return bool(np.isfinite(self.discrepancy) and self.discrepancy <= self.tolerance)
+
+
+@dataclass(frozen=True)
+class Property:
+    name: str
+    check: Callable[..., Measurement]
+    strategy: Callable[[RobotParams], st.SearchStrategy]
+    reason: str
+    capability: str | None = None
+    max_examples: int = 10
+
+
+_MODELS: dict[RobotParams, FloatingModel] = {}
+
+
+def _model(robot: RobotParams) -> FloatingModel:
+    if robot not in _MODELS:
+        _MODELS[robot] = FloatingModel(robot)
+    return _MODELS[robot]
+
+
+# --------------------------------------------------------------------------- dynamics
+def check_mass_matrix(make, state: RobotState) -> Measurement:
+    """The engine's mass matrix and bias forces equal the model's (relative, max norm)."""
+    with make() as plant:
+        plant.require("forward_dynamics")
+        plant.reset(state)
+        fm = _model(plant.robot)
+        M, b = plant.mass_matrix(), plant.bias_forces()
+        Mm, bm = fm.mass_matrix(state), fm.bias_forces(state)
+        e = max(np.abs(M - Mm).max() / np.abs(Mm).max(),
+                np.abs(b - bm).max() / (1 + np.abs(bm).max()))
+        return Measurement(float(e), 1e-8, f"state={state}")
+
+
+def check_one_step(make, example) -> Measurement:
+    """In the air, one step's velocity change over dt equals the model's forward dynamics
+    ẋ = M⁻¹(Sᵀτ - b) at the start state, relative to 1 + |ẋ|."""
+    state, tau = example
+    with make() as plant:
+        plant.reset(state)
+        plant.step(tau)
+        s1 = plant.state()
+        fm = _model(plant.robot)
+        xdot = fm.forward_dynamics(state, tau)
+        meas = (s1.generalized_velocity() - state.generalized_velocity()) / plant.dt
+        e = float(np.abs(meas - xdot).max() / (1 + np.abs(xdot).max()))
+        return Measurement(e, 20 * plant.dt, f"worst DOF {int(np.argmax(np.abs(meas - xdot)))}")
+
+
+# --------------------------------------------------------------------------- kinematics
+def check_kinematics(make, state: RobotState) -> Measurement:
+    """Foot poses from the engine's kinematics equal the model's."""
+    with make() as plant:
+        plant.require("kinematics")
+        plant.reset(state)
+        fm = _model(plant.robot)
+        fm.update(state)
+        e = 0.0
+        for side, (p, R) in plant.foot_poses().items():
+            M = fm.data.oMf[fm.foot_frame[side]]
+            e = max(e, np.abs(p - M.translation).max(), np.abs(R - M.rotation).max())
+        return Measurement(float(e), 1e-9, "")
+
+
+# --------------------------------------------------------------------------- contact at rest
+def _settle(plant: Plant, state: RobotState, stance: str, seconds: float):
+    plant.reset(state)
+    hold = Holder(plant, state.q)
+    hold.ctrl.reset(state, stance)
+    for _ in range(int(round(seconds / plant.dt))):
+        plant.step(hold())
+    return hold
+
+
+def check_standing_weight(make, posture: sls.StandingPosture) -> Measurement:
+    """A single-support posture held still: the stance sole carries m g (time mean)."""
+    with make() as plant:
+        hold = _settle(plant, posture.state, posture.stance, 0.5)
+        fz = []
+        for _ in range(int(round(0.1 / plant.dt))):
+            plant.step(hold())
+            c = plant.foot_contacts()
+            fz.append(sum(c[s].force[2] for s in SIDES))
+        mg = plant.robot.total_mass * G
+        return Measurement(abs(float(np.mean(fz)) - mg) / mg, 0.01, f"mean fz {np.mean(fz):.2f}")
+
+
+def check_standing_cop(make, posture: sls.StandingPosture) -> Measurement:
+    """Held still, the centre of pressure of the engine's contact forces is the ZMP of the
+    model at rest: the CoM's ground projection (m)."""
+    with make() as plant:
+        hold = _settle(plant, posture.state, posture.stance, 0.5)
+        plant.step(hold())
+        c = plant.foot_contacts()[posture.stance]
+        if not c.points:
+            return Measurement(float("inf"), 0.002, "no contact points")
+        pos = np.array([p.position for p in c.points])
+        frc = np.array([p.force for p in c.points])
+        cop = (pos * frc[:, 2:3]).sum(0) / frc[:, 2].sum()
+        com = _model(plant.robot).com(plant.state())
+        e = float(np.linalg.norm(cop[:2] - com[:2]))
+        return Measurement(e, 0.002, f"cop {cop[:2].round(4)} com {com[:2].round(4)}")
+
+
+# --------------------------------------------------------------------------- friction
+def check_slide(make, example) -> Measurement:
+    """Coulomb's law at every contact point of a standing robot launched at v0 along a
+    horizontal heading (it slides, then sticks): a point that slides (speed > 5 mm/s) has
+    |f_t| = μ f_n with f_t opposite to its velocity; a point strictly inside the cone
+    (|f_t| < 0.9 μ f_n) does not slide. The discrepancy is the worst of
+    | |f_t|/(μ f_n) - 1 | + (1 + cos(f_t, v_t))/2 over sliding points and of
+    speed / (5 mm/s) - 1 over points inside the cone (positive when such a point slides)."""
+    mu, v0, heading = example
+    with make(friction=mu) as plant:
+        fm = _model(plant.robot)
+        d = np.array([np.cos(heading), np.sin(heading), 0.0])
+        plant.reset(RobotState.standing(plant.robot).replace(base_lin_vel=v0 * d))
+        hold = Holder(plant)
+        worst, where, slid, stuck = 0.0, "", 0, 0
+        for _ in range(int(round(0.4 / plant.dt))):
+            plant.step(hold())
+            s = plant.state()
+            contacts = plant.foot_contacts()
+            for side in SIDES:
+                tw = fm.sole_twist(s, side)
+                o = contacts[side].origin
+                for p in contacts[side].points:
+                    fn = p.normal_force
+                    if fn < 1.0:  # unloaded points carry no friction information
+                        continue
+                    ft = p.friction_force
+                    v = tw[:3] + np.cross(tw[3:], p.position - o)
+                    vt = v - (v @ p.normal) * p.normal
+                    speed = float(np.linalg.norm(vt))
+                    ratio = float(np.linalg.norm(ft) / (mu * fn))
+                    if speed > 5e-3:
+                        slid += 1
+                        cosang = float(ft @ vt / (np.linalg.norm(ft) * speed + 1e-300))
+                        e = abs(ratio - 1.0) + (1.0 + cosang) / 2.0
+                    elif ratio < 0.9:
+                        stuck += 1
+                        e = max(0.0, speed / 5e-3 - 1.0)
+                    else:
+                        continue
+                    if e > worst:
+                        worst, where = e, f"t={plant.time:.3f} {side} ratio {ratio:.3f} " \
+                                          f"speed {speed:.2e}"
+        if slid == 0 or stuck == 0:
+            return Measurement(float("inf"), 0.05,
+                               f"scenario did not slide and stick ({slid} sliding, {stuck} "
+                               f"sticking point-ticks)")
+        return Measurement(worst, 0.05, f"{slid} sliding, {stuck} sticking; worst at {where}")
+
+
+# --------------------------------------------------------------------------- impact
+def check_impact(make, example) -> Measurement:
+    """A flat sole landing at speed stops, and the velocity jump of the rest of the robot is
+    the impact map's (eq. 7), relative to the landing speed. Gravity is off and the joints
+    are free (zero torque: the paper's passive impact), so after the impact the velocity
+    only drifts by the Coriolis terms over the few ticks the engine needs to settle."""
+    posture, v_down = example
+    with make(gravity=0.0) as plant:
+        fm = _model(plant.robot)
+        s = posture.state
+        s = s.replace(base_pos=s.base_pos + [0, 0, 0.001], base_lin_vel=np.array([0, 0, v_down]))
+        plant.reset(s)
+        pre, hit = s, None
+        for k in range(400):
+            before = plant.state()
+            plant.step(np.zeros(N_JOINTS))
+            c = plant.foot_contacts()[posture.stance]
+            if hit is None and c.in_contact and c.force[2] > 0:
+                hit, pre = k, before
+            if hit is not None and k >= hit + 5:
+                break
+        if hit is None:
+            return Measurement(float("inf"), 0.05, "the sole never touched the ground")
+        post = plant.state()
+        pred = impact_map(fm, pre, posture.stance).state
+        e = np.abs(post.generalized_velocity() - pred.generalized_velocity()).max()
+        foot = np.abs(fm.sole_twist(post, posture.stance)).max()
+        return Measurement(float(max(e, foot) / abs(v_down)), 0.05,
+                           f"sole speed after {foot:.2e} m/s, velocity error {e:.2e}")
+
+
+# --------------------------------------------------------------------------- convergence
+def check_convergence(make, example) -> Measurement:
+    """A contact-free swing (joint PD towards a posture, 0.2 s) converges to the model's
+    accurate solution as dt shrinks: the final-state error at dt = 0.5 ms is below half the
+    error at 2 ms (first-order steppers divide it by 4) or below 1e-7."""
+    from scipy.integrate import solve_ivp
+
+    state, target = example
+    robot = RobotParams()
+    fm = _model(robot)
+    kp, kd = 20.0, 1.0  # gentle: explicit steppers stay stable at 2 ms on the light links
+
+    def torques(s: RobotState) -> np.ndarray:
+        return -kp * (s.q - target) - kd * s.dq
+
+    def rhs(_t, y):
+        s = _from_y(y)
+        xd = fm.forward_dynamics(s, torques(s))
+        return np.concatenate([s.base_lin_vel, _quat_rate(s.base_quat, s.base_ang_vel), s.dq,
+                               xd[:3], xd[3:6], xd[6:]])
+
+    y0 = _to_y(state)
+    ref = solve_ivp(rhs, (0, 0.2), y0, rtol=1e-10, atol=1e-12).y[:, -1]
+    ref_state = _from_y(ref)
+    errs = {}
+    for dt in (2e-3, 5e-4):
+        with make(dt=dt) as plant:
+            plant.reset(state)
+            for _ in range(int(round(0.2 / dt))):
+                plant.step(torques(plant.state()))
+            s = plant.state()
+        errs[dt] = float(max(np.abs(s.q - ref_state.q).max(),
+                             np.abs(s.base_pos - ref_state.base_pos).max()))
+    ratio = errs[5e-4] / errs[2e-3] if errs[2e-3] > 1e-7 else 0.0
+    return Measurement(ratio if errs[5e-4] > 1e-7 else 0.0, 0.5,
+                       f"error {errs[2e-3]:.2e} at 2 ms, {errs[5e-4]:.2e} at 0.5 ms")
+
+
+def _quat_rate(quat: np.ndarray, w_world: np.ndarray) -> np.ndarray:
+    x, y, z, w = quat
+    wx, wy, wz = w_world
+    # q̇ = ½ (0, ω) ⊗ q for a world-frame angular velocity (Hamilton product, xyzw storage)
+    return 0.5 * np.array([
+        wx * w + wy * z - wz * y,
+        -wx * z + wy * w + wz * x,
+        wx * y - wy * x + wz * w,
+        -wx * x - wy * y - wz * z,
+    ])
+
+
+def _to_y(s: RobotState) -> np.ndarray:
+    return np.concatenate([s.base_pos, s.base_quat, s.q, s.base_lin_vel, s.base_ang_vel, s.dq])
+
+
+def _from_y(y: np.ndarray) -> RobotState:
+    quat = y[3:7] / np.linalg.norm(y[3:7])
+    return RobotState(y[0:3], quat, y[21:24], y[24:27], y[7:21], y[27:41])
+
+
+# --------------------------------------------------------------------------- registry
+def _air_states(robot):
+    return sls.robot_states(robot, height=(2.0, 3.0), max_lin_vel=1.0, max_ang_vel=1.0,
+                            max_joint_vel=1.0, joint_scale=0.5)
+
+
+PROPERTIES: dict[str, Property] = {
+    p.name: p
+    for p in (
+        Property("mass_matrix", check_mass_matrix, _air_states,
+                 "same URDF numbers through different algorithms: only round-off differs",
+                 capability="forward_dynamics", max_examples=10),
+        Property("one_step", check_one_step,
+                 lambda r: st.tuples(_air_states(r), sls.torques(10.0)),
+                 "a first-order stepper's velocity change matches a(q0, v0) up to O(dt) "
+                 "terms of the velocity-dependent forces and coordinate maps; 20 dt relative",
+                 max_examples=10),
+        Property("kinematics", check_kinematics, _air_states,
+                 "the same kinematic tree: only round-off differs", capability="kinematics",
+                 max_examples=10),
+        Property("standing_weight", check_standing_weight,
+                 lambda r: sls.standing_postures(r, margin=0.03),
+                 "at rest the mean normal force is m g up to the residual vertical "
+                 "acceleration of the held body", max_examples=3),
+        Property("standing_cop", check_standing_cop,
+                 lambda r: sls.standing_postures(r, margin=0.03),
+                 "at rest the CoP is the CoM projection up to the residual accelerations of "
+                 "the PD-held joints (< 1 mm) and the engine's contact compliance",
+                 max_examples=3),
+        Property("slide", check_slide,
+                 lambda r: st.tuples(st.floats(0.05, 0.3), st.floats(0.1, 0.3),
+                                     st.floats(0, 2 * np.pi)),
+                 "Coulomb friction: on the cone when sliding, inside only when sticking; 5 % "
+                 "covers the engines' solver tolerance and a polyhedral cone's edges",
+                 max_examples=3),
+        Property("impact", check_impact,
+                 lambda r: st.tuples(sls.standing_postures(r, margin=0.03),
+                                     st.floats(-0.5, -0.1)),
+                 "an instantaneous inelastic impact vs a time-stepped contact: gravity and the "
+                 "engine's contact compliance act over the contact tick; 5 % of the landing speed",
+                 max_examples=3),
+        Property("convergence", check_convergence,
+                 lambda r: st.tuples(_air_states(r), sls.joint_configurations(r, scale=0.3)),
+                 "first-order steppers: the error falls with dt", max_examples=2),
+    )
+}
+
+
+@dataclass
+class Report:
+    """Worst measurement of one property on one backend."""
+
+    check: str
+    backend: str
+    worst: float = 0.0
+    tolerance: float = 0.0
+    passed: bool = True
+    examples: int = 0
+    worst_example: str = ""
+    skipped: str = ""
+    failures: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in ("check", "backend", "worst", "tolerance",
+                                              "passed", "examples", "worst_example",
+                                              "skipped")}
