@@ -283,6 +283,7 @@ class PyBulletPlant(Plant):
             "contact_points",
             "body_contacts",
             "forward_dynamics",
+            "kinematics",
         }
     )
     default_options: dict[str, Any] = {
@@ -546,6 +547,24 @@ class PyBulletPlant(Plant):
             origin = np.array([st[0][0] + r[0], st[0][1] + r[1], st[0][2] + r[2]])
             out[sd] = self._foot_contact(sd, origin, raw[sd])
         self._contacts = out
+        return out
+
+    def foot_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Foot link frames from Bullet's own forward kinematics: the link's inertial frame
+        (double precision) moved back by the foot's CoM offset (the URDF inertial frame has
+        no rotation, so the orientations coincide)."""
+        cid = self._client("read foot poses")
+        try:
+            links = [self._foot[sd] for sd in SIDES]
+            ls = pb.getLinkStates(self._body, links, computeForwardKinematics=1,
+                                  physicsClientId=cid)
+        except pb.error as e:
+            raise self._fail("reading foot poses", e) from e
+        com = np.asarray(self.robot.foot.com, float)
+        out = {}
+        for sd, st in zip(SIDES, ls, strict=True):
+            R = np.array(pb.getMatrixFromQuaternion(st[1]), float).reshape(3, 3)
+            out[sd] = (np.asarray(st[0], float) - R @ com, R)
         return out
 
     @staticmethod
