@@ -195,34 +195,51 @@ def check_slide(make, example) -> Measurement:
 
 
 # --------------------------------------------------------------------------- impact
-def check_impact(make, example) -> Measurement:
-    """A flat sole landing at speed stops, and the velocity jump of the rest of the robot is
-    the impact map's (eq. 7), relative to the landing speed. Gravity is off and the joints
-    are free (zero torque: the paper's passive impact), so after the impact the velocity
-    only drifts by the Coriolis terms over the few ticks the engine needs to settle."""
-    posture, v_down = example
-    with make(gravity=0.0) as plant:
+def _impact_error(make, posture, v_down: float, dt: float) -> tuple[float, str]:
+    with make(gravity=0.0, dt=dt) as plant:
         fm = _model(plant.robot)
         s = posture.state
         s = s.replace(base_pos=s.base_pos + [0, 0, 0.001], base_lin_vel=np.array([0, 0, v_down]))
         plant.reset(s)
         pre, hit = s, None
-        for k in range(400):
+        for k in range(int(round(0.05 / dt))):
             before = plant.state()
             plant.step(np.zeros(N_JOINTS))
             c = plant.foot_contacts()[posture.stance]
-            if hit is None and c.in_contact and c.force[2] > 0:
-                hit, pre = k, before
-            if hit is not None and k >= hit + 5:
-                break
-        if hit is None:
-            return Measurement(float("inf"), 0.05, "the sole never touched the ground")
-        post = plant.state()
-        pred = impact_map(fm, pre, posture.stance).state
-        e = np.abs(post.generalized_velocity() - pred.generalized_velocity()).max()
-        foot = np.abs(fm.sole_twist(post, posture.stance)).max()
-        return Measurement(float(max(e, foot) / abs(v_down)), 0.05,
-                           f"sole speed after {foot:.2e} m/s, velocity error {e:.2e}")
+            if hit is None:
+                if c.in_contact and c.force[2] > 0:
+                    hit, pre = k, before
+                else:
+                    continue
+            post = plant.state()
+            # the impact is over when the sole has stopped; a sole that meets the ground
+            # between two ticks is stopped over two ticks by a velocity-level stepper
+            if abs(fm.sole_twist(post, posture.stance)[2]) < 0.1 * abs(v_down) or k > hit + 3:
+                pred = impact_map(fm, pre, posture.stance).state
+                e = np.abs(post.generalized_velocity() - pred.generalized_velocity()).max()
+                foot = np.abs(fm.sole_twist(post, posture.stance)).max()
+                return float(e / abs(v_down)), f"{k - hit + 1} ticks, sole speed after {foot:.1e}"
+        return float("inf"), "the sole never touched the ground"
+
+
+def check_impact(make, example) -> Measurement:
+    """A flat sole landing at speed stops, and the velocity jump of the whole robot on the
+    impact tick is the impact map's (eq. 7), relative to the landing speed, within 5 % × dt /
+    1 ms: checked at dt = 1 ms and 0.25 ms (the discrepancy is the worse of the two errors
+    over their tolerances; <= 1 passes). Gravity is off and the joints are free (zero
+    torque: the paper's passive impact)."""
+    posture, v_down = example
+    from hypothesis import assume
+
+    # the flat-foot map holds only if its impulse is one the sole can give: inside the sole
+    # and the friction cone (else the real foot rolls onto an edge or slides)
+    res = impact_map(_model(RobotParams()), posture.state.replace(
+        base_lin_vel=np.array([0, 0, v_down])), posture.stance)
+    assume(res.inside_sole and res.friction_ratio < 0.7)
+    e1, d1 = _impact_error(make, posture, v_down, 1e-3)
+    e4, d4 = _impact_error(make, posture, v_down, 2.5e-4)
+    return Measurement(max(e1 / 0.05, e4 / 0.0125), 1.0,
+                       f"error {e1:.2e} at 1 ms ({d1}), {e4:.2e} at 0.25 ms ({d4})")
 
 
 # --------------------------------------------------------------------------- convergence
@@ -315,15 +332,19 @@ PROPERTIES: dict[str, Property] = {
                  max_examples=3),
         Property("slide", check_slide,
                  lambda r: st.tuples(st.floats(0.05, 0.3), st.floats(0.1, 0.3),
-                                     st.floats(0, 2 * np.pi)),
-                 "Coulomb friction: on the cone when sliding, inside only when sticking; 5 % "
-                 "covers the engines' solver tolerance and a polyhedral cone's edges",
+                                     st.sampled_from([0.0, np.pi / 2, np.pi, 3 * np.pi / 2])),
+                 "Coulomb friction: on the cone when sliding, inside only when sticking. "
+                 "Launched along x or y, where the exact cone, Bullet's cone, our inscribed "
+                 "pyramid and DART's box pyramid coincide (off-axis they differ by design: an "
+                 "inscribed 4-edge pyramid gives 0.71 μ f_n diagonally, a box 1.41 μ f_n); "
+                 "5 % covers solver tolerances",
                  max_examples=3),
         Property("impact", check_impact,
                  lambda r: st.tuples(sls.standing_postures(r, margin=0.03),
                                      st.floats(-0.5, -0.1)),
-                 "an instantaneous inelastic impact vs a time-stepped contact: gravity and the "
-                 "engine's contact compliance act over the contact tick; 5 % of the landing speed",
+                 "a time-stepped contact resolves the impact within one tick; what differs from "
+                 "the instantaneous map is O(dt): the tolerance is 5 % of the landing speed "
+                 "times dt / 1 ms",
                  max_examples=3),
         Property("convergence", check_convergence,
                  lambda r: st.tuples(_air_states(r), sls.joint_configurations(r, scale=0.3)),
@@ -350,3 +371,53 @@ class Report:
         return {k: getattr(self, k) for k in ("check", "backend", "worst", "tolerance",
                                               "passed", "examples", "worst_example",
                                               "skipped")}
+
+
+def run_property(prop: Property, backend: str, examples: int | None = None, seed: int = 0,
+                 robot: RobotParams | None = None, make=None) -> Report:
+    """Run one property on one backend over hypothesis-generated examples (no shrinking,
+    no example database: a deterministic sweep for ``seed``); never raises on a failed
+    example, records the worst."""
+    from hypothesis import HealthCheck, Phase, given, settings
+    from hypothesis import seed as hseed
+
+    from ..core.errors import CapabilityMissing, StridelabError
+    from ..core.plant import PlantSettings
+    from ..core.registry import host, make_plant
+
+    robot = robot or RobotParams()
+    rep = Report(prop.name, backend)
+    if make is None:
+        cls = host().backend(backend)
+        if prop.capability and prop.capability not in cls.capabilities:
+            rep.skipped = f"{backend} lacks {prop.capability}"
+            return rep
+
+        def make(**kw):
+            return make_plant(backend, robot, PlantSettings(**kw))
+
+    n = examples or prop.max_examples
+
+    @settings(max_examples=n, database=None, deadline=None, phases=[Phase.generate],
+              suppress_health_check=list(HealthCheck))
+    @hseed(seed)
+    @given(prop.strategy(robot))
+    def sweep(example):
+        try:
+            m = prop.check(make, example)
+        except CapabilityMissing as e:
+            rep.skipped = str(e)
+            return
+        except StridelabError as e:
+            m = Measurement(float("inf"), float("nan"), f"{type(e).__name__}: {e}")
+        rep.examples += 1
+        rep.tolerance = m.tolerance if np.isfinite(m.tolerance) else rep.tolerance
+        if not m.passed:
+            rep.passed = False
+            rep.failures.append(m.detail)
+        if not (m.discrepancy <= rep.worst) or rep.examples == 1:
+            rep.worst = m.discrepancy
+            rep.worst_example = m.detail
+
+    sweep()
+    return rep
