@@ -237,6 +237,58 @@ def _print_walk(m: dict) -> None:
     Console().print(t)
 
 
+@main.command()
+@click.option("--backends", "backends_", default=None,
+              help="comma-separated backends (default: all registered)")
+@click.option("--checks", default=None, help="comma-separated checks (default: all)")
+@click.option("--examples", type=int, default=None,
+              help="examples per check (default: each check's own)")
+@click.option("--seed", type=int, default=0, show_default=True, help="hypothesis seed")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def validate(backends_, checks, examples, seed, as_json) -> None:
+    """Run the cross-engine checks and print where the engines agree and by how much."""
+    from .core.registry import available_backends
+    from .testing.properties import PROPERTIES, run_property
+
+    avail = available_backends()
+    chosen = [b.strip() for b in backends_.split(",")] if backends_ else avail
+    for b in chosen:
+        if b not in avail:
+            _bad(f"unknown backend {b!r}; valid: {', '.join(avail)}")
+    names = [c.strip() for c in checks.split(",")] if checks else list(PROPERTIES)
+    for c in names:
+        if c not in PROPERTIES:
+            _bad(f"unknown check {c!r}; valid: {', '.join(PROPERTIES)}")
+    if examples is not None and examples < 1:
+        _bad(f"--examples must be >= 1, got {examples}")
+    reports = []
+    for c in names:
+        for b in chosen:
+            reports.append(run_property(PROPERTIES[c], b, examples, seed))
+            if not as_json:
+                r = reports[-1]
+                click.echo(f"{c:16s} {b:10s} {r.verdict}", err=True)
+    failed = [r for r in reports if r.verdict == "FAIL"]
+    if as_json:
+        click.echo(json.dumps({"seed": seed, "passed": not failed,
+                               "checks": [r.as_dict() for r in reports]}, default=float))
+    else:
+        from rich.console import Console
+        from rich.table import Table
+
+        t = Table(title=f"stridelab validate (seed {seed})")
+        for col in ("check", "backend", "worst", "tolerance", "verdict", "examples",
+                    "worst example"):
+            t.add_column(col)
+        for r in reports:
+            t.add_row(r.check, r.backend, "" if r.skipped else f"{r.worst:.3g}",
+                      "" if r.skipped else f"{r.tolerance:.3g}", r.verdict, str(r.examples),
+                      (r.skipped or r.worst_example)[:70])
+        Console(width=160).print(t)
+    if failed:
+        sys.exit(1)
+
+
 def _progress(duration: float):
     """A progress bar on stderr for runs longer than a few seconds."""
     if duration < 3.0 or not sys.stderr.isatty():

@@ -86,7 +86,7 @@ def check_one_step(make, example) -> Measurement:
         xdot = fm.forward_dynamics(state, tau)
         meas = (s1.generalized_velocity() - state.generalized_velocity()) / plant.dt
         e = float(np.abs(meas - xdot).max() / (1 + np.abs(xdot).max()))
-        return Measurement(e, 20 * plant.dt, f"worst DOF {int(np.argmax(np.abs(meas - xdot)))}")
+        return Measurement(e, plant.dt, f"worst DOF {int(np.argmax(np.abs(meas - xdot)))}")
 
 
 # --------------------------------------------------------------------------- kinematics
@@ -316,7 +316,9 @@ PROPERTIES: dict[str, Property] = {
         Property("one_step", check_one_step,
                  lambda r: st.tuples(_air_states(r), sls.torques(10.0)),
                  "a first-order stepper's velocity change matches a(q0, v0) up to O(dt) "
-                 "terms of the velocity-dependent forces and coordinate maps; 20 dt relative",
+                 "terms of the velocity-dependent forces and coordinate maps: measured <= "
+                 "1.2e-5 relative at dt = 1 ms with velocities <= 1; dt relative leaves two "
+                 "orders of margin, while a 5 % mass error shows at about 1e-2",
                  max_examples=10),
         Property("kinematics", check_kinematics, _air_states,
                  "the same kinematic tree: only round-off differs", capability="kinematics",
@@ -353,6 +355,29 @@ PROPERTIES: dict[str, Property] = {
 }
 
 
+#: Measured engine differences (modelling choices, not bugs): property -> backend ->
+#: (bound on the measured discrepancy, why). The test measures the difference and asserts
+#: it stays under the bound, so a change either way shows.
+KNOWN_DIFFERENCES: dict[str, dict[str, tuple[float, str]]] = {
+    "impact": {
+        "pybullet": (40.0, "Bullet's sequential impulses on four corner points do not give the "
+                           "plastic 6D flat-foot impact: the robot's velocity jump differs by "
+                           "10-56 % of the landing speed at dt = 1 ms and does not shrink with "
+                           "dt (0.2-56 % at 0.25 ms); more solver iterations change nothing"),
+        "dart": (6.0, "DART's boxed LCP stops the sole, but the velocity jump of the rest "
+                      "differs by 1-5 % of the landing speed at dt = 1 ms and 0.1-5 % at "
+                      "0.25 ms (Dantzig; PGS 2-5 %), not shrinking with dt as ours does"),
+    },
+    "slide": {
+        "dart": (8.0, "DART's Dantzig solver fixes each point's friction bounds before the "
+                      "normal impulses settle: sliding points carry up to 6.5 μ f_n (measured "
+                      "over 12 launches along x and y) while the foot's total stays near μ; "
+                      "with lcp_solver='pgs' the feet never stick within 0.4 s"),
+    },
+}
+
+
+
 @dataclass
 class Report:
     """Worst measurement of one property on one backend."""
@@ -367,10 +392,25 @@ class Report:
     skipped: str = ""
     failures: list[str] = field(default_factory=list)
 
+    @property
+    def verdict(self) -> str:
+        """``pass``, ``FAIL``, ``skip``, or ``known`` (a documented engine difference that
+        stays under its measured bound; ``FAIL`` if it grows past it)."""
+        if self.skipped:
+            return "skip"
+        known = KNOWN_DIFFERENCES.get(self.check, {}).get(self.backend)
+        if known is not None:
+            return "known" if self.worst <= known[0] else "FAIL"
+        return "pass" if self.passed else "FAIL"
+
     def as_dict(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in ("check", "backend", "worst", "tolerance",
-                                              "passed", "examples", "worst_example",
-                                              "skipped")}
+        d = {k: getattr(self, k) for k in ("check", "backend", "worst", "tolerance",
+                                           "passed", "examples", "worst_example", "skipped")}
+        d["verdict"] = self.verdict
+        known = KNOWN_DIFFERENCES.get(self.check, {}).get(self.backend)
+        if known is not None:
+            d["known_bound"], d["known_reason"] = known
+        return d
 
 
 def run_property(prop: Property, backend: str, examples: int | None = None, seed: int = 0,

@@ -13,32 +13,10 @@ from stridelab.core.errors import CapabilityMissing
 from stridelab.core.plant import PlantSettings
 from stridelab.core.registry import host, make_plant
 from stridelab.core.robot import Body, RobotParams
-from stridelab.testing.properties import PROPERTIES, run_property
+from stridelab.testing.properties import KNOWN_DIFFERENCES, PROPERTIES, run_property
 
 BACKENDS = ("pybullet", "dart", "pinocchio")
 ROBOT = RobotParams()
-
-#: Measured engine differences (modelling choices, not bugs): property -> backend ->
-#: (bound on the measured discrepancy, why). The test measures the difference and asserts
-#: it stays under the bound, so a change either way shows.
-KNOWN_DIFFERENCES: dict[str, dict[str, tuple[float, str]]] = {
-    "impact": {
-        "pybullet": (40.0, "Bullet's sequential impulses on four corner points do not give the "
-                           "plastic 6D flat-foot impact: the robot's velocity jump differs by "
-                           "10-56 % of the landing speed at dt = 1 ms and does not shrink with "
-                           "dt (0.2-56 % at 0.25 ms); more solver iterations change nothing"),
-        "dart": (6.0, "DART's boxed LCP stops the sole, but the velocity jump of the rest "
-                      "differs by 1-5 % of the landing speed at dt = 1 ms and 0.1-5 % at "
-                      "0.25 ms (Dantzig; PGS 2-5 %), not shrinking with dt as ours does"),
-    },
-    "slide": {
-        "dart": (8.0, "DART's Dantzig solver fixes each point's friction bounds before the "
-                      "normal impulses settle: sliding points carry up to 6.5 μ f_n (measured "
-                      "over 12 launches along x and y) while the foot's total stays near μ; "
-                      "with lcp_solver='pgs' the feet never stick within 0.4 s"),
-    },
-}
-
 
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("name", sorted(PROPERTIES))
