@@ -42,7 +42,7 @@ def parse_perturbation(text: str | None) -> dict[str, float]:
 
 
 def initial_state(chain: StanceChain, gait, perturb: dict[str, float] | None = None,
-                  tol: float = 1e-12) -> RobotState:
+                  tol: float = 1e-12, sink: float = 0.0) -> RobotState:
     """The gait's post-impact state in right stance with the stance sole at the origin,
     perturbed as in §6.2: δq2, δq̇2 and δθ̇ (added to q̇3); the swing-leg joints q8..q13 are
     then adjusted (Newton on the 6D swing-sole pose) so the robot starts in double support
@@ -69,7 +69,11 @@ def initial_state(chain: StanceChain, gait, perturb: dict[str, float] | None = N
     else:
         raise SimulationFailed(f"could not place the swing sole for perturbation {p}")
     c = StanceCoordinates("right", q, dq, pin.SE3.Identity(), np.zeros(6))
-    return chain.to_state(c)
+    s = chain.to_state(c)
+    # lower the robot into the ground by ``sink`` so that every engine has the stance sole in
+    # contact on the first tick: PyBullet and DART detect contact only once shapes overlap,
+    # and a first tick in the air with torques computed for a fixed sole spins the foot
+    return s.replace(base_pos=s.base_pos - np.array([0.0, 0.0, sink]))
 
 
 @dataclass

@@ -177,8 +177,9 @@ class Wang2012Controller(Controller):
         m, d, dd = self.chain.model, self.chain.data, self._data_d
         jid = self._ankle
         r = Rows()
-        th = q[2] + 0.5 * q[3]
-        dth = dq[2] + 0.5 * dq[3]
+        c = THETA_WEIGHTS
+        th = float(c @ q)
+        dth = float(c @ dq)
         h, dh, ddh = self.ref.h(th), self.ref.dh(th), self.ref.ddh(th)
         qp = np.concatenate([_XYZQUAT_ID, q])
         vp = np.concatenate([_ZERO6, dq])
@@ -212,7 +213,6 @@ class Wang2012Controller(Controller):
         xi = _orientation_error(R, Rd)
         dxi = (wd - w)[:2]
         r.xi = xi
-        c = THETA_WEIGHTS
         # ξ̈ = ω̇_d - ω̇ = (J_d h') θ̈ + drift_d - J q̈ - drift;  θ̈ = cᵀ q̈
         xi_c, dxi_c, ddxi_c = self.mem.xi_c(th)
         r.Ws = np.outer(Jd @ dh - dxi_c, c) - J

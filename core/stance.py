@@ -31,10 +31,14 @@ PAPER_FROM_CANONICAL = np.array([6, 5, 4, 3, 2, 1, 0, 7, 8, 9, 10, 11, 12, 13])
 #: sign of each paper coordinate relative to the physical angle (all +1: axes are negated)
 _AXIS = {"x": np.array([1.0, 0, 0]), "y": np.array([0, 1.0, 0]), "z": np.array([0, 0, 1.0])}
 
-#: Paper indexing helpers (0-based positions in q)
+#: θ = cᵀ q, the angle of the virtual stance leg (eq. 8). The paper writes θ = q3 + q4/2 with
+#: its own joint axes; ours are the URDF's pitch axes, +y for ankle, knee and hip, on which a
+#: stance leg leaning forward has q3 + q4/2 < 0 and decreasing as the robot walks. So that θ
+#: increases during forward walking, as in the paper (and θ_i < θ* < θ_f), we take
+#: θ = −(q3 + q4/2): the same virtual leg, measured positive forward.
 THETA_WEIGHTS = np.zeros(14)
-THETA_WEIGHTS[2] = 1.0  # q3
-THETA_WEIGHTS[3] = 0.5  # q4 / 2  (eq. 8: θ = q3 + q4/2)
+THETA_WEIGHTS[2] = -1.0  # -q3
+THETA_WEIGHTS[3] = -0.5  # -q4 / 2
 #: Q = [q1, q4..q11, q14] (eq. 20), as 0-based indices into q
 Q_INDEX = np.array([0, 3, 4, 5, 6, 7, 8, 9, 10, 13])
 
@@ -58,8 +62,9 @@ _LEFT_SIGN = MIRROR_SIGN[PAPER_FROM_CANONICAL]
 
 
 def theta(q: np.ndarray) -> float:
-    """θ = q3 + q4/2 (eq. 8), the angle of the virtual stance leg."""
-    return float(q[2] + 0.5 * q[3])
+    """θ = −(q3 + q4/2): eq. (8) on our joint axes (see `THETA_WEIGHTS`), increasing as the
+    robot walks forward."""
+    return float(THETA_WEIGHTS @ q)
 
 
 # --------------------------------------------------------------------------- mirror

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -142,10 +143,17 @@ def test_e_matrix_is_the_relabelling():
     assert np.allclose(E_MATRIX @ E_MATRIX, np.eye(14))
 
 
-def test_theta_is_q3_plus_half_q4():
+def test_theta_is_the_virtual_leg_angle_positive_forward():
+    """θ = −(q3 + q4/2): the angle of the ankle-to-hip line from vertical, positive when the
+    hip is ahead of the stance ankle (equal shin and thigh, eq. 8)."""
     q = np.zeros(14)
-    q[2], q[3] = 0.2, 0.5
-    assert theta(q) == 0.2 + 0.25
+    q[2], q[3] = -0.2, 0.3  # stance shin leaning forward, knee bent
+    assert theta(q) == pytest.approx(0.2 - 0.15)
+    pin.framesForwardKinematics(CHAIN.model, CHAIN.data, CHAIN.pin_configuration(q))
+    hip = CHAIN.data.oMi[CHAIN.model.getJointId("stance_right_hip_pitch")].translation
+    ankle = CHAIN.data.oMi[CHAIN.model.getJointId("stance_right_ankle_pitch")].translation
+    d = hip - ankle
+    assert np.arctan2(d[0], d[2]) == pytest.approx(theta(q), abs=1e-12)
 
 
 def test_gravity_torques_hold_posture_without_foot_moment_at_rest():

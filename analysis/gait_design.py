@@ -1,0 +1,230 @@
+"""Design the reference gait (issue 7): multi-start SLSQP on `gait_problem`, dense re-check.
+
+`design` builds the program for `GaitParams`, runs SLSQP (`gait_solver`) from ``starts``
+hand-shaped starting points (`gait_start`; start 0 nominal, the others drawn with ``seed``),
+keeps the cheapest start whose dense re-check (`gait_check`, 1201 samples, independent of the
+transcription) meets every threshold, and returns it as a `ReferenceGait` carrying the design
+parameters, the robot, the variables, the metrics and a record of the run (cost of every
+start, iterations, wall time). When no start passes the dense re-check, the best one is
+re-solved with twice the samples before giving up (`SolverFailure`).
+
+Starts are independent and deterministic, so ``jobs > 1`` (processes) gives the same gait as
+``jobs = 1``, only sooner.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..core.errors import InvalidInput, SolverFailure
+from ..core.robot import RobotParams
+from .gait_check import evaluate as dense_check
+from .gait_params import GaitParams
+from .gait_problem import GaitProblem
+from .gait_solver import SolveResult, solve
+from .gait_start import shapes, starting_point
+from .reference_gait import ReferenceGait
+
+#: the physical cost is divided by this (N² m s) so the optimiser sees O(1)
+COST_SCALE = 1e3
+MAX_STARTS = 32
+
+#: progress callback: (event, start index, iteration, cost, violation); event is "iter",
+#: "done" (a start finished: iteration = its iterations) or "refine"
+Progress = Callable[[str, int, int, float, float], None]
+
+
+@dataclass
+class StartOutcome:
+    index: int
+    shape: dict
+    result: SolveResult
+
+
+def _run_start(params: dict, robot: dict, index: int, seed: int, starts: int,
+               progress: Progress | None, maxiter: int) -> StartOutcome:
+    p = GaitParams.from_dict(params)
+    problem = GaitProblem(p, RobotParams.from_dict(robot), cost_scale=COST_SCALE)
+    shape = shapes(starts, seed)[index]
+    x0 = starting_point(problem.chain, p, shape)
+    cb = None
+    if progress is not None:
+        def cb(it: int, cost: float, viol: float) -> None:
+            progress("iter", index, it, cost, viol)
+    r = solve(problem, x0, maxiter=maxiter, progress=cb)
+    return StartOutcome(index, shape.__dict__, r)
+
+
+_QUEUE = None
+
+
+def _init_worker(q) -> None:  # pragma: no cover - runs in the worker processes
+    global _QUEUE
+    _QUEUE = q
+    os.environ["OMP_NUM_THREADS"] = "1"
+
+
+def _worker(args) -> StartOutcome:  # pragma: no cover - runs in the worker processes
+    params, robot, index, seed, starts, maxiter = args
+
+    def prog(ev, i, it, c, v):
+        if _QUEUE is not None:
+            _QUEUE.put((ev, i, it, c, v))
+
+    return _run_start(params, robot, index, seed, starts, prog, maxiter)
+
+
+def gait_from_x(problem: GaitProblem, x: np.ndarray, design: dict | None = None
+                ) -> ReferenceGait:
+    """The `ReferenceGait` of the variables ``x`` of ``problem`` (metrics not yet filled)."""
+    return ReferenceGait(problem.coefficients(x), problem.T, problem.params.to_dict(),
+                         robot=problem.robot.to_dict(), variables=x, design=design)
+
+
+def design(params: GaitParams | None = None, robot: RobotParams | None = None, starts: int = 4,
+           seed: int = 0, jobs: int = 1, maxiter: int = 400,
+           progress: Progress | None = None) -> ReferenceGait:
+    """Design the gait; see the module docstring. Raises `SolverFailure` when no start
+    meets every constraint on the dense re-check."""
+    p = GaitParams() if params is None else params
+    r = RobotParams() if robot is None else robot
+    if not (isinstance(starts, int) and 1 <= starts <= MAX_STARTS):
+        raise InvalidInput(f"starts={starts!r} out of range: valid 1..{MAX_STARTS}")
+    if not (isinstance(jobs, int) and 1 <= jobs <= 64):
+        raise InvalidInput(f"jobs={jobs!r} out of range: valid 1..64")
+    if not (isinstance(seed, int) and seed >= 0):
+        raise InvalidInput(f"seed={seed!r} out of range: valid integers >= 0")
+    t0 = time.perf_counter()
+    pd, rd = p.to_dict(), r.to_dict()
+    outcomes: list[StartOutcome] = []
+    if jobs == 1 or starts == 1:
+        for i in range(starts):
+            o = _run_start(pd, rd, i, seed, starts, progress, maxiter)
+            outcomes.append(o)
+            if progress is not None:
+                progress("done", i, o.result.iterations, o.result.cost, o.result.violation)
+    else:
+        outcomes = _parallel(pd, rd, seed, starts, jobs, maxiter, progress)
+    problem = GaitProblem(p, r, cost_scale=COST_SCALE)
+    ranked = sorted(outcomes, key=lambda o: (not o.result.feasible, o.result.objective))
+    chosen, gait, metrics, refined = None, None, None, False
+    for o in ranked:
+        if not o.result.feasible:
+            break
+        g = gait_from_x(problem, o.result.x)
+        m = dense_check(g)
+        if m["feasible"]:
+            chosen, gait, metrics = o, g, m
+            break
+    if chosen is None and ranked[0].result.feasible:
+        # the samples missed something between them: re-solve the best with twice as many
+        refined = True
+        best = ranked[0]
+        if progress is not None:
+            progress("refine", best.index, 0, best.result.cost, best.result.violation)
+        fine = GaitProblem(replace(p, samples=min(2 * p.samples, 60)), r, cost_scale=COST_SCALE)
+        rr = solve(fine, best.result.x, maxiter=maxiter)
+        if rr.feasible:
+            g = gait_from_x(problem, rr.x)
+            m = dense_check(g)
+            if m["feasible"]:
+                chosen, gait, metrics = StartOutcome(best.index, best.shape, rr), g, m
+    secs = time.perf_counter() - t0
+    if chosen is None:
+        worst = ranked[0].result
+        raise SolverFailure(
+            f"gait design found no gait meeting every constraint from {starts} starts "
+            f"(best: cost {worst.cost:.1f}, violation {worst.violation:.2e}, "
+            f"{worst.message}); try other --step-length/--speed or more --starts",
+            params=pd, costs=[o.result.cost for o in outcomes])
+    s_grid = np.linspace(0.0, 1.0, 201)
+    q_best = gait.state_at_s(s_grid)[0]
+    spread = [float(np.abs(gait_from_x(problem, o.result.x).state_at_s(s_grid)[0]
+                           - q_best).max()) for o in sorted(outcomes, key=lambda o: o.index)]
+    gait.design = {
+        "solver": "scipy SLSQP, forward-difference Jacobians, best feasible iterate",
+        "starts": starts,
+        "seed": seed,
+        "chosen_start": chosen.index,
+        "refined": refined,
+        "variables": int(problem.bounds[0].size),
+        "constraints": int(problem.evaluate(chosen.result.x).ineq.size + 6),
+        "start_costs": [o.result.cost for o in sorted(outcomes, key=lambda o: o.index)],
+        "start_objectives": [o.result.objective for o in sorted(outcomes,
+                                                                key=lambda o: o.index)],
+        "start_feasible": [o.result.feasible for o in sorted(outcomes, key=lambda o: o.index)],
+        "start_iterations": [o.result.iterations for o in sorted(outcomes,
+                                                                 key=lambda o: o.index)],
+        "start_seconds": [o.result.seconds for o in sorted(outcomes, key=lambda o: o.index)],
+        "start_max_dq_to_chosen": spread,
+        "sampled_cost": chosen.result.cost,
+        "maxiter": maxiter,
+        "ftol": 1e-10,
+        "wall_time": secs,
+        "jobs": jobs,
+        "versions": _versions(),
+    }
+    gait.metrics = metrics
+    return gait
+
+
+def _versions() -> dict:
+    import platform
+
+    import pinocchio
+    import scipy
+
+    return {"python": platform.python_version(), "numpy": np.__version__,
+            "scipy": scipy.__version__, "pinocchio": pinocchio.__version__}
+
+
+def _parallel(pd, rd, seed, starts, jobs, maxiter, progress) -> list[StartOutcome]:
+    import multiprocessing as mp
+    import queue as _q
+
+    ctx = mp.get_context("spawn")
+    mgr = ctx.Manager()
+    q = mgr.Queue()
+    out: list[StartOutcome] = []
+    try:
+        with ProcessPoolExecutor(max_workers=min(jobs, starts), mp_context=ctx,
+                                 initializer=_init_worker, initargs=(q,)) as ex:
+            futs = [ex.submit(_worker, (pd, rd, i, seed, starts, maxiter))
+                    for i in range(starts)]
+            pending = set(futs)
+            while pending:
+                try:
+                    ev = q.get(timeout=0.2)
+                    if progress is not None:
+                        progress(*ev)
+                except _q.Empty:
+                    pass
+                for f in [f for f in pending if f.done()]:
+                    pending.discard(f)
+                    o = f.result()
+                    out.append(o)
+                    if progress is not None:
+                        progress("done", o.index, o.result.iterations, o.result.cost,
+                                 o.result.violation)
+    finally:
+        mgr.shutdown()
+    return sorted(out, key=lambda o: o.index)
+
+
+def compare(a: ReferenceGait, b: ReferenceGait, n: int = 401) -> dict:
+    """How far two gaits are apart: max |Δq| (rad, ``max_q``) and |Δq̇| (rad/s, ``max_dq``)
+    over the step, relative
+    difference of duration and cost."""
+    s = np.linspace(0.0, 1.0, n)
+    qa, dqa, _ = a.state_at_s(s)
+    qb, dqb, _ = b.state_at_s(s)
+    ca, cb = a.metrics.get("cost", np.nan), b.metrics.get("cost", np.nan)
+    return {"max_q": float(np.abs(qa - qb).max()), "max_dq": float(np.abs(dqa - dqb).max()),
+            "duration_rel": abs(a.duration - b.duration) / b.duration,
+            "cost_rel": abs(ca - cb) / abs(cb) if cb else float("nan")}

@@ -1,0 +1,281 @@
+"""The gait design as a nonlinear program: variables, joint polynomials, cost and constraints.
+
+One step in right stance, s = t/T in [0, 1], T = step_length / speed. The 70 variables are
+
+    x = [q_f (14), q̇_f T (14), via-points q(1/4), q(1/2), q(3/4) (3 x 14)],
+
+and each joint is the degree-6 polynomial in s through q(0) = q_i, q'(0) = q̇_i T, the three
+via-points, q(1) = q_f, q'(1) = q̇_f T, where the initial state is the impact-mapped,
+relabelled final state, q_i = E q_f, q̇_i = E Δ(q_f) q̇_f (eq. 7): the gait is periodic by
+construction. Everything is evaluated in the right-stance chain (`core.stance.StanceChain`)
+with the stance sole at the identity; the ground wrench is the root rows of its RNEA.
+
+Cost: ∫₀ᵀ |Γ|² dt / step_length (Simpson on the samples); the objective adds the small
+regulariser ``smoothing`` ∫₀ᵀ |q̈|² dt / step_length (`GaitParams`). Constraints
+(``ineq >= 0``, each scaled to O(1)) at the samples s_k = k/N, k = 0..N: ZMP inside the sole
+with a margin, normal force, friction cone, torque, joint position and speed limits, θ
+strictly monotonic (in the direction that moves the hip forward), torso roll/pitch/yaw, the
+four leg yaw joints, least knee bend, swing-sole corners above a clearance profile and below
+a height, swing-sole roll/pitch, lateral gap between the soles; at the end: the 6D landing
+pose (``eq``), the landing sole's corners moving down, not too fast, the impulse's normal
+part, cone and centre of pressure, the released sole's four corners moving up.
+
+The optimiser's margins are a little tighter than the acceptance thresholds (`TIGHTEN`) so that
+the dense re-check (`gait_check`) between samples still meets the thresholds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..core.robot import RobotParams
+from ..core.stance import E_MATRIX, THETA_WEIGHTS, StanceChain
+from .gait_impact import ImpactMap, impact_map_paper
+from .gait_params import GaitParams
+
+N_Q = 14
+VIA_S = np.array([0.25, 0.5, 0.75])
+DEGREE = 6
+N_VAR = 5 * N_Q  # q_f, q̇_f T and three via-points: 70
+#: the hip and ankle yaw joints in paper coordinates (q1, q7, q8, q14)
+YAW = np.array([0, 6, 7, 13])
+
+#: design margins beyond the acceptance thresholds (absorb what happens between samples)
+TIGHTEN = {"zmp": 0.002, "friction": 0.03, "clearance": 0.002, "limits": 0.01,
+           "torque": 0.02, "tilt": 0.005, "knee": 0.01, "gap": 0.002,
+           "height": 0.002}
+
+#: the polynomial conditions: rows of A (power basis) for [q(0), q'(0), q(1), q'(1), vias]
+_COND_S = np.array([0.0, 0.0, 1.0, 1.0, *VIA_S])
+_COND_D = np.array([0, 1, 0, 1, 0, 0, 0])
+
+
+def power_basis(s: np.ndarray, deriv: int = 0) -> np.ndarray:
+    """d^deriv/ds^deriv of [1, s, ..., s^6] at each s: shape (len(s), 7)."""
+    s = np.atleast_1d(np.asarray(s, float))
+    out = np.zeros((s.size, DEGREE + 1))
+    for j in range(deriv, DEGREE + 1):
+        c = 1.0
+        for k in range(deriv):
+            c *= j - k
+        out[:, j] = c * s ** (j - deriv)
+    return out
+
+
+def _condition_matrix() -> np.ndarray:
+    A = np.zeros((7, DEGREE + 1))
+    for r, (s, d) in enumerate(zip(_COND_S, _COND_D, strict=True)):
+        A[r] = power_basis(np.array([s]), int(d))[0]
+    return A
+
+
+#: coefficients (7, 14), lowest power first = COND_INV @ [q_i; v_i; q_f; v_f; via1; via2; via3]
+COND_INV = np.linalg.inv(_condition_matrix())
+
+
+@dataclass
+class Evaluation:
+    """Scaled objective (``f``), equality and inequality vectors (``eq == 0``,
+    ``ineq >= 0``), the physical torque cost (N² m s / m) and the worst violation."""
+
+    f: float
+    eq: np.ndarray
+    ineq: np.ndarray
+    cost: float
+    violation: float
+
+
+class GaitProblem:
+    """The transcription of `GaitParams` into x -> (cost, eq, ineq)."""
+
+    def __init__(self, params: GaitParams, robot: RobotParams | None = None,
+                 chain: StanceChain | None = None, cost_scale: float = 1.0) -> None:
+        self.params = params
+        self.robot = RobotParams() if robot is None else robot
+        self.chain = StanceChain(self.robot) if chain is None else chain
+        self.model = self.chain.model
+        self.data = self.model.createData()
+        self.data_imp = self.model.createData()
+        self.T = params.duration
+        self.cost_scale = cost_scale
+        N = int(params.samples)
+        self.s = np.linspace(0.0, 1.0, N + 1)
+        self.phi = [power_basis(self.s, d) @ COND_INV for d in range(3)]
+        w = np.ones(N + 1)
+        w[1:-1:2], w[2:-1:2] = 4.0, 2.0
+        self.simpson = w / (3.0 * N)
+        r = self.robot
+        lo, hi = r.joint_limits()
+        # paper-coordinate limits: q_j is the physical angle of canonical joint PAPER_FROM_CAN.
+        from ..core.stance import PAPER_FROM_CANONICAL
+
+        self.q_lo, self.q_hi = lo[PAPER_FROM_CANONICAL], hi[PAPER_FROM_CANONICAL]
+        self.q_mid = 0.5 * (self.q_lo + self.q_hi)
+        self.q_half = 0.5 * (self.q_hi - self.q_lo) - params.joint_margin - TIGHTEN["limits"]
+        self.effort = r.limits.effort * (1.0 - TIGHTEN["torque"])
+        self.speed_max = r.limits.velocity * (1.0 - TIGHTEN["torque"])
+        a, b = r.foot_length / 2.0, r.foot_width / 2.0
+        self.half_sole = np.array([a, b])
+        self.corners = np.array([[a, b, 0.0], [a, -b, 0.0], [-a, -b, 0.0], [-a, b, 0.0]])
+        self.weight = self.chain.mass * 9.81
+        self._q0 = np.concatenate([pin.SE3ToXYZQUAT(pin.SE3.Identity()), np.zeros(N_Q)])
+        self._zero6 = np.zeros(6)
+        self._impact_cache: dict[bytes, ImpactMap] = {}
+        self.direction = self._forward_theta_sign()
+        lo_x = np.concatenate([self.q_lo, np.full(N_Q, -10.0 * self.T),
+                               np.tile(self.q_lo, 3)])
+        hi_x = np.concatenate([self.q_hi, np.full(N_Q, 10.0 * self.T), np.tile(self.q_hi, 3)])
+        self.bounds = (lo_x, hi_x)
+
+    def _forward_theta_sign(self) -> float:
+        """Sign of dθ/dt when the pelvis moves forward over the flat stance foot: the sign of
+        ∂x_pelvis/∂θ along the joint direction that changes θ fastest (-1 in this repository,
+        where θ = q3 + q4/2 of physical angles about y pointing left)."""
+        m, d = self.model, self.data
+        w = THETA_WEIGHTS / (THETA_WEIGHTS @ THETA_WEIGHTS)  # moves θ by one per unit
+        x = []
+        for eps in (0.0, 1e-3):
+            q = self._q0.copy()
+            q[7:] = 0.1 * np.abs(THETA_WEIGHTS) + eps * w  # a slightly bent stance leg
+            pin.framesForwardKinematics(m, d, q)
+            x.append(d.oMf[self.chain.torso_frame].translation[0])
+        return 1.0 if x[1] > x[0] else -1.0
+
+    # ------------------------------------------------------------------ variables
+    @staticmethod
+    def split(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x = np.asarray(x, float)
+        return x[:N_Q], x[N_Q:2 * N_Q], x[2 * N_Q:].reshape(3, N_Q)
+
+    def impact(self, q_f: np.ndarray) -> ImpactMap:
+        key = np.asarray(q_f, float).tobytes()
+        m = self._impact_cache.get(key)
+        if m is None:
+            if len(self._impact_cache) > 64:
+                self._impact_cache.clear()
+            m = impact_map_paper(self.chain, q_f, self.data_imp)
+            self._impact_cache[key] = m
+        return m
+
+    def conditions(self, x: np.ndarray) -> tuple[np.ndarray, ImpactMap]:
+        """The 7 x 14 right-hand sides [q_i; q̇_i T; q_f; q̇_f T; vias] and the impact map."""
+        q_f, v_f, via = self.split(x)
+        imp = self.impact(q_f)
+        B = np.vstack([E_MATRIX @ q_f, imp.relabel @ v_f, q_f, v_f, via])
+        return B, imp
+
+    def coefficients(self, x: np.ndarray) -> np.ndarray:
+        """Power-basis coefficients in s, lowest power first, shape (7, 14)."""
+        return COND_INV @ self.conditions(x)[0]
+
+    # ------------------------------------------------------------------ evaluation
+    def samples(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """Per-sample physics of the step at the design samples (all arrays, first axis k)."""
+        T = self.T
+        B, imp = self.conditions(x)
+        Q = self.phi[0] @ B
+        dQ = self.phi[1] @ B / T
+        ddQ = self.phi[2] @ B / (T * T)
+        m, d = self.model, self.data
+        qp = self._q0.copy()
+        vp = np.zeros(20)
+        ap = np.zeros(20)
+        n = Q.shape[0]
+        tau = np.empty((n, 20))
+        Rt = np.empty((n, 3, 3))
+        Ps = np.empty((n, 3))
+        Rs = np.empty((n, 3, 3))
+        tf, sf = self.chain.torso_frame, self.chain.swing_sole_frame
+        for k in range(n):
+            qp[7:] = Q[k]
+            vp[6:] = dQ[k]
+            ap[6:] = ddQ[k]
+            tau[k] = pin.rnea(m, d, qp, vp, ap)
+            pin.framesForwardKinematics(m, d, qp)
+            Mt = d.oMf[tf]
+            Rt[k] = Mt.rotation
+            Ms = d.oMf[sf]
+            Ps[k] = Ms.translation
+            Rs[k] = Ms.rotation
+        return {"Q": Q, "dQ": dQ, "ddQ": ddQ, "G": tau[:, 6:], "W": tau[:, :6], "Rt": Rt,
+                "Ps": Ps, "Rs": Rs, "impact": imp}
+
+    def evaluate(self, x: np.ndarray) -> Evaluation:
+        p = self.params
+        T = self.T
+        S = self.samples(x)
+        Q, dQ, G, W, Rt, Ps, Rs = (S[k] for k in ("Q", "dQ", "G", "W", "Rt", "Ps", "Rs"))
+        imp: ImpactMap = S["impact"]
+        ax, ay = self.half_sole - p.zmp_margin - TIGHTEN["zmp"]
+        fr = (p.friction_use * p.mu) * (1.0 - TIGHTEN["friction"])
+        fz = W[:, 2]
+        fzs = np.maximum(fz, 1.0)
+        zx, zy = -W[:, 4] / fzs, W[:, 3] / fzs
+        roll = np.arctan2(Rt[:, 2, 1], Rt[:, 2, 2])
+        pitch = np.arcsin(np.clip(-Rt[:, 2, 0], -1.0, 1.0))
+        yaw = np.arctan2(Rt[:, 1, 0], Rt[:, 0, 0])
+        tilt = p.torso_tilt_max - TIGHTEN["tilt"]
+        yawm = p.torso_yaw_max - TIGHTEN["tilt"]
+        swt = p.swing_tilt_max - TIGHTEN["tilt"]
+        # swing-sole corners of the interior samples: (n-2, 4, 3)
+        cz = Ps[1:-1, None, :] + np.einsum("kij,cj->kci", Rs[1:-1], self.corners)
+        si = self.s[1:-1]
+        clear = p.clearance + TIGHTEN["clearance"]
+        need = clear * np.minimum(1.0, np.minimum(si / 0.2, (1.0 - si) / 0.2))
+        side_min = self.half_sole[1] + p.feet_gap + TIGHTEN["gap"]
+        kmin = p.knee_min + TIGHTEN["knee"]
+        th_rate = self.direction * (dQ @ THETA_WEIGHTS)
+        ineq = [
+            (ax - zx) / ax, (ax + zx) / ax, (ay - zy) / ay, (ay + zy) / ay,
+            (fz - p.normal_force_min) / self.weight,
+            1.0 - (W[:, 0] ** 2 + W[:, 1] ** 2) / (fr * fzs) ** 2,
+            1.0 - (roll / tilt) ** 2, 1.0 - (pitch / tilt) ** 2, 1.0 - (yaw / yawm) ** 2,
+            ((cz[:, :, 2] - need[:, None]) / 0.02).ravel(),
+            ((cz[:, :, 1] - side_min) / 0.05).ravel(),
+            (1.0 - ((Q - self.q_mid) / self.q_half) ** 2).ravel(),
+            (1.0 - (G / self.effort) ** 2).ravel(),
+            (1.0 - (dQ / self.speed_max) ** 2).ravel(),
+            (1.0 - (Q[:, YAW] / (p.leg_yaw_max - TIGHTEN["tilt"])) ** 2).ravel(),
+            ((p.swing_height_max - TIGHTEN["height"] - cz[:, :, 2]) / 0.05).ravel(),
+            1.0 - (np.arctan2(Rs[:, 2, 1], Rs[:, 2, 2]) / swt) ** 2,
+            1.0 - (np.arcsin(np.clip(-Rs[:, 2, 0], -1.0, 1.0)) / swt) ** 2,
+            th_rate - p.theta_rate_min,
+            (Q[:, 3] - kmin) / 0.2,
+            (Q[:, 10] - kmin) / 0.2,
+        ]
+        # ---- end of step: landing pose (eq), landing velocity, impulse, release
+        m, d = self.model, self.data
+        qp = self._q0.copy()
+        qp[7:] = Q[-1]
+        vp = np.concatenate([self._zero6, dQ[-1]])
+        pin.forwardKinematics(m, d, qp, vp)
+        Ms = pin.updateFramePlacement(m, d, self.chain.swing_sole_frame)
+        target = np.array([p.step_length, p.step_width, 0.0])
+        eq = np.concatenate([(Ms.translation - target) / 0.01, pin.log3(Ms.rotation) / 0.01])
+        vs = pin.getFrameVelocity(m, d, self.chain.swing_sole_frame, pin.LOCAL_WORLD_ALIGNED)
+        rc = self.corners @ Ms.rotation.T
+        vz_land = vs.linear[2] + np.cross(vs.angular, rc)[:, 2]
+        v_f = dQ[-1]
+        lam = imp.impulse @ v_f
+        lz = max(lam[2], 1e-9)
+        bx, by = self.half_sole - p.impulse_margin
+        cx, cy = -lam[4] / lz, lam[3] / lz
+        vz_rel = imp.corner_vz(v_f)
+        v_land = vs.linear + np.cross(vs.angular, rc)
+        ineq += [
+            (-vz_land - p.landing_speed) / 0.1,
+            1.0 - np.einsum("ij,ij->i", v_land, v_land) / p.landing_speed_max ** 2,
+            [lam[2] / (self.weight * 0.05), 1.0 - (lam[0] ** 2 + lam[1] ** 2) / (fr * lz) ** 2,
+             (bx - cx) / bx, (bx + cx) / bx, (by - cy) / by, (by + cy) / by],
+            (vz_rel - p.release_speed) / 0.1,
+        ]
+        ineq_v = np.concatenate(ineq)
+        cost = float(self.simpson @ np.einsum("ij,ij->i", G, G)) * T / p.step_length
+        ddQ = S["ddQ"]
+        reg = p.smoothing * float(self.simpson @ np.einsum("ij,ij->i", ddQ, ddQ)) * T \
+            / p.step_length
+        viol = max(float(np.abs(eq).max()), float(max(0.0, -ineq_v.min())))
+        return Evaluation((cost + reg) / self.cost_scale, eq, ineq_v, cost, viol)
