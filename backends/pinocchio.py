@@ -1,0 +1,430 @@
+"""The Pinocchio backend: stridelab's reference engine, every assumption readable here.
+
+Dynamics: the free-flyer model of `core.models.FloatingModel` (built from the one URDF),
+Pinocchio's CRBA, nonlinear effects, frame Jacobians and its tree-sparse Cholesky
+factorisation of M (from which M⁻¹ and the Delassus matrix G = J M⁻¹ Jᵀ are formed once per
+step). Time stepping at the velocity level, semi-implicit (symplectic) Euler::
+
+    v_free = v + dt M⁻¹ (Sᵀ τ − h(q, v))
+    v⁺     = v_free + M⁻¹ Jᵀ λ              (λ: contact impulses of the step)
+    q⁺     = q ⊕ dt v⁺                       (pin.integrate: exact on the unit quaternion)
+
+Contact (the paper's §6.2 simulator): the four corners P1..P4 of each sole against the ground
+plane z = 0. A corner enters the step's contact problem when its predicted height
+``z + dt min(0, v_n,free)`` is within ``contact_threshold`` (default 0.5 mm). The
+prediction catches a fast corner on the tick before it would cross the plane; the margin is
+a hundred times the prediction's second-order error (½ ω² r dt² = 5 µm for a foot turning
+at 10 rad/s) and leaves out a swing foot in flight, centimetres up. A corner in the problem
+but not touching simply gets no impulse. Per corner, rows x, y (friction) and z (normal):
+
+- rigid ground: unilateral ``λ_n ≥ 0 ⟂ v_n⁺ + b_n ≥ 0``, inelastic (restitution 0). A
+  corner above the plane that stays above in this step gets the gap term ``b_n = z / dt``
+  (it may approach, not cross); a corner that would cross, or is below, gets ``b_n = 0``:
+  it stops on this tick, so an impact is resolved on the tick where the sole meets the
+  ground. Heights are then corrected at the position level only: the loaded or penetrating
+  corners are put on the plane by a mass-weighted displacement ``M⁻¹ J_nᵀ y`` added to the
+  position update (a fraction ``penetration_correction`` of the height error, default all
+  of it), never by an outward velocity — the correction adds no kinetic energy, and a
+  corner stopped at first touch (up to v dt above the plane) lands instead of falling the
+  rest of the way onto the ground a second time;
+- soft ground (`backends.soft_ground`): the same problem with a compliance on the diagonal
+  and spring biases (backward-Euler Kelvin–Voigt), or explicit penalty forces.
+
+Solvers (``contact_solver``): ``"lemke"`` — the Stewart–Trinkle/Anitescu LCP on a friction
+pyramid of ``friction_edges`` edges (`backends.lcp`), warm-started from the previous step's
+basis; ``"pgs"``/``"admm"`` — Pinocchio's constraint solvers on the exact Coulomb cone
+(`backends._pin_cone`). Reported contact forces are the step's impulses divided by dt, at
+the corner positions where the problem was set up (the start of the step).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+import pinocchio as pin
+
+from ..core.errors import InvalidInput, InvalidParameter
+from ..core.hookspecs import hookimpl
+from ..core.models import FloatingModel
+from ..core.plant import (
+    ContactPoint,
+    FootContact,
+    FootContacts,
+    Plant,
+    PlantSettings,
+    check_torques,
+)
+from ..core.robot import SIDES, RobotParams
+from ..core.state import RobotState
+from ._pin_cone import CONE_SOLVERS, PinConeSolver
+from ._pin_contact import N_CORNERS, N_PER_FOOT, SoleCorners
+from .lcp import ContactProblem, friction_directions, solve_pyramid
+from .soft_ground import SoftGround, SoftParams
+
+_NORMAL = np.array([0.0, 0.0, 1.0])
+_NORMAL.setflags(write=False)
+
+
+class PinocchioPlant(Plant):
+    """The biped on Pinocchio with its own contact (see the module docstring).
+
+    Options (``default_options``):
+
+    ``contact_solver`` ("lemke"): "lemke" (friction pyramid LCP), "pgs" or "admm"
+    (Pinocchio's solvers on the exact cone).
+    ``friction_edges`` (4): edges of the friction pyramid (≥ 3), Lemke only; the pyramid is
+    inscribed in the cone and exact along its edges (±x, ±y at 4 edges).
+    ``contact_threshold`` (5e-4 m): predicted height under which a corner enters the problem.
+    ``penetration_correction`` (1.0): fraction of the end-of-step height error of loaded or
+    penetrating corners removed by the position projection (rigid ground; 0 turns it off).
+    ``lcp_tolerance`` (1e-9): relative feasibility tolerance of Lemke's answer.
+    ``lcp_max_pivots`` (None): pivot cap per Lemke run, None for 50 n + 100.
+    ``warm_start`` (True): try the previous step's basis (Lemke) or impulses (cone solvers).
+    ``cone_tolerance`` (1e-10): absolute/relative tolerance of the cone solvers (impulses
+    are O(1e-2) N s and contact velocities O(1e-2) m/s, so this is round-off level).
+    ``cone_max_iterations`` (None): iteration cap of the cone solvers; None uses
+    ``max(settings.solver_iterations, 1000)`` — the shared default of 100 iterations leaves
+    PGS short of convergence on eight redundant corners (it needs ~650 from a cold start on
+    the standing robot, a few dozen warm). An iterate stopped by the cap is kept (it is in
+    the cone); ``last_solve["converged"]`` says whether it met the tolerance.
+    ``soft_integration`` ("implicit"): "implicit" or "explicit" soft-ground forces.
+    ``soft_tangential_stiffness`` / ``soft_tangential_damping`` (None): tangential spring and
+    damper of the soft ground per corner; None uses the normal ones.
+    ``gravity_direction`` (None): unit vector of gravity in world, None for (0, 0, −1); tilting
+    it simulates an inclined ground under the same plane z = 0.
+    """
+
+    name: ClassVar[str] = "pinocchio"
+    capabilities: ClassVar[frozenset[str]] = frozenset(
+        {"rigid_contact", "soft_contact", "snapshot", "contact_points", "forward_dynamics",
+         "body_contacts", "kinematics"}
+    )
+    default_options: ClassVar[dict[str, Any]] = {
+        "contact_solver": "lemke",
+        "friction_edges": 4,
+        "contact_threshold": 5e-4,
+        "penetration_correction": 1.0,
+        "lcp_tolerance": 1e-9,
+        "lcp_max_pivots": None,
+        "warm_start": True,
+        "cone_tolerance": 1e-10,
+        "cone_max_iterations": None,
+        "soft_integration": "implicit",
+        "soft_tangential_stiffness": None,
+        "soft_tangential_damping": None,
+        "gravity_direction": None,
+    }
+
+    def __init__(self, robot: RobotParams, settings: PlantSettings, **options: Any) -> None:
+        super().__init__(robot, settings, **options)
+        o = self.options
+        if settings.restitution != 0.0:
+            raise InvalidParameter("restitution", settings.restitution,
+                                   "the pinocchio backend models inelastic contact only (0)")
+        solver = o["contact_solver"]
+        valid = ("lemke", *CONE_SOLVERS)
+        if solver not in valid:
+            raise InvalidInput(f"unknown contact_solver {solver!r} for backend 'pinocchio'; "
+                               f"valid: {', '.join(valid)}")
+        m_edges = o["friction_edges"]
+        if not (isinstance(m_edges, int | np.integer) and m_edges >= 3):
+            raise InvalidParameter("friction_edges", m_edges, "must be an integer >= 3")
+        if o["soft_integration"] not in ("implicit", "explicit"):
+            raise InvalidInput(f"unknown soft_integration {o['soft_integration']!r}; valid: "
+                               "implicit, explicit")
+        for key in ("lcp_max_pivots", "cone_max_iterations"):
+            val = o[key]
+            if val is not None and not (isinstance(val, int | np.integer) and val >= 1):
+                raise InvalidParameter(key, val, "must be None or an integer >= 1")
+        for key, lo, hi in (("contact_threshold", 0.0, 0.1), ("penetration_correction", 0.0, 1.0),
+                            ("lcp_tolerance", 0.0, 1e-3), ("cone_tolerance", 0.0, 1e-3)):
+            val = o[key]
+            if not (isinstance(val, int | float) and lo <= val <= hi):
+                raise InvalidParameter(key, val, f"must be a number in [{lo}, {hi}]")
+        self._fm = FloatingModel(robot)
+        self._model = self._fm.model
+        gdir = o["gravity_direction"]
+        if gdir is None:
+            gdir = np.array([0.0, 0.0, -1.0])
+        else:
+            gdir = np.asarray(gdir, float).reshape(-1)
+            if gdir.shape != (3,) or not np.all(np.isfinite(gdir)) or np.linalg.norm(gdir) == 0:
+                raise InvalidParameter("gravity_direction", o["gravity_direction"],
+                                       "must be a non-zero 3-vector")
+            gdir = gdir / np.linalg.norm(gdir)
+        self._model.gravity.linear = settings.gravity * gdir
+        self._data = self._model.createData()
+        self._corners = SoleCorners(self._fm)
+        self._pin_index = self._fm.pin_index
+        self._D = friction_directions(int(m_edges))
+        self._mu = float(settings.friction)
+        self._soft: SoftGround | None = None
+        if settings.ground.kind == "soft":
+            self._soft = SoftGround(
+                SoftParams.from_ground(settings.ground, o["soft_tangential_stiffness"],
+                                       o["soft_tangential_damping"], o["soft_integration"]),
+                N_CORNERS,
+            )
+        self._cone: PinConeSolver | None = None
+        if solver in CONE_SOLVERS:
+            iters = o["cone_max_iterations"]
+            if iters is None:
+                iters = max(settings.solver_iterations, 1000)
+            joints = [self._model.frames[f].parentJoint for f in self._corners.foot_frames]
+            self._cone = PinConeSolver(self._model, solver, [j for j in joints
+                                                             for _ in range(N_PER_FOOT)],
+                                       self._mu, float(o["cone_tolerance"]), int(iters))
+        self._tau = np.zeros(self._model.nv)
+        self._closed = False
+        self.last_solve: dict[str, Any] = {}
+        self.reset(RobotState.standing(robot))
+
+    # ------------------------------------------------------------------ state
+    def reset(self, state: RobotState) -> None:
+        self._check_open()
+        self._q, self._v = self._fm.to_pinocchio(state)
+        self._steps = 0
+        self._state_cache: RobotState | None = state
+        m = self.options["friction_edges"]
+        self._basis = np.zeros((N_CORNERS, m + 2), bool)  # Lemke warm start per corner
+        self._prev_impulse = np.zeros((N_CORNERS, 3))  # cone-solver warm start per corner
+        self._had_contact = np.zeros(N_CORNERS, bool)
+        if self._soft is not None:
+            self._soft.clear()
+        self._report: tuple | None = None
+        self._contacts_cache: FootContacts | None = None
+
+    def state(self) -> RobotState:
+        if self._state_cache is None:
+            self._state_cache = self._fm.from_pinocchio(self._q, self._v)
+        return self._state_cache
+
+    @property
+    def time(self) -> float:
+        return self._steps * self.settings.dt
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, torques: np.ndarray) -> None:
+        self._check_open()
+        tau_j = check_torques(torques)
+        dt = self.settings.dt
+        m, d = self._model, self._data
+        q, v = self._q, self._v
+        tau = self._tau
+        tau[6 + self._pin_index] = tau_j
+        pin.computeAllTerms(m, d, q, v)
+        pin.updateFramePlacements(m, d)
+        pin.cholesky.decompose(m, d)
+        Minv = pin.cholesky.computeMinv(m, d)
+        v_free = v + dt * (Minv @ (tau - d.nle))
+        P, J, centres = self._corners.evaluate(d)
+        z = P[:, 2]
+        vn_free = J[:, 2, :] @ v_free
+        forces = np.zeros((N_CORNERS, 3))
+        soft = self._soft
+        if soft is not None and soft.p.integration == "explicit":
+            f = soft.explicit_forces(z, P[:, :2], J @ v, self._mu)
+            loaded = f[:, 2] > 0
+            if loaded.any():
+                v_new = v_free + dt * (Minv @ (J[loaded].reshape(-1, m.nv).T @ f[loaded].ravel()))
+            else:
+                v_new = v_free
+            forces = f
+            self.last_solve = {"contacts": int(loaded.sum())}
+        else:
+            active = z + dt * np.minimum(vn_free, 0.0) <= self.options["contact_threshold"]
+            if active.any():
+                idx = np.flatnonzero(active)
+                imp, sliding, Ja, MinvJT, G = self._solve_contacts(idx, P, J, Minv, v_free, dt)
+                v_new = v_free + MinvJT @ imp.ravel()
+                forces[idx] = imp / dt
+                if soft is not None:
+                    pxy_next = P[idx, :2] + dt * (Ja.reshape(len(idx), 3, -1)[:, :2, :] @ v_new)
+                    soft.after_step(idx, imp, sliding, pxy_next, dt)
+                else:
+                    v_pos = self._projection(idx, imp, z[idx], Ja, MinvJT, G, v_new, dt)
+                    if v_pos is not None:
+                        self._q = pin.integrate(m, q, v_pos * dt)
+                        self._finish(v_new, P, forces, centres)
+                        return
+            else:
+                v_new = v_free
+                self._basis[:] = False
+                self._prev_impulse[:] = 0.0
+                self._had_contact[:] = False
+                if soft is not None:
+                    soft.clear()
+                self.last_solve = {"contacts": 0}
+        self._q = pin.integrate(m, q, v_new * dt)
+        self._finish(v_new, P, forces, centres)
+
+    def _finish(self, v_new, P, forces, centres) -> None:
+        self._v = v_new
+        self._steps += 1
+        self._state_cache = None
+        self._contacts_cache = None
+        self._report = (P, forces, centres)
+
+    def _projection(self, idx, imp, z, Ja, MinvJT, G, v_new, dt):
+        """Velocity for the position update that puts the loaded or penetrating corners on
+        the plane at the end of the step (None when they are there to 1e-10 m).
+
+        The contact velocities stay those of the LCP: the correction is a mass-weighted
+        displacement M⁻¹ J_nᵀ y (least squares on the corners' normal Delassus block) applied
+        to the positions only, a fraction ``penetration_correction`` of the height error per
+        step. It adds no kinetic energy, and it lands a corner that the LCP stopped at first
+        touch (still up to v dt above the plane) instead of letting it fall the rest.
+        """
+        beta = self.options["penetration_correction"]
+        if beta == 0.0:
+            return None
+        z_end = z + dt * (Ja[2::3] @ v_new)
+        fix = (imp[:, 2] > 0.0) | (z_end < 0.0)
+        if not fix.any() or np.max(np.abs(z_end[fix])) <= 1e-10:
+            return None
+        rows = 3 * np.flatnonzero(fix) + 2
+        Gnn = G[rows[:, None], rows]
+        y = np.linalg.lstsq(Gnn, -beta * z_end[fix] / dt, rcond=1e-12)[0]
+        return v_new + MinvJT[:, rows] @ y
+
+    def _solve_contacts(self, idx, P, J, Minv, v_free, dt):
+        """Impulses (k × 3) of the active corners ``idx``, sliding flags, their stacked
+        Jacobian, M⁻¹ Jᵀ and the Delassus matrix."""
+        k = len(idx)
+        nv = self._model.nv
+        Ja = J[idx].reshape(3 * k, nv)
+        MinvJT = Minv @ Ja.T
+        G = Ja @ MinvJT
+        G = 0.5 * (G + G.T)
+        g = Ja @ v_free
+        z = P[idx, 2]
+        soft = self._soft
+        if soft is None:
+            R = np.zeros(3 * k)
+            # a corner above the plane that stays above in this step may approach it but not
+            # cross (gap term z/dt); one that would cross meets the plane now and stops
+            # (v_n⁺ ≥ 0, the impact happens on this tick); one below stops too and is lifted
+            # by the position projection, never by an outward velocity
+            closing = (z > 0.0) & (z + dt * g[2::3] >= 0.0)
+            g[2::3] += np.where(closing, z / dt, 0.0)
+        else:
+            soft.touch(idx, P[idx, :2])
+            Rk, bk = soft.compliance(idx, z, P[idx, :2], dt)
+            R = Rk.ravel()
+            g += bk.ravel()
+        prob = ContactProblem(G, g, np.full(k, self._mu), R)
+        warm = self.options["warm_start"]
+        if self._cone is None:
+            guess = self._basis[idx] if warm and self._had_contact[idx].any() else None
+            sol = solve_pyramid(prob, self._D, basis_guess=guess,
+                                tol=self.options["lcp_tolerance"],
+                                max_pivots=self.options["lcp_max_pivots"])
+            self._basis[:] = False
+            self._basis[idx] = sol.basis
+            self.last_solve = {"contacts": k, "pivots": sol.pivots, "warm": sol.warm}
+        else:
+            guess = self._prev_impulse[idx] if warm and self._had_contact[idx].any() else None
+            sol = self._cone.solve(prob, idx, guess)
+            self._prev_impulse[:] = 0.0
+            self._prev_impulse[idx] = sol.impulses
+            self.last_solve = {"contacts": k, "iterations": sol.iterations,
+                               "converged": sol.converged}
+        self._had_contact[:] = False
+        self._had_contact[idx] = True
+        return sol.impulses, sol.sliding, Ja, MinvJT, G
+
+    # ------------------------------------------------------------------ contacts
+    def foot_contacts(self) -> FootContacts:
+        self._check_open()
+        if self._contacts_cache is not None:
+            return self._contacts_cache
+        out: FootContacts = {}
+        if self._report is None:
+            self._fm.update(self.state())
+            for side in SIDES:
+                o = self._fm.data.oMf[self._fm.sole_frame[side]].translation.copy()
+                out[side] = FootContact(side, False, np.zeros(6), o, ())
+        else:
+            P, forces, centres = self._report
+            for i, side in enumerate(SIDES):
+                pts = []
+                for j in range(N_PER_FOOT * i, N_PER_FOOT * (i + 1)):
+                    if forces[j, 2] > 0.0:
+                        pts.append(ContactPoint(P[j].copy(), _NORMAL, forces[j].copy()))
+                out[side] = FootContact.from_points(side, centres[i].copy(), tuple(pts))
+        self._contacts_cache = out
+        return out
+
+    def foot_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """World (position, rotation) of each foot link frame at the current state."""
+        self._check_open()
+        fm = self._fm
+        fm.update(self.state())
+        out = {}
+        for side in SIDES:
+            M = fm.data.oMf[fm.foot_frame[side]]
+            out[side] = (M.translation.copy(), M.rotation.copy())
+        return out
+
+    def body_contacts(self) -> frozenset[str]:
+        """Torso box corners, thighs and shins (segments between joint centres, radius of
+        their visual cylinders) touching the ground plane."""
+        self._check_open()
+        from ._pin_body import touching_links
+
+        return touching_links(self._fm, self.state())
+
+    # ------------------------------------------------------------------ snapshot
+    def snapshot(self) -> Any:
+        self._check_open()
+        soft = self._soft.get_state() if self._soft is not None else None
+        return {
+            "q": self._q.copy(),
+            "v": self._v.copy(),
+            "steps": self._steps,
+            "basis": self._basis.copy(),
+            "prev_impulse": self._prev_impulse.copy(),
+            "had_contact": self._had_contact.copy(),
+            "soft": soft,
+            "report": None if self._report is None else tuple(a.copy() for a in self._report),
+            "state": self._state_cache,
+        }
+
+    def restore(self, snapshot: Any) -> None:
+        self._check_open()
+        s = snapshot
+        self._q = s["q"].copy()
+        self._v = s["v"].copy()
+        self._steps = s["steps"]
+        self._basis = s["basis"].copy()
+        self._prev_impulse = s["prev_impulse"].copy()
+        self._had_contact = s["had_contact"].copy()
+        if self._soft is not None:
+            self._soft.set_state(s["soft"])
+        self._report = None if s["report"] is None else tuple(a.copy() for a in s["report"])
+        self._state_cache = s["state"]
+        self._contacts_cache = None
+
+    # ------------------------------------------------------------------ dynamics
+    def mass_matrix(self) -> np.ndarray:
+        self._check_open()
+        return self._fm.mass_matrix(self.state())
+
+    def bias_forces(self) -> np.ndarray:
+        self._check_open()
+        return self._fm.bias_forces(self.state())
+
+    def close(self) -> None:
+        self._closed = True
+
+    def _check_open(self) -> None:
+        if self._closed:
+            from ..core.errors import SimulationFailed
+
+            raise SimulationFailed("the pinocchio plant is closed")
+
+
+@hookimpl
+def stridelab_register_backends(register) -> None:
+    register("pinocchio", PinocchioPlant)

@@ -1,0 +1,107 @@
+"""Pinocchio backend: the contact LCP alone (8 sole corners), and full steps of the standing
+robot with each contact solver, on rigid and soft ground.
+
+Set-up (plant construction, 0.5 s of settling) happens here and is not timed. The robot is
+held by a joint PD (gains as in tests/test_backend_pinocchio.py: stable at dt = 1 ms on both
+grounds); computing it costs a few microseconds of each step case. The LCP cases solve the
+problem of a standing robot (every corner sticks) and of a robot launched at 0.3 m/s (every
+corner slides), cold (Lemke from the all-slack basis) and warm (the basis of the previous
+step tried first, as the plant does every step).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from stridelab.backends._pin_contact import SoleCorners
+from stridelab.backends.lcp import ContactProblem, friction_directions, solve_pyramid
+from stridelab.backends.pinocchio import PinocchioPlant
+from stridelab.core.models import FloatingModel
+from stridelab.core.plant import GroundModel, PlantSettings
+from stridelab.core.robot import JOINT_NAMES, RobotParams
+from stridelab.core.state import RobotState
+
+KP = 2000.0
+KD = np.array([2.0 if ("yaw" in n or "ankle" in n) else 20.0 for n in JOINT_NAMES])
+
+
+def _problem(robot: RobotParams, state: RobotState, dt: float = 1e-3) -> ContactProblem:
+    """The contact problem of the first step from ``state`` with all 8 corners."""
+    fm = FloatingModel(robot)
+    m, d = fm.model, fm.model.createData()
+    q, v = fm.to_pinocchio(state)
+    pin.computeAllTerms(m, d, q, v)
+    pin.updateFramePlacements(m, d)
+    pin.cholesky.decompose(m, d)
+    Minv = pin.cholesky.computeMinv(m, d)
+    v_free = v + dt * Minv @ (-d.nle)
+    _, Jc, _ = SoleCorners(fm).evaluate(d)
+    J = Jc.reshape(24, m.nv)
+    G = J @ Minv @ J.T
+    return ContactProblem(0.5 * (G + G.T), J @ v_free, np.full(8, 0.7), np.zeros(24))
+
+
+def _standing(robot: RobotParams, ground: str, solver: str, **opts) -> PinocchioPlant:
+    p = PinocchioPlant(robot, PlantSettings(ground=GroundModel(ground)), contact_solver=solver,
+                       **opts)
+    p.reset(RobotState.standing(robot))
+    for _ in range(500):
+        s = p.state()
+        p.step(-KP * s.q - KD * s.dq)
+    return p
+
+
+def cases():
+    robot = RobotParams()
+    D = friction_directions(4)
+    stand = _problem(robot, RobotState.standing(robot))
+    # a robot launched at 0.3 m/s with zero torques: every corner slides; the problems of
+    # two consecutive steps (the warm case: the previous step's basis on this step's LCP)
+    glider = PinocchioPlant(robot, PlantSettings())
+    glider.reset(RobotState.standing(robot).replace(
+        base_lin_vel=np.array([0.3 * np.cos(0.5), 0.3 * np.sin(0.5), 0.0])))
+    for _ in range(5):
+        glider.step(np.zeros(len(JOINT_NAMES)))
+    slide_prev = _problem(robot, glider.state())
+    glider.step(np.zeros(len(JOINT_NAMES)))
+    slide = _problem(robot, glider.state())
+    basis_stand = solve_pyramid(stand, D).basis
+    basis_slide = solve_pyramid(slide_prev, D).basis
+
+    yield ("pinocchio: LCP 8 contacts, Lemke cold, resting feet",
+           lambda: solve_pyramid(stand, D), 200)
+    yield ("pinocchio: LCP 8 contacts, Lemke cold, sliding feet",
+           lambda: solve_pyramid(slide, D), 50)
+    yield ("pinocchio: LCP 8 contacts, Lemke warm (previous step's basis), resting",
+           lambda: solve_pyramid(stand, D, basis_guess=basis_stand), 500)
+    yield ("pinocchio: LCP 8 contacts, Lemke warm (previous step's basis), sliding",
+           lambda: solve_pyramid(slide, D, basis_guess=basis_slide), 500)
+
+    def step(p: PinocchioPlant):
+        def fn():
+            s = p.state()
+            p.step(-KP * s.q - KD * s.dq)
+
+        return fn
+
+    for solver in ("lemke", "pgs", "admm"):
+        yield (f"pinocchio: step, both feet down, rigid, {solver}",
+               step(_standing(robot, "rigid", solver)), 500)
+    yield ("pinocchio: step, both feet down, rigid, lemke without warm start",
+           step(_standing(robot, "rigid", "lemke", warm_start=False)), 100)
+    for solver in ("lemke", "admm"):
+        yield (f"pinocchio: step, both feet down, soft ground, {solver}",
+               step(_standing(robot, "soft", solver)), 500)
+    air = PinocchioPlant(robot, PlantSettings())
+    air.reset(RobotState.standing(robot, base_pos=(0.0, 0.0, 1e3)))
+    yield ("pinocchio: step in the air (no contact)",
+           lambda: air.step(np.zeros(len(JOINT_NAMES))), 1000)
+    rigid = _standing(robot, "rigid", "lemke")
+    rigid.step(np.zeros(len(JOINT_NAMES)))
+
+    def contacts():
+        rigid._contacts_cache = None  # foot_contacts() caches its answer until the next step
+        rigid.foot_contacts()
+
+    yield ("pinocchio: foot_contacts()", contacts, 1000)
