@@ -44,7 +44,8 @@ def parse_perturbation(text: str | None) -> dict[str, float]:
 def initial_state(chain: StanceChain, gait, perturb: dict[str, float] | None = None,
                   tol: float = 1e-12, sink: float = 0.0) -> RobotState:
     """The gait's post-impact state in right stance with the stance sole at the origin,
-    perturbed as in §6.2: δq2, δq̇2 and δθ̇ (added to q̇3); the swing-leg joints q8..q13 are
+    perturbed as in §6.2: δq2, δq̇2 and δθ̇ (through q̇3: θ̇ = −q̇3 − q̇4/2 on our axes, so
+    q̇3 changes by −δθ̇ and θ̇ by +δθ̇); the swing-leg joints q8..q13 are
     then adjusted (Newton on the 6D swing-sole pose) so the robot starts in double support
     with the swing sole exactly where the unperturbed gait has it."""
     q, dq = (np.array(x, float) for x in gait.initial_state())
@@ -55,7 +56,7 @@ def initial_state(chain: StanceChain, gait, perturb: dict[str, float] | None = N
     target = d.oMf[fid].copy()
     q[1] += p.get("q2", 0.0)
     dq[1] += p.get("dq2", 0.0)
-    dq[2] += p.get("dtheta", 0.0)
+    dq[2] += p.get("dtheta", 0.0) / THETA_WEIGHTS[2]
     cols = np.arange(7, 13)  # q8..q13
     for _ in range(50):
         qp = chain.pin_configuration(q)

@@ -2,8 +2,10 @@
 
 q̈ = q̈_d − Kd (q̇ − q̇_d) − Kp (q − q_d) with q_d = h_d(θ) + q_c(θ), where q_c is the same
 impact correction as §4.4 (eq. 26–27, on all 14 joints), q̇_d = (h' + q_c') θ̇ and
-q̈_d = (h'' + q_c'') θ̇² + (h' + q_c') θ̈. Since θ̈ = q̈3 + q̈4/2 is itself an unknown, the law is
-solved as (I − (h' + q_c') cᵀ) q̈ = rhs. Torques by the stance-chain inverse dynamics (eq. 1).
+q̈_d = (h'' + q_c'') θ̇² + (h' + q_c') θ̈_d. Since θ is measured, the θ component of the law is
+an identity (cᵀ h' ≡ 1): solving (I − (h' + q_c') cᵀ) q̈ = rhs, as a first version did, is
+singular. θ̈_d is the reference gait's θ̈ at the current θ with velocity damping (see
+`ComputedTorqueController.accelerations`). Torques by the stance-chain inverse dynamics (eq. 1).
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.controller import Controller, StepEvent
-from ..core.errors import InvalidParameter, SimulationFailed
+from ..core.errors import InvalidParameter
 from ..core.hookspecs import hookimpl
 from ..core.plant import FootContacts
 from ..core.robot import RobotParams
@@ -43,6 +45,8 @@ class ComputedTorqueController(Controller):
         self.chain = StanceChain(robot)
         self.theta_m = 0.5 * (reference.theta_i + reference.theta_f)
         self.q_c = Correction.zero(14)
+        self._theta_law = all(hasattr(reference, n) for n in
+                              ("time_of_theta", "dtheta_of_time", "ddq_of_time"))
         self._last: dict[str, np.ndarray] = {}
 
     def reset(self, state: RobotState, stance) -> None:
@@ -64,17 +68,24 @@ class ComputedTorqueController(Controller):
             self.q_c = Correction(th, self.theta_m, e, de / dth)
 
     def accelerations(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """q̈ of eq. (38) with q_d = h_d(θ) + q_c(θ).
+
+        θ is measured, so cᵀ(q − q_d) ≡ 0 and cᵀ h_d' ≡ 1: the θ component of eq. (38) is an
+        identity and (I − h_d' cᵀ) q̈ = rhs is singular (its null vector is h_d'). The missing
+        equation is the classical one for the path parameter itself: θ̈ tracks the reference
+        gait's θ̈ at this θ with the same damping, θ̈_d = θ̈_ref(θ) − Kd (θ̇ − θ̇_ref(θ))
+        (a reference without a time law gives θ̈_d = 0). Then q̈ is explicit."""
         th, dth = theta(q), float(THETA_WEIGHTS @ dq)
         qc, dqc, ddqc = self.q_c(th)
         h = self.ref.h(th) + qc
         dh = self.ref.dh(th) + dqc
         ddh = self.ref.ddh(th) + ddqc
-        rhs = ddh * dth * dth - self.kd * (dq - dh * dth) - self.kp * (q - h)
-        A = np.eye(14) - np.outer(dh, THETA_WEIGHTS)
-        try:
-            return np.linalg.solve(A, rhs)
-        except np.linalg.LinAlgError as e:
-            raise SimulationFailed(f"computed-torque: singular at θ={th}: {e}") from None
+        ddth_d = 0.0
+        if self._theta_law:
+            tn = self.ref.time_of_theta(th)
+            ddth_d = (float(THETA_WEIGHTS @ self.ref.ddq_of_time(tn))
+                      - self.kd * (dth - self.ref.dtheta_of_time(tn)))
+        return ddh * (dth * dth) + dh * ddth_d - self.kd * (dq - dh * dth) - self.kp * (q - h)
 
     def torques(self, state: RobotState, contacts: FootContacts, t: float) -> np.ndarray:
         c = self.chain.coordinates(state, self.stance)

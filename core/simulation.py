@@ -39,6 +39,16 @@ class LoopSettings:
     touchdown_force: float = 0.05
     min_step_time: float = 0.05
     max_abs_state: float = 1e3
+    #: a landing sole must touch at this many contact points (where the engine reports
+    #: points) before the legs are exchanged: a sole landing on an edge (1-2 points) is not
+    #: yet the flat, fixed stance foot the controllers assume, and exchanging the legs then
+    #: lets the fixed-sole torques spin the new stance foot about the edge (measured on
+    #: PyBullet: 749 then 2290 N m then divergence 5 ms after an edge touchdown). Until then
+    #: the old stance foot keeps the support and the swing-ankle controller keeps turning the
+    #: landing sole flat.
+    touchdown_min_points: int = 3
+    #: ...unless the landing sole has carried load this long (s) without becoming flat.
+    touchdown_max_wait: float = 0.03
 
 
 @dataclass(frozen=True)
@@ -103,6 +113,7 @@ def simulate(
     n_ticks = int(round(duration / plant.dt))
     step_index = 0
     airborne_since: float | None = None
+    loaded_since: float | None = None
     reason, detail = "duration", f"ran {duration:g} s"
     state = initial
     t0 = _time.perf_counter()
@@ -128,20 +139,30 @@ def simulate(
                     break
             if controller.walks:
                 swing: Side = "left" if controller.stance == "right" else "right"
-                fz = contacts[swing].force[2] if contacts[swing].in_contact else 0.0
+                cs = contacts[swing]
+                fz = cs.force[2] if cs.in_contact else 0.0
                 if fz < ls.touchdown_force * weight:
+                    loaded_since = None
                     if airborne_since is None:
                         airborne_since = t
                 elif airborne_since is not None and t - airborne_since >= ls.min_step_time:
-                    step_index += 1
-                    ev = StepEvent(t, step_index, swing, state)
-                    controller.on_touchdown(ev)
-                    rec.events.append({"kind": "touchdown", "time": t, "step": step_index,
-                                       "new_stance": swing})
-                    airborne_since = None
-                    if max_steps is not None and step_index >= max_steps:
-                        reason, detail = "steps", f"completed {step_index} steps"
-                        break
+                    if loaded_since is None:
+                        loaded_since = t
+                    flat = not cs.points or len(cs.points) >= ls.touchdown_min_points
+                    if flat or t - loaded_since >= ls.touchdown_max_wait:
+                        step_index += 1
+                        ev = StepEvent(t, step_index, swing, state,
+                                       {"points": len(cs.points), "force": float(fz),
+                                        "wait": t - loaded_since})
+                        controller.on_touchdown(ev)
+                        rec.events.append({"kind": "touchdown", "time": t, "step": step_index,
+                                           "new_stance": swing, "points": len(cs.points),
+                                           "wait": t - loaded_since, "flat": bool(flat)})
+                        airborne_since = None
+                        loaded_since = None
+                        if max_steps is not None and step_index >= max_steps:
+                            reason, detail = "steps", f"completed {step_index} steps"
+                            break
             tau = controller.torques(state, contacts, t)
             if not np.all(np.isfinite(tau)):
                 reason, detail = "diverged", "controller returned non-finite torques"

@@ -1,0 +1,186 @@
+"""Walking runs (issue 8): the §6.2 initial state, the Poincaré crossings, the M1 and
+perturbation parsers, the walk metrics, and a short closed-loop walk of `wang2012` on the
+Pinocchio backend (the engine whose impacts are one-tick and whose contact is exact).
+
+Runtime: the walk (3 steps, ~2.3 s simulated at 1 ms) is shared by a module fixture and costs
+about 10 s on one core; everything else is milliseconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stridelab.analysis.reference_gait import ReferenceGait
+from stridelab.analysis.walking import initial_state, parse_perturbation, poincare_crossings, walk
+from stridelab.controllers.wang2012 import parse_m1
+from stridelab.core.errors import InvalidInput, InvalidParameter
+from stridelab.core.models import FloatingModel
+from stridelab.core.robot import SIDES, RobotParams
+from stridelab.core.stance import THETA_WEIGHTS, StanceChain, theta
+from stridelab.core.trajectory import Trajectory
+
+ROBOT = RobotParams()
+PAPER = {"q2": 0.01, "dq2": 0.01, "dtheta": 0.01}
+
+
+@pytest.fixture(scope="module")
+def gait():
+    return ReferenceGait.load()
+
+
+@pytest.fixture(scope="module")
+def chain():
+    return StanceChain(ROBOT)
+
+
+def _corner_heights(state) -> np.ndarray:
+    fm = FloatingModel(ROBOT)
+    fm.update(state)
+    sc = ROBOT.sole_corners_in_foot()
+    out = []
+    for side in SIDES:
+        M = fm.data.oMf[fm.foot_frame[side]]
+        out.append(((M.rotation @ sc.T).T + M.translation)[:, 2])
+    return np.array(out)
+
+
+# --------------------------------------------------------------------------- initial state
+@pytest.mark.parametrize("perturb", [None, PAPER], ids=["nominal", "paper"])
+def test_initial_state_is_double_support_with_flat_soles(chain, gait, perturb):
+    s = initial_state(chain, gait, perturb)
+    # all 8 corners of both soles on the ground: the swing sole placed exactly (Newton to
+    # 1e-12 on the 6D pose), the stance sole at the origin
+    np.testing.assert_allclose(_corner_heights(s), 0.0, atol=1e-9)
+
+
+def test_initial_state_carries_the_paper_perturbation(chain, gait):
+    s0 = initial_state(chain, gait)
+    s1 = initial_state(chain, gait, PAPER)
+    c0, c1 = chain.coordinates(s0, "right"), chain.coordinates(s1, "right")
+    assert c1.q[1] - c0.q[1] == pytest.approx(0.01, abs=1e-12)
+    assert c1.dq[1] - c0.dq[1] == pytest.approx(0.01, abs=1e-12)
+    # θ̇ = cᵀ q̇ increases by δθ̇ (θ increases forward on our axes)
+    assert THETA_WEIGHTS @ (c1.dq - c0.dq) == pytest.approx(0.01, abs=1e-12)
+    # only q2 and the swing-leg joints q8..q13 move; θ is unchanged
+    moved = np.flatnonzero(np.abs(c1.q - c0.q) > 1e-12)
+    assert set(moved) <= {1, 7, 8, 9, 10, 11, 12}
+    assert theta(c1.q) == pytest.approx(theta(c0.q), abs=1e-12)
+
+
+def test_sink_lowers_the_robot(chain, gait):
+    s = initial_state(chain, gait, sink=2e-4)
+    np.testing.assert_allclose(_corner_heights(s), -2e-4, atol=1e-9)
+
+
+# --------------------------------------------------------------------------- parsers
+def test_parse_m1():
+    np.testing.assert_array_equal(parse_m1(None), np.zeros(10))
+    m = parse_m1({6: 5, "7": -1.5})
+    assert m[5] == 5 and m[6] == -1.5 and np.count_nonzero(m) == 2
+    np.testing.assert_array_equal(parse_m1(np.arange(10.0)), np.arange(10.0))
+    with pytest.raises(InvalidParameter):
+        parse_m1({11: 1.0})
+    with pytest.raises(InvalidParameter):
+        parse_m1({0: 1.0})
+    with pytest.raises(InvalidParameter):
+        parse_m1(np.zeros(9))
+
+
+def test_parse_perturbation():
+    assert parse_perturbation(None) == {}
+    assert parse_perturbation("paper") == PAPER
+    assert parse_perturbation("q2=0.02, dtheta=-0.01") == {"q2": 0.02, "dtheta": -0.01}
+    for bad in ("q3=0.1", "q2", "q2=abc"):
+        with pytest.raises(InvalidInput):
+            parse_perturbation(bad)
+
+
+# --------------------------------------------------------------------------- Poincaré crossings
+def _synthetic_trajectory(chain, gait, thetas, steps):
+    """Ticks whose states have θ = thetas (q3 moved), everything else the gait's initial q."""
+    q0, dq0 = (np.array(x, float) for x in gait.initial_state())
+    states = []
+    for k, th in enumerate(thetas):
+        q = q0.copy()
+        q[2] -= th - theta(q0)  # θ = −q3 − q4/2
+        q[1] = 0.001 * k  # q2 ramps so the interpolation is visible
+        dq = dq0.copy()
+        dq[1] = 0.1 * k
+        import pinocchio as pin
+
+        from stridelab.core.stance import StanceCoordinates
+
+        c = StanceCoordinates("right", q, dq, pin.SE3.Identity(), np.zeros(6))
+        states.append(chain.to_state(c).as_vector())
+    n = len(thetas)
+    return Trajectory(time=np.arange(n) * 1e-3, states=np.array(states),
+                      torques=np.zeros((n, 14)), wrenches=np.zeros((n, 2, 6)),
+                      in_contact=np.ones((n, 2), bool), zmp=np.zeros((n, 3)),
+                      sole_corners=np.zeros((n, 2, 4, 3)), stance=np.zeros(n, np.int8),
+                      step_index=np.array(steps, np.int32))
+
+
+def test_poincare_crossing_interpolates_between_ticks(chain, gait):
+    th = [0.0, 0.1, 0.2, 0.3]
+    tr = _synthetic_trajectory(chain, gait, th, [0, 0, 0, 0])
+    out = poincare_crossings(tr, chain, 0.125)
+    assert len(out) == 1
+    w = 0.25  # 0.125 is a quarter of the way from 0.1 to 0.2
+    assert out[0]["time"] == pytest.approx(1e-3 * (1 + w))
+    assert out[0]["x"][0] == pytest.approx(0.001 * (1 + w), abs=1e-9)
+    assert out[0]["x"][1] == pytest.approx(0.1 * (1 + w), abs=1e-9)
+
+
+def test_poincare_crossing_once_per_step_and_not_across_a_touchdown(chain, gait):
+    # step 0 crosses 0.15 upwards once (then again after dipping: ignored); the jump at the
+    # step change (0.3 -> 0.1 with a new step index) is no crossing, step 1 crosses again
+    th = [0.0, 0.2, 0.1, 0.3, 0.1, 0.2]
+    tr = _synthetic_trajectory(chain, gait, th, [0, 0, 0, 0, 1, 1])
+    out = poincare_crossings(tr, chain, 0.15)
+    assert [o["step"] for o in out] == [0, 1]
+
+
+# --------------------------------------------------------------------------- a short walk
+@pytest.fixture(scope="module")
+def short_walk():
+    return walk("pinocchio", "wang2012", steps=3)
+
+
+def test_walk_metrics_fields(short_walk):
+    m = short_walk.metrics
+    for k in ("steps_completed", "fell", "reason", "fall_time", "max_zmp_error",
+              "max_stance_corner_height", "q2_error_at_sections", "sections", "mean_speed",
+              "realtime_factor", "theta_section", "section_fixed_point"):
+        assert k in m, k
+    assert len(m["section_fixed_point"]) == 3
+
+
+def test_wang2012_walks_three_steps_on_pinocchio(short_walk, gait):
+    m = short_walk.metrics
+    assert not m["fell"] and m["reason"] == "steps", m["detail"]
+    assert m["steps_completed"] == 3
+    # the paper's claims for the law (§6.2, Figs. 6-7): the ZMP tracks ZMP_d in single
+    # support and the stance sole stays flat. Measured: the first two 1 ms ticks of the run
+    # (5.6, 5.2 mm: the engine resolves the double-support start in its first tick) and the
+    # tick after each impact (3.3-3.8 mm) are the worst; after 3 ms it is below 2.5 mm.
+    assert m["max_zmp_error"] < 6e-3
+    tr = short_walk.sim.trajectory
+    idx = np.arange(len(tr))
+    st = tr.stance.astype(int)
+    ss = tr.in_contact[idx, st] & ~tr.in_contact[idx, 1 - st]
+    starts = np.array([0.0] + [e["time"] for e in tr.events if e["kind"] == "touchdown"])
+    since = tr.time - starts[np.searchsorted(starts, tr.time, side="right") - 1]
+    ok = ss & (since >= 3e-3)
+    err = np.linalg.norm(tr.zmp[ok, :2] - tr.extras["zmp_d_world"][ok, :2], axis=1)
+    assert ok.sum() > 0.8 * len(tr) and err.max() < 5e-3
+    assert m["max_stance_corner_height"] < 1e-3
+    # one Poincaré crossing per completed step (steps 0..2), near the gait's fixed point
+    assert [s["step"] for s in m["sections"]] == [0, 1, 2]
+    assert all(abs(e) < 0.02 for e in m["q2_error_at_sections"])
+    assert m["mean_speed"] == pytest.approx(gait.speed, rel=0.25)
+    tds = [e for e in short_walk.sim.trajectory.events if e["kind"] == "touchdown"]
+    assert len(tds) == 3 and all(e["flat"] for e in tds)
+    # each step lasts about the gait's duration
+    times = np.array([0.0] + [e["time"] for e in tds])
+    assert np.all(np.abs(np.diff(times) - gait.duration) < 0.3 * gait.duration)
