@@ -1,0 +1,204 @@
+"""The restricted Poincaré map of the hybrid zero dynamics (§5) on the ideal model.
+
+The ideal hybrid model: single support with the stance sole fixed, the `wang2012` law applied
+exactly (q̈ = −A⁻¹B, eq. 31), the flat-foot impact map (eq. 7) when the swing sole reaches the
+ground, the impact corrections u_c, ξ_xyc recomputed from the post-impact state (eq. 27).
+The section is θ = θ* = 0.4 θ_i + 0.6 θ_f; on Z ∩ S_θ the state is rebuilt from
+x = [q2, q̇2, θ̇] (eq. 32–35): Q = u_d(θ*) − M1 q2, the swing-ankle pitch and roll (q12, q13)
+from ξ_xy = 0 and ξ̇_xy = 0, q3 from θ. A_z = ∂P/∂x at the gait's fixed point; the gait is
+stable for that M1 iff every |λ(A_z)| < 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..controllers.wang2012 import Wang2012Controller
+from ..core.errors import SimulationFailed
+from ..core.impact import impact_map
+from ..core.robot import RobotParams
+from ..core.stance import Q_INDEX, THETA_WEIGHTS, StanceCoordinates, theta
+
+
+@dataclass(frozen=True)
+class PoincareResult:
+    """A_z at the fixed point x*, its eigenvalues, and the map's residual P(x*) − x*."""
+
+    m1: np.ndarray
+    x_star: np.ndarray
+    A: np.ndarray
+    eigenvalues: np.ndarray
+    residual: np.ndarray
+
+    @property
+    def spectral_radius(self) -> float:
+        return float(np.max(np.abs(self.eigenvalues)))
+
+    @property
+    def stable(self) -> bool:
+        return self.spectral_radius < 1.0
+
+
+class RestrictedPoincareMap:
+    """P: x_k -> x_{k+1} for the `wang2012` law with a given M1 on the ideal model."""
+
+    def __init__(self, gait, m1=None, robot: RobotParams | None = None, h: float = 1e-3,
+                 gains=None) -> None:
+        self.robot = robot or RobotParams()
+        self.gait = gait
+        self.ctrl = Wang2012Controller(self.robot, reference=gait, m1=m1, gains=gains)
+        self.chain = self.ctrl.chain
+        self.h = h
+        self.theta_star = 0.4 * gait.theta_i + 0.6 * gait.theta_f
+        t = gait.time_of_theta(self.theta_star)
+        dq = np.asarray(gait.dq_of_time(t), float)
+        self.x_star = np.array([gait.h(self.theta_star)[1], dq[1], float(THETA_WEIGHTS @ dq)])
+        self._data = self.chain.model.createData()
+
+    # ------------------------------------------------------------------ Z ∩ S_θ
+    def state_on_section(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q, q̇) on Z at θ = θ* from x = [q2, q̇2, θ̇] (eq. 32–35)."""
+        q2, dq2, dth = (float(v) for v in x)
+        th = self.theta_star
+        ref = self.gait
+        hq, dh = ref.h(th), ref.dh(th)
+        m1 = self.ctrl.m1
+        q = hq.copy()
+        dq = dh * dth
+        # u = Q + M1 q2 = u_d(θ) = Q_d + M1 q2_d  =>  Q = Q_d − M1 (q2 − q2_d)
+        q[1], dq[1] = q2, dq2
+        q[Q_INDEX] = hq[Q_INDEX] - m1 * (q2 - hq[1])
+        dq[Q_INDEX] = dh[Q_INDEX] * dth - m1 * (dq2 - dh[1] * dth)
+        # θ = −(q3 + q4/2) fixes q3 (and θ̇ fixes q̇3)
+        c = THETA_WEIGHTS
+        q[2] = (th - c[3] * q[3]) / c[2]
+        dq[2] = (dth - c[3] * dq[3]) / c[2]
+        # swing ankle pitch, roll (q12, q13) from ξ_xy = 0, then ξ̇_xy = 0 (linear)
+        cols = np.array([11, 12])
+        for _ in range(30):
+            xi, _ = self.ctrl._ankle_error(q, dq, hq, dh * dth)
+            if np.max(np.abs(xi)) < 1e-13:
+                break
+            J = self._xi_jacobian(q, hq, cols)
+            q[cols] -= np.linalg.solve(J, xi)
+        else:
+            raise SimulationFailed(f"no swing-ankle angles put ξ_xy = 0 for x = {x}")
+        _, dxi = self.ctrl._ankle_error(q, dq, hq, dh * dth)
+        Jw = self._omega_jacobian(q)
+        dq[cols] += np.linalg.solve(Jw[:, cols], dxi)
+        return q, dq
+
+    def _xi_jacobian(self, q, qd, cols, eps: float = 1e-7) -> np.ndarray:
+        J = np.zeros((2, len(cols)))
+        z = np.zeros(14)
+        for k, j in enumerate(cols):
+            a, b = q.copy(), q.copy()
+            a[j] += eps
+            b[j] -= eps
+            J[:, k] = (self.ctrl._ankle_error(a, z, qd, z)[0]
+                       - self.ctrl._ankle_error(b, z, qd, z)[0]) / (2 * eps)
+        return J
+
+    def _omega_jacobian(self, q) -> np.ndarray:
+        m, d = self.chain.model, self._data
+        qp = self.chain.pin_configuration(q)
+        pin.computeJointJacobians(m, d, qp)
+        J = pin.getJointJacobian(m, d, self.ctrl._ankle, pin.LOCAL_WORLD_ALIGNED)
+        return J[3:5, 6:]
+
+    # ------------------------------------------------------------------ flow, guard, reset
+    def _f(self, y: np.ndarray) -> np.ndarray:
+        ddq, _ = self.ctrl.accelerations(y[:14], y[14:])
+        return np.concatenate([y[14:], ddq])
+
+    def _rk4(self, y: np.ndarray, h: float) -> np.ndarray:
+        k1 = self._f(y)
+        k2 = self._f(y + 0.5 * h * k1)
+        k3 = self._f(y + 0.5 * h * k2)
+        k4 = self._f(y + h * k3)
+        return y + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    def _swing_height(self, q: np.ndarray) -> float:
+        m, d = self.chain.model, self._data
+        pin.framesForwardKinematics(m, d, self.chain.pin_configuration(q))
+        return float(d.oMf[self.chain.swing_sole_frame].translation[2])
+
+    def flow_to_impact(self, q, dq, t_max: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+        """Integrate until the swing sole reaches the ground after mid-step."""
+        y = np.concatenate([q, dq])
+        th_mid = 0.5 * (self.gait.theta_i + self.gait.theta_f)
+        hprev = self._swing_height(y[:14])
+        for _ in range(int(t_max / self.h)):
+            y1 = self._rk4(y, self.h)
+            h1 = self._swing_height(y1[:14])
+            if theta(y1[:14]) > th_mid and h1 <= 0.0 < hprev:
+                # bisection on the RK4 step length for the touchdown instant
+                lo, hi = 0.0, self.h
+                for _ in range(40):
+                    mid = 0.5 * (lo + hi)
+                    if self._swing_height(self._rk4(y, mid)[:14]) > 0:
+                        lo = mid
+                    else:
+                        hi = mid
+                y1 = self._rk4(y, hi)
+                return y1[:14], y1[14:]
+            y, hprev = y1, h1
+            if not np.all(np.isfinite(y)) or np.abs(y).max() > 1e3:
+                raise SimulationFailed("ideal-model flow diverged before impact")
+        raise SimulationFailed("no impact within the time limit")
+
+    def impact(self, q, dq) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. (7): pre-impact right-stance coordinates -> post-impact, relabelled (E)."""
+        c = StanceCoordinates("right", q, dq, pin.SE3.Identity(), np.zeros(6))
+        s = self.chain.to_state(c)
+        res = impact_map(self.chain.floating, s, "left")
+        post = self.chain.coordinates(res.state, "left")
+        return post.q, post.dq
+
+    def flow_to_section(self, q, dq, t_max: float = 3.0) -> np.ndarray:
+        """From the start of a step, integrate to θ = θ*; return x = [q2, q̇2, θ̇] there."""
+        y = np.concatenate([q, dq])
+        th_prev = theta(y[:14])
+        for _ in range(int(t_max / self.h)):
+            y1 = self._rk4(y, self.h)
+            th1 = theta(y1[:14])
+            if th_prev < self.theta_star <= th1:
+                lo, hi = 0.0, self.h
+                for _ in range(40):
+                    mid = 0.5 * (lo + hi)
+                    if theta(self._rk4(y, mid)[:14]) < self.theta_star:
+                        lo = mid
+                    else:
+                        hi = mid
+                y1 = self._rk4(y, hi)
+                return np.array([y1[1], y1[15], float(THETA_WEIGHTS @ y1[14:])])
+            y, th_prev = y1, th1
+            if not np.all(np.isfinite(y)) or np.abs(y).max() > 1e3:
+                raise SimulationFailed("ideal-model flow diverged before the section")
+        raise SimulationFailed("θ did not reach the section within the time limit")
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """One step of the restricted Poincaré map."""
+        q, dq = self.state_on_section(np.asarray(x, float))
+        # past mid-step: the corrections of the current step are zero (θ* > θ_m)
+        self.ctrl.mem.u_c.active = False
+        self.ctrl.mem.xi_c.active = False
+        qm, dqm = self.flow_to_impact(q, dq)
+        qp, dqp = self.impact(qm, dqm)
+        self.ctrl._start_step(qp, dqp)
+        return self.flow_to_section(qp, dqp)
+
+    def linearize(self, delta: np.ndarray | None = None) -> PoincareResult:
+        """A_z by central differences about x* (steps ``delta``, default 1e-4 rad, rad/s)."""
+        d = np.full(3, 1e-4) if delta is None else np.asarray(delta, float)
+        p0 = self(self.x_star)
+        A = np.zeros((3, 3))
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = d[k]
+            A[:, k] = (self(self.x_star + e) - self(self.x_star - e)) / (2 * d[k])
+        return PoincareResult(self.ctrl.m1.copy(), self.x_star, A, np.linalg.eigvals(A),
+                              p0 - self.x_star)

@@ -1,0 +1,52 @@
+"""The restricted Poincaré map of the HZD on the ideal model (§5)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stridelab.analysis.poincare import RestrictedPoincareMap
+from stridelab.analysis.reference_gait import ReferenceGait
+from stridelab.core.stance import THETA_WEIGHTS
+
+GAIT = ReferenceGait.load()
+
+
+@pytest.fixture(scope="module")
+def pmap():
+    return RestrictedPoincareMap(GAIT)
+
+
+def test_section_state_at_fixed_point_is_the_gait(pmap):
+    """On Z at x*, eq. (32)-(35) rebuild the gait's own state at θ* (round-off of the
+    Newton solve on ξ_xy and of the gait's polynomial evaluation)."""
+    q, dq = pmap.state_on_section(pmap.x_star)
+    th = pmap.theta_star
+    np.testing.assert_allclose(q, GAIT.h(th), atol=1e-12)
+    np.testing.assert_allclose(dq, GAIT.dq_of_time(GAIT.time_of_theta(th)), atol=1e-10)
+
+
+def test_section_state_is_on_z_for_a_perturbed_x(pmap):
+    """Off the fixed point the rebuilt state still satisfies the outputs: u = u_d(θ*),
+    ξ_xy = 0, ξ̇_xy = 0 and θ = θ* (eq. 25 with the corrections zero past mid-step)."""
+    x = pmap.x_star + np.array([0.01, 0.01, 0.01])
+    q, dq = pmap.state_on_section(x)
+    th = pmap.theta_star
+    S = pmap.ctrl.S_u
+    np.testing.assert_allclose(S @ q, S @ GAIT.h(th), atol=1e-12)
+    np.testing.assert_allclose(S @ dq, S @ GAIT.dh(th) * x[2], atol=1e-12)
+    xi, dxi = pmap.ctrl._ankle_error(q, dq, GAIT.h(th), GAIT.dh(th) * x[2])
+    assert np.abs(xi).max() < 1e-12 and np.abs(dxi).max() < 1e-10
+    assert THETA_WEIGHTS @ q == pytest.approx(th, abs=1e-14)
+    assert (q[1], dq[1], THETA_WEIGHTS @ dq) == pytest.approx(tuple(x), abs=1e-14)
+
+
+def test_gait_is_a_fixed_point_and_m1_zero_is_unstable(pmap):
+    """The designed gait is periodic under the law: P(x*) = x* to the RK4 integration and
+    event-location error (1 ms steps, bisection to 1e-12 s): 1e-6 is three orders above the
+    measured 2.6e-9. With M1 = 0 the map is unstable, as the paper finds for its gait
+    (measured spectral radius 1.18 for ours)."""
+    res = pmap.linearize()
+    assert np.abs(res.residual).max() < 1e-6
+    assert res.spectral_radius > 1.0
+    assert not res.stable
