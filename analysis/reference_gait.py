@@ -15,9 +15,15 @@ variables and its metrics. Everything else is derived on load:
 * h_d(θ) = q(s(θ)) with s(θ) the inverse of the monotonic θ(s) (table lookup, then Newton on
   the polynomial to round-off), dh = q'(s)/θ'(s), ddh = (q''(s) - dh θ''(s)) / θ'(s)²: exact
   derivatives of the time polynomials, so eq. (9) holds to round-off along the step.
-* Outside the step's θ range h_d continues as the quadratic Taylor polynomial at the nearer
-  end (h, h', h'' continuous there; h'' constant beyond): a controller that sees θ slightly
-  past θ_f before touchdown gets a smooth, bounded reference.
+* Outside the step's θ range h_d continues from the nearer end with h'' ramping linearly to
+  zero over `RAMP` = 0.02 rad and zero beyond (h, h', h'' continuous, so an integrator that
+  steps across θ_f loses no order): a controller that sees θ past θ_f before touchdown keeps
+  the swing foot moving with about its landing velocity, down onto the ground. A quadratic
+  continuation
+  (h'' held at its end value, up to 190 for the swing leg) decelerates the landing foot
+  until it rises again: measured on the Pinocchio backend, a swing sole 0.9 mm short of the
+  ground at θ_f (after a lateral q2 error of 0.017 rad) climbed back to 3 mm and the run
+  diverged.
 * ZMP_d(θ) is the ZMP of the reference motion itself (stance-chain RNEA along the step),
   tabulated at 2049 values of s on first use and interpolated by a cubic spline in s (error
   below 1e-8 m, largest in the end intervals, `tests/test_gait.py`); outside the step it
@@ -289,8 +295,7 @@ class ReferenceGait:
         if th < self._lo or th > self._hi:
             end = 1.0 if (th - self.theta_f) * self.direction > 0 else 0.0
             t0, q, dh, ddh = self._ends[end]
-            dt = th - t0
-            out = (q + dh * dt + 0.5 * ddh * dt * dt, dh + ddh * dt, ddh)
+            out = _continue(q, dh, ddh, th - t0)
         else:
             out = self._path_at_s(self._s_scalar(th))
         self._memo = (th, out)
@@ -315,10 +320,8 @@ class ReferenceGait:
                           (1.0, (th - self.theta_f) * self.direction > 0)):
             if mask.any():
                 t0, qe, dhe, ddhe = self._ends[end]
-                dt = (th[mask] - t0)[:, None]
-                q[mask] = qe + dhe * dt + 0.5 * ddhe * dt * dt
-                dh[mask] = dhe + ddhe * dt
-                ddh[mask] = ddhe
+                for k in np.flatnonzero(mask):
+                    q[k], dh[k], ddh[k] = _continue(qe, dhe, ddhe, float(th[k] - t0))
         return q, dh, ddh
 
     def h(self, theta) -> np.ndarray:
@@ -485,3 +488,17 @@ def _jsonable(o):
     if isinstance(o, np.floating):
         return float(o)
     return o
+
+
+#: length (rad) over which h'' ramps to zero outside the step (see the module docstring)
+RAMP = 0.02
+
+
+def _continue(h0: np.ndarray, h1: np.ndarray, h2: np.ndarray, x: float):
+    """(h, h', h'') at a distance x past an end of the step: h'' = h2 (1 - x/D) for |x| <= D,
+    0 beyond, D = RAMP with the sign of x; h and h' integrate it (C² at the end)."""
+    D = RAMP if x >= 0 else -RAMP
+    if abs(x) <= RAMP:
+        return (h0 + h1 * x + h2 * (x * x / 2 - x**3 / (6 * D)),
+                h1 + h2 * (x - x * x / (2 * D)), h2 * (1 - x / D))
+    return h0 + h1 * x + h2 * D * (x / 2 - D / 6), h1 + h2 * D / 2, np.zeros_like(h2)

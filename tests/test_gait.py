@@ -259,9 +259,11 @@ def test_derivatives_against_finite_differences():
                                    rtol=0, atol=tol2)
 
 
-def test_extrapolation_is_a_smooth_quadratic_continuation():
-    """Past θ_f (and before θ_i), h continues as its quadratic Taylor polynomial: h, h', h''
-    continuous at the end, h'' constant beyond."""
+def test_extrapolation_ramps_curvature_to_zero():
+    """Past θ_f (and before θ_i), h'' ramps linearly to zero over RAMP rad and is zero
+    beyond; h, h', h'' continuous at the end (the landing foot keeps moving down)."""
+    from stridelab.analysis.reference_gait import RAMP
+
     span = GAIT.theta_f - GAIT.theta_i
     for end in (GAIT.theta_f, GAIT.theta_i):
         out = 1.0 if end == GAIT.theta_f else -1.0
@@ -269,11 +271,16 @@ def test_extrapolation_is_a_smooth_quadratic_continuation():
         inside, outside = GAIT.path(end - e), GAIT.path(end + e)
         for a, b, tol in zip(inside, outside, (1e-8, 1e-6, 1e-4), strict=True):
             np.testing.assert_allclose(a, b, atol=tol)
-        far = end + 0.05 * span * out
         q0, h1, h2 = GAIT.path(end)
-        dt = far - end
-        np.testing.assert_allclose(GAIT.h(far), q0 + h1 * dt + 0.5 * h2 * dt**2, atol=1e-12)
-        np.testing.assert_allclose(GAIT.ddh(far), h2, atol=1e-12)
+        half = end + 0.5 * RAMP * out
+        np.testing.assert_allclose(GAIT.ddh(half), 0.5 * h2, atol=1e-9)
+        far = end + 3 * RAMP * out
+        np.testing.assert_allclose(GAIT.ddh(far), 0.0, atol=0)
+        D = RAMP * out
+        np.testing.assert_allclose(GAIT.dh(far), h1 + h2 * D / 2, atol=1e-12)
+        x = far - end
+        np.testing.assert_allclose(GAIT.h(far), q0 + h1 * x + h2 * D * (x / 2 - D / 6),
+                                   atol=1e-12)
     # vectorised and scalar paths agree, also outside
     th = GAIT.theta_i + span * np.linspace(-0.1, 1.1, 25)
     vec = GAIT.path(th)
