@@ -289,6 +289,68 @@ def validate(backends_, checks, examples, seed, as_json) -> None:
         sys.exit(1)
 
 
+@main.command()
+@click.option("--m1", default=None, help="M1 entries, paper indexing: '1=2' or '6=5,7=-1'")
+@click.option("--scan", default=None,
+              help="scan one entry, others as --m1: 'ROW=START:STOP:N' e.g. '6=-2:10:13'")
+@click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
+@click.option("--out", type=click.Path(dir_okay=False), default=None,
+              help="append results here as JSON lines (a scan resumes from it)")
+@click.option("--json", "as_json", is_flag=True, help="print JSON")
+def poincare(m1, scan, gait_file, out, as_json) -> None:
+    """Restricted Poincaré map of the HZD on the ideal model: A_z, eigenvalues, stability."""
+    from .analysis.poincare import RestrictedPoincareMap
+    from .analysis.reference_gait import ReferenceGait
+
+    gait = ReferenceGait.load(gait_file) if gait_file else ReferenceGait.load()
+    base = _parse_m1(m1)
+    base = np.zeros(10) if base is None else base
+    runs: list[np.ndarray] = []
+    if scan:
+        try:
+            row, rng = scan.split("=", 1)
+            a, b, n = rng.split(":")
+            row_i, values = int(row), np.linspace(float(a), float(b), int(n))
+        except ValueError:
+            _bad(f"--scan needs ROW=START:STOP:N (ROW in 1..10), got {scan!r}")
+        if not 1 <= row_i <= 10:
+            _bad(f"--scan row must be in 1..10, got {row_i}")
+        for v in values:
+            m = base.copy()
+            m[row_i - 1] = v
+            runs.append(m)
+    else:
+        runs.append(base)
+    done = set()
+    if out and Path(out).exists():
+        for line in Path(out).read_text().splitlines():
+            if line.strip():
+                done.add(tuple(np.round(json.loads(line)["m1"], 12)))
+    results = []
+    for m in runs:
+        key = tuple(np.round(m, 12))
+        if key in done:
+            continue
+        try:
+            r = RestrictedPoincareMap(gait, m1=m).linearize()
+            rec = {"m1": m.tolist(), "spectral_radius": r.spectral_radius, "stable": r.stable,
+                   "eigenvalues": [[e.real, e.imag] for e in r.eigenvalues],
+                   "A": r.A.tolist(), "fixed_point_residual": float(np.abs(r.residual).max())}
+        except StridelabError as e:
+            rec = {"m1": m.tolist(), "error": str(e)}
+        results.append(rec)
+        if out:
+            with open(out, "a") as f:
+                f.write(json.dumps(rec) + "\n")
+        if not as_json:
+            nz = {i + 1: float(v) for i, v in enumerate(m) if v != 0}
+            msg = (f"rho={rec['spectral_radius']:.4f} {'stable' if rec['stable'] else 'unstable'}"
+                   if "error" not in rec else f"failed: {rec['error']}")
+            click.echo(f"M1 {nz or '{}'}: {msg}")
+    if as_json:
+        click.echo(json.dumps(results[0] if len(results) == 1 and not scan else results))
+
+
 def _progress(duration: float):
     """A progress bar on stderr for runs longer than a few seconds."""
     if duration < 3.0 or not sys.stderr.isatty():

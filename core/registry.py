@@ -78,7 +78,7 @@ class PluginHost:
         self._loaded = True
         for modname in BUILTIN_PLUGINS:
             try:
-                with _stdout_to_stderr():
+                with _quiet_stdout():
                     mod = importlib.import_module(modname)
             except Exception as e:  # noqa: BLE001 - reported by name, others still load
                 self.failures[modname] = f"{type(e).__name__}: {e}"
@@ -168,23 +168,28 @@ class PluginHost:
 
 
 @contextlib.contextmanager
-def _stdout_to_stderr():
-    """Engines print banners from C on file descriptor 1 at import (pybullet's build time);
-    send them to stderr so that stdout stays clean for ``--json``."""
+def _quiet_stdout():
+    """Engines print banners from C at import (pybullet writes its build time on stderr);
+    drop what file descriptors 1 and 2 receive meanwhile so that ``--json`` output stays one
+    object and errors stay one line. Import errors are Python exceptions, kept by the host."""
+    fds = []
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+            fds.append(stream.fileno())
+        except (AttributeError, OSError, ValueError):
+            pass
+    saved = [os.dup(fd) for fd in fds]
+    null = os.open(os.devnull, os.O_WRONLY)
     try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):
-        yield
-        return
-    sys.stdout.flush()
-    saved = os.dup(fd)
-    try:
-        os.dup2(sys.stderr.fileno(), fd)
+        for fd in fds:
+            os.dup2(null, fd)
         yield
     finally:
-        sys.stdout.flush()
-        os.dup2(saved, fd)
-        os.close(saved)
+        for fd, sv in zip(fds, saved, strict=True):
+            os.dup2(sv, fd)
+            os.close(sv)
+        os.close(null)
 
 
 _HOST: PluginHost | None = None

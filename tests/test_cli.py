@@ -1,0 +1,66 @@
+"""The command line: exit statuses, one-line errors, JSON output."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from stridelab.core.trajectory import Trajectory
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "stridelab.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (("simulate", "--backend", "nope"), "valid: dart, pinocchio, pybullet"),
+        (("simulate", "--controller", "nope"), "valid: computed-torque, stand, wang2012"),
+        (("simulate", "--duration", "-1"), "--duration must be positive"),
+        (("simulate", "--params", "/nonexistent.toml"), "not found"),
+        (("simulate", "--ground", "mud"), "valid: rigid, soft"),
+        (("walk", "--m1", "11=1"), "M1(11,1)"),
+        (("walk", "--perturb", "q3=1"), "valid: q2, dq2, dtheta"),
+        (("validate", "--checks", "nope"), "valid: mass_matrix"),
+        (("poincare", "--scan", "6=a:b"), "ROW=START:STOP:N"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args, needle):
+    r = run(*args)
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+
+
+def test_simulate_json_and_trajectory_file(tmp_path):
+    out = tmp_path / "run.npz"
+    r = run("simulate", "--backend", "pinocchio", "--duration", "0.3", "--json", "--out",
+            str(out))
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)  # stdout is one JSON object (engine banners go to stderr)
+    for k in ("fell", "reason", "sim_time", "wall_time", "realtime_factor"):
+        assert k in d
+    assert d["fell"] is False and d["reason"] == "duration"
+    assert abs(d["sim_time"] - 0.3) < 1e-9
+    tr = Trajectory.load(out)
+    assert len(tr) == 300 and tr.meta["backend"] == "pinocchio"
+    # the robot stands: the feet carry the weight at the end (1 % for the settling PD)
+    assert abs(tr.wrenches[-1, :, 2].sum() - d["weight"]) < 0.01 * d["weight"]
+
+
+def test_lists():
+    r = run("backends")
+    assert r.returncode == 0 and "pybullet" in r.stdout and "kinematics" in r.stdout
+    r = run("controllers")
+    assert r.returncode == 0 and "wang2012" in r.stdout
+
+
+def test_urdf_is_the_robot(tmp_path):
+    r = run("urdf", "--out", str(tmp_path / "r.urdf"))
+    assert r.returncode == 0
+    assert "<robot" in (tmp_path / "r.urdf").read_text()
