@@ -29,6 +29,8 @@ def pytest_configure(config):
     config.addinivalue_line(
         "markers", "stridelab_requires(*capabilities): run only on backends that declare them"
     )
+    if config.getoption("--stridelab-backends"):
+        _selected(config)  # an unknown name is a usage error before collection
 
 
 def _selected(config) -> list[str]:
