@@ -12,17 +12,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.controller import Controller, StepEvent
 from ..core.errors import InvalidParameter
 from ..core.hookspecs import hookimpl
 from ..core.plant import FootContacts
 from ..core.robot import RobotParams
 from ..core.stance import THETA_WEIGHTS, StanceChain, theta
 from ..core.state import RobotState
-from .reference import Correction, ReferencePath, zmp_world
+from .reference import Correction, PathController, ReferencePath, zmp_world
 
 
-class ComputedTorqueController(Controller):
+class ComputedTorqueController(PathController):
     """Eq. (38). ``kp = 400 1/s²`` and ``kd = 40 1/s`` put both poles of each joint's error
     at −20 rad/s, the same bandwidth as `wang2012`'s default ε = 0.05 s, so the comparison
     of §6 is between control structures, not gains."""
@@ -48,16 +47,6 @@ class ComputedTorqueController(Controller):
         self._theta_law = all(hasattr(reference, n) for n in
                               ("time_of_theta", "dtheta_of_time", "ddq_of_time"))
         self._last: dict[str, np.ndarray] = {}
-
-    def reset(self, state: RobotState, stance) -> None:
-        super().reset(state, stance)
-        c = self.chain.coordinates(state, stance)
-        self._start_step(c.q, c.dq)
-
-    def on_touchdown(self, event: StepEvent) -> None:
-        super().on_touchdown(event)
-        c = self.chain.coordinates(event.state, self.stance)
-        self._start_step(c.q, c.dq)
 
     def _start_step(self, q, dq) -> None:
         th, dth = theta(q), float(THETA_WEIGHTS @ dq)

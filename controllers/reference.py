@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import abc
 from typing import Protocol
 
 import numpy as np
+
+from ..core.controller import Controller, StepEvent
+from ..core.state import RobotState
 
 
 class ReferencePath(Protocol):
@@ -68,3 +72,25 @@ def zmp_world(coords, zmp_sole: np.ndarray) -> np.ndarray:
     if coords.side == "left":
         p[1] = -p[1]
     return p
+
+
+class PathController(Controller):
+    """A walking law on a reference path: at the start of the run and at every touchdown it
+    reads the stance coordinates (its own ``chain``) and recomputes the per-step corrections
+    in `_start_step`."""
+
+    walks = True
+
+    def reset(self, state: RobotState, stance) -> None:
+        super().reset(state, stance)
+        c = self.chain.coordinates(state, stance)
+        self._start_step(c.q, c.dq)
+
+    def on_touchdown(self, event: StepEvent) -> None:
+        super().on_touchdown(event)
+        c = self.chain.coordinates(event.state, self.stance)
+        self._start_step(c.q, c.dq)
+
+    @abc.abstractmethod
+    def _start_step(self, q: np.ndarray, dq: np.ndarray) -> None:
+        """Per-step corrections from the paper coordinates just after the impact."""

@@ -24,14 +24,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from ..core.controller import Controller, StepEvent
 from ..core.errors import InvalidParameter, SimulationFailed
 from ..core.hookspecs import hookimpl
 from ..core.plant import FootContacts
 from ..core.robot import RobotParams
 from ..core.stance import Q_INDEX, THETA_WEIGHTS, StanceChain, theta
 from ..core.state import RobotState
-from .reference import Correction, ReferencePath, zmp_world
+from .reference import Correction, PathController, ReferencePath, zmp_world
 
 _XYZQUAT_ID = np.array([0.0, 0, 0, 0, 0, 0, 1])
 _ZERO6 = np.zeros(6)
@@ -102,7 +101,7 @@ class Rows:
         return np.vstack([self.W, self.Ws, self.Wj]), np.concatenate([self.H, self.Hs, self.Hj])
 
 
-class Wang2012Controller(Controller):
+class Wang2012Controller(PathController):
     """The paper's walking law. ``reference`` gives h_d(θ) and ZMP_d(θ) (default: the shipped
     `analysis.reference_gait.ReferenceGait`); ``m1`` the 10 entries of M1 (paper indexing);
     ``gains`` a `Wang2012Gains`."""
@@ -134,16 +133,6 @@ class Wang2012Controller(Controller):
         self._tick: tuple | None = None
 
     # ------------------------------------------------------------------ events
-    def reset(self, state: RobotState, stance) -> None:
-        super().reset(state, stance)
-        c = self.chain.coordinates(state, stance)
-        self._start_step(c.q, c.dq)
-
-    def on_touchdown(self, event: StepEvent) -> None:
-        super().on_touchdown(event)
-        c = self.chain.coordinates(event.state, self.stance)
-        self._start_step(c.q, c.dq)
-
     def _start_step(self, q: np.ndarray, dq: np.ndarray) -> None:
         """Recompute u_c and ξ_xyc so the outputs start at zero error (eq. 27)."""
         th = theta(q)
