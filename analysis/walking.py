@@ -89,8 +89,9 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
          ground: str = "rigid", m1=None, perturb: dict[str, float] | None = None,
          dt: float = 1e-3, robot: RobotParams | None = None, gait=None,
          options: dict[str, Any] | None = None, controller_params: dict[str, Any] | None = None,
-         progress=None) -> WalkResult:
-    """Walk ``steps`` steps from the gait's initial state on ``backend``."""
+         progress=None, sink: float = 0.0) -> WalkResult:
+    """Walk ``steps`` steps from the gait's initial state on ``backend`` (``sink``: see
+    `initial_state`)."""
     from .reference_gait import ReferenceGait
 
     if steps < 1:
@@ -105,7 +106,7 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
         raise InvalidInput(f"--m1 applies to wang2012 only, not {controller!r}")
     ctrl = make_controller(controller, robot, **params)
     chain = StanceChain(robot)
-    s0 = initial_state(chain, gait, perturb)
+    s0 = initial_state(chain, gait, perturb, sink=sink)
     settings = PlantSettings(dt=dt, ground=make_ground(ground))
     with make_plant(backend, robot, settings, **(options or {})) as plant:
         duration = steps * gait.duration * 1.6 + 0.5

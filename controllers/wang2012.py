@@ -58,11 +58,23 @@ class Wang2012Gains:
     Kd: float = 2.0
     Kp: float = 1.0
     eps: float = 0.05
+    #: time scale of the first partial-joint row only (u1 = q1 + M1(1,1) q2, the stance ankle
+    #: yaw, whose torque the sole must resist by friction alone); None: ``eps``
+    eps_yaw: float | None = None
 
     def __post_init__(self) -> None:
         for k in ("K1", "K2", "Kd", "Kp", "eps"):
             if not getattr(self, k) > 0:
                 raise InvalidParameter(k, getattr(self, k), "must be positive")
+        if self.eps_yaw is not None and not self.eps_yaw > 0:
+            raise InvalidParameter("eps_yaw", self.eps_yaw, "must be positive or None")
+
+    def joint_gains(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-row (Kd/ε, Kp/ε²) of the 10 partial-joint rows (eq. 29)."""
+        e = np.full(10, self.eps)
+        if self.eps_yaw is not None:
+            e[0] = self.eps_yaw
+        return self.Kd / e, self.Kp / e**2
 
 
 def parse_m1(m1) -> np.ndarray:
@@ -81,6 +93,10 @@ def parse_m1(m1) -> np.ndarray:
     if a.shape != (10,):
         raise InvalidParameter("M1", m1, "needs 10 entries (u = Q + M1 q2, eq. 19)")
     return a
+
+
+#: How the law treats the ticks of an impact (see `Wang2012Controller`).
+TRANSITIONS = ("paper", "settle")
 
 
 @dataclass
@@ -104,13 +120,25 @@ class Rows:
 class Wang2012Controller(PathController):
     """The paper's walking law. ``reference`` gives h_d(θ) and ZMP_d(θ) (default: the shipped
     `analysis.reference_gait.ReferenceGait`); ``m1`` the 10 entries of M1 (paper indexing);
-    ``gains`` a `Wang2012Gains`."""
+    ``gains`` a `Wang2012Gains`.
+
+    ``transition`` is how the law treats the ticks of an engine's impact, which the paper
+    takes as instantaneous: ``"paper"`` (default) fixes u_c, ξ_xyc (eq. 26-27) from the state
+    at the touchdown tick; ``"settle"`` recomputes them every tick while the released sole
+    still carries more than ``release_force`` (fraction of m g) within ``release_window`` s
+    of the touchdown (and for at least ``release_min`` s), and on any tick the stance sole
+    carries less than that, so the corrections start from the state after the impact has
+    ended. Measured on Pinocchio, M1(1,1)=2, ε=0.03: 6 -> 7 steps with the default yaw row;
+    no effect once the yaw row is slowed (``Wang2012Gains.eps_yaw``=0.2: 20 steps either
+    way)."""
 
     name = "wang2012"
     walks = True
 
     def __init__(self, robot: RobotParams, reference: ReferencePath | None = None, m1=None,
-                 gains: Wang2012Gains | None = None, correct_impacts: bool = True) -> None:
+                 gains: Wang2012Gains | None = None, correct_impacts: bool = True,
+                 transition: str = "paper", release_force: float = 0.05,
+                 release_window: float = 0.03, release_min: float = 0.0) -> None:
         super().__init__(robot)
         if reference is None:
             from ..analysis.reference_gait import ReferenceGait
@@ -119,7 +147,15 @@ class Wang2012Controller(PathController):
         self.ref = reference
         self.m1 = parse_m1(m1)
         self.gains = gains or Wang2012Gains()
+        self._joint_gains = self.gains.joint_gains()
         self.correct_impacts = correct_impacts
+        if transition not in TRANSITIONS:
+            raise InvalidParameter("transition", transition, f"valid: {', '.join(TRANSITIONS)}")
+        self.transition = transition
+        self.release_force = float(release_force) * robot.total_mass * 9.81
+        self.release_window = float(release_window)
+        self.release_min = float(release_min)
+        self._since_touchdown: float | None = None
         self.chain = StanceChain(robot)
         self._data_d = self.chain.model.createData()
         self._ankle = self.chain.model.getJointId("swing_left_ankle_roll")
@@ -213,7 +249,8 @@ class Wang2012Controller(PathController):
         y = S @ (q - h) - uc
         dy = S @ (dq - dqd) - duc * dth
         r.Wj = S - np.outer(S @ dh + duc, c)
-        r.Hj = -(S @ ddh + dduc) * (dth * dth) + (g.Kd / g.eps) * dy + (g.Kp / g.eps**2) * y
+        kd, kp = self._joint_gains
+        r.Hj = -(S @ ddh + dduc) * (dth * dth) + kd * dy + kp * y
         return r
 
     def accelerations(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, Rows]:
@@ -234,8 +271,44 @@ class Wang2012Controller(PathController):
                        np.concatenate([_ZERO6, ddq]))
         return tau[6:].copy(), r, ddq
 
+    def reset(self, state: RobotState, stance) -> None:
+        super().reset(state, stance)
+        self._since_touchdown = None
+
+    def on_touchdown(self, event) -> None:
+        super().on_touchdown(event)
+        self._since_touchdown = event.time
+
+    def _settling(self, contacts: FootContacts, t: float) -> bool:
+        """Whether the impact is still going on: the released sole still carries load, within
+        ``release_window`` of the touchdown."""
+        if self._since_touchdown is None:
+            return False
+        if t - self._since_touchdown > self.release_window:
+            self._since_touchdown = None
+            return False
+        if t - self._since_touchdown < self.release_min - 1e-9:
+            return True
+        swing = "left" if self.stance == "right" else "right"
+        c = contacts.get(swing) if contacts else None
+        if c is not None and c.in_contact and c.force[2] > self.release_force:
+            return True
+        self._since_touchdown = None
+        return False
+
+    def _stance_unloaded(self, contacts: FootContacts) -> bool:
+        """Whether the stance sole carries less than ``release_force`` (engines that detect
+        contact only after overlap report none on the first tick; DART drops it for a tick)."""
+        c = contacts.get(self.stance) if contacts else None
+        return c is not None and not (c.in_contact and c.force[2] > self.release_force)
+
     def torques(self, state: RobotState, contacts: FootContacts, t: float) -> np.ndarray:
         q, dq = self.chain.joint_coordinates(state, self.stance)
+        if self.transition == "settle" and (self._settling(contacts, t)
+                                            or self._stance_unloaded(contacts)):
+            # the engine's impact lasts a few ticks (the released sole is still pressed on the
+            # ground): the corrections of eq. 26-27 start from the state once it has ended
+            self._start_step(q, dq)
         tau_p, r, ddq = self.paper_torques(q, dq)
         self._tick = (state, q, r, ddq)
         return self.chain.paper_torques_to_canonical(tau_p, self.stance)

@@ -3,7 +3,8 @@ perturbation parsers, the walk metrics, and a short closed-loop walk of `wang201
 Pinocchio backend (the engine whose impacts are one-tick and whose contact is exact).
 
 Runtime: the walk (3 steps, ~2.3 s simulated at 1 ms) is shared by a module fixture and costs
-about 10 s on one core; everything else is milliseconds.
+about 10 s on one core; the 20-step walk with a stabilising M1 about 25 s; everything else is
+milliseconds.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import pytest
 
 from stridelab.analysis.reference_gait import ReferenceGait
 from stridelab.analysis.walking import initial_state, parse_perturbation, poincare_crossings, walk
-from stridelab.controllers.wang2012 import parse_m1
+from stridelab.controllers.wang2012 import Wang2012Gains, parse_m1
 from stridelab.core.errors import InvalidInput, InvalidParameter
 from stridelab.core.models import FloatingModel
 from stridelab.core.robot import SIDES, RobotParams
@@ -184,3 +185,54 @@ def test_wang2012_walks_three_steps_on_pinocchio(short_walk, gait):
     # each step lasts about the gait's duration
     times = np.array([0.0] + [e["time"] for e in tds])
     assert np.all(np.abs(np.diff(times) - gait.duration) < 0.3 * gait.duration)
+
+
+# --------------------------------------------------------------------------- 20 steps (issue 8)
+#: M1(1,1) = 2 (stance ankle yaw follows −2 q2): spectral radius 0.812 of the restricted
+#: Poincaré map on the ideal model (M1 = 0: 1.18, unstable). ε = 0.03 for all rows but the
+#: stance-ankle-yaw row, whose time scale is 0.2 s: its torque is resisted by the sole's
+#: friction alone (~10-20 N m), and at ε = 0.03 it exceeded that at the 6th impact (the sole
+#: yaw-slipped, 3348 -> 3e5 N m, divergence); at eps_yaw = 0.1 the 8th impact; at 0.2 the
+#: 20 steps. eps_yaw does not change the restricted map (the outputs are zero on Z): 0.812
+#: for eps_yaw None and 0.1 alike.
+STABLE_M1 = {1: 2.0}
+STABLE_GAINS = Wang2012Gains(eps=0.03, eps_yaw=0.2)
+
+
+@pytest.fixture(scope="module")
+def long_walk():
+    return walk("pinocchio", "wang2012", steps=20, m1=STABLE_M1,
+                controller_params={"gains": STABLE_GAINS})
+
+
+def test_wang2012_walks_twenty_steps_on_pinocchio_with_stabilising_m1(long_walk, gait):
+    m = long_walk.metrics
+    assert m["reason"] == "steps" and m["steps_completed"] == 20, m["detail"]
+    # measured: |q2 error| at the sections <= 0.0099 rad, stance corners never lift
+    # (max height 0.0 m), ZMP error in single support 5.6 mm (impact ticks included),
+    # 0.627 m/s against the gait's 0.60
+    assert len(m["sections"]) == 20
+    assert max(abs(e) for e in m["q2_error_at_sections"]) < 0.015
+    assert m["max_stance_corner_height"] < 1e-3
+    assert m["max_zmp_error"] < 1e-2
+    assert m["mean_speed"] == pytest.approx(gait.speed, rel=0.25)
+    tds = [e for e in long_walk.sim.trajectory.events if e["kind"] == "touchdown"]
+    assert len(tds) == 20 and all(e["flat"] for e in tds)
+
+
+def test_eps_yaw_only_changes_the_first_joint_row():
+    kd, kp = Wang2012Gains(eps=0.03, eps_yaw=0.2).joint_gains()
+    assert kd[0] == pytest.approx(2.0 / 0.2) and kp[0] == pytest.approx(1.0 / 0.04)
+    np.testing.assert_allclose(kd[1:], 2.0 / 0.03)
+    np.testing.assert_allclose(kp[1:], 1.0 / 0.03**2)
+    kd0, kp0 = Wang2012Gains(eps=0.03).joint_gains()
+    np.testing.assert_allclose(kd0, 2.0 / 0.03)
+    with pytest.raises(InvalidParameter):
+        Wang2012Gains(eps_yaw=0.0)
+
+
+def test_transition_option_is_validated():
+    from stridelab.controllers.wang2012 import Wang2012Controller
+
+    with pytest.raises(InvalidParameter):
+        Wang2012Controller(ROBOT, transition="instant")
