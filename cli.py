@@ -151,7 +151,17 @@ def simulate(backend, controller, duration, dt, ground, params, options, out, as
               help="wang2012 or computed-torque")
 @click.option("--steps", type=int, default=20, show_default=True, help="steps to walk")
 @click.option("--ground", default="rigid", show_default=True, help="rigid or soft")
-@click.option("--m1", default=None, help="M1 entries, paper indexing: '6=5' or '6=5,7=-1'")
+@click.option("--m1", default="1=2", show_default=True,
+              help="M1 entries, paper indexing ('0' for none); the default is stable on the "
+                   "ideal Poincaré map for the shipped gait (spectral radius 0.81)")
+@click.option("--eps", type=float, default=0.03, show_default=True,
+              help="time scale ε of the output dynamics (eq. 16, 21), s")
+@click.option("--eps-yaw", type=float, default=0.2, show_default=True,
+              help="time scale of the stance-ankle-yaw row (the sole resists it by friction "
+                   "only); 0 for the paper's single ε")
+@click.option("--sink", type=float, default=0.0, show_default=True,
+              help="start the soles this deep in the ground (m): engines that detect contact "
+                   "only after overlap (pybullet, dart) then have it on the first tick")
 @click.option("--perturb", default=None,
               help="initial error: 'q2=0.01,dq2=0.01,dtheta=0.01' or 'paper'")
 @click.option("--dt", type=float, default=1e-3, show_default=True, help="time step (s)")
@@ -164,8 +174,8 @@ def simulate(backend, controller, duration, dt, ground, params, options, out, as
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
               help="write the paper's figures (PNG) here")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def walk(backend, controller, steps, ground, m1, perturb, dt, params, gait_file, options, seed,
-         out, plot_dir, as_json) -> None:
+def walk(backend, controller, steps, ground, m1, eps, eps_yaw, sink, perturb, dt, params,
+         gait_file, options, seed, out, plot_dir, as_json) -> None:
     """Walk the robot with a walking controller and report the paper's figures."""
     from .analysis.walking import parse_perturbation
     from .analysis.walking import walk as run_walk
@@ -176,13 +186,30 @@ def walk(backend, controller, steps, ground, m1, perturb, dt, params, gait_file,
         from .analysis.reference_gait import ReferenceGait
 
         gait = ReferenceGait.load(gait_file)
-    m1v = _parse_m1(m1)
+    m1v = None if m1 in (None, "", "0") else _parse_m1(m1)
+    params_ = {}
+    if controller == "wang2012":
+        from .controllers.wang2012 import Wang2012Gains
+
+        try:
+            params_["gains"] = Wang2012Gains(eps=eps, eps_yaw=eps_yaw or None)
+        except StridelabError as e:
+            raise InvalidInput(str(e)) from None
+    elif m1v is not None and m1 != "1=2":
+        _bad(f"--m1 applies to wang2012 only, not {controller!r}")
+    else:
+        m1v = None
+    if sink < 0:
+        _bad(f"--sink must be >= 0, got {sink}")
     est = steps * 0.8
     res = run_walk(backend, controller, steps, ground, m1v, parse_perturbation(perturb), dt,
-                   robot, gait, _parse_options(options), progress=_progress(est))
+                   robot, gait, _parse_options(options), controller_params=params_,
+                   progress=_progress(est), sink=sink)
     metrics = dict(res.metrics)
     metrics.update({"backend": backend, "controller": controller, "ground": ground,
-                    "m1": None if m1v is None else m1v.tolist(), "seed": seed})
+                    "m1": None if m1v is None else m1v.tolist(), "seed": seed,
+                    "eps": eps if controller == "wang2012" else None,
+                    "eps_yaw": eps_yaw if controller == "wang2012" else None, "sink": sink})
     if out:
         res.sim.trajectory.save(out)
     if plot_dir:
