@@ -38,7 +38,10 @@ the covering vector ``B e`` (B the basis matrix): the artificial variable makes 
 at once and only the part of the basis that changed is pivoted (2–3 pivots on average for
 a perturbed 8-contact problem, against ~17 cold). Speed: numpy calls cost 1–4 µs each on
 the reference machine and a pivot takes about a dozen, so a pivot costs 20–40 µs and a cold
-8-contact solve 0.7–4 ms; see benchmarks/bench_pinocchio.py.
+8-contact solve 0.7–4 ms on the numpy path. The compiled kernel (backends/_lemke_kernel.pyx,
+built by pip install; see setup.py) runs the same pivots, bit for bit, at about 2 µs each
+(cold 8-contact solve 0.18–0.37 ms); the numpy path is kept as the fallback when it is not
+built. See benchmarks/bench_pinocchio.py.
 """
 
 from __future__ import annotations
@@ -51,6 +54,13 @@ from scipy.linalg.blas import dger as _dger
 from scipy.linalg.lapack import dgesv as _dgesv
 
 from ..core.errors import SolverFailure
+
+try:  # the compiled pivoting loop (backends/_lemke_kernel.pyx); see `_lemke_run` below
+    from . import _lemke_kernel
+except ImportError:  # not built (no C compiler at install time): the numpy loop is used
+    _lemke_kernel = None
+if getattr(_lemke_kernel, "API", None) != 1:  # not built, or a stale build (pip install -e .)
+    _lemke_kernel = None
 
 
 @dataclass(frozen=True)
@@ -75,7 +85,7 @@ def lcp_residuals(A: np.ndarray, c: np.ndarray, z: np.ndarray) -> dict[str, floa
     }
 
 
-def _try_basis(A, c, basis, tol, amax=None):
+def _try_basis_numpy(A, c, basis, tol, amax=None):
     """Solve the principal system of a complementary basis; (z, w) if feasible, else None.
 
     Feasible means z ≥ −tol·max|z| and w ≥ −tol·(max|c| + max|A| max|z|); the small
@@ -187,7 +197,7 @@ def _covers(n: int):
     yield 1.0 + 0.5 * np.cos(0.7 + 1.9 * i) ** 2
 
 
-def _cold_start(c, cover, pivot_tol):
+def _cold_start_numpy(c, cover, pivot_tol):
     """All-slack basis with covering vector ``cover``: (basic, B⁻¹, x, d, r) for the first
     pivot of z0 (column −cover) into row r."""
     n = len(c)
@@ -196,7 +206,7 @@ def _cold_start(c, cover, pivot_tol):
     t = -c / cover
     tmax = t.max()
     r = int(np.flatnonzero(t >= tmax - pivot_tol * abs(tmax))[-1])
-    return np.arange(n), np.asfortranarray(np.eye(n)), c.copy(), -cover, r
+    return np.arange(n), np.eye(n, order="F"), c.copy(), -cover, r
 
 
 def _warm_start(A, c, guess):
@@ -223,7 +233,7 @@ def _warm_start(A, c, guess):
     return basic, Binv, x, -np.ones(n), r
 
 
-def _lemke_run(A, c, basic, Binv, x, d, r, cap, tol, pivot_tol):
+def _lemke_run_numpy(A, c, basic, Binv, x, d, r, cap, tol, pivot_tol):
     """Lemke's complementary pivoting from the almost-complementary start (basic, B⁻¹, x)
     whose first pivot brings z0 (column d = B⁻¹ a_z0) into row r; returns
     (z, w, basis, pivots).
@@ -294,6 +304,32 @@ def _lemke_run(A, c, basic, Binv, x, d, r, cap, tol, pivot_tol):
                 r = _lexico(Binv, d, ties)
         else:
             r = int(cand[j])
+
+
+def _lemke_run_compiled(A, c, basic, Binv, x, d, r, cap, tol, pivot_tol):
+    """`_lemke_run_numpy` by the compiled kernel (backends/_lemke_kernel.pyx): the same
+    pivots, operation for operation (same BLAS calls, same tie and lexicographic rules);
+    the terminal checks are `_finish`'s, compiled but for its rare tableau fallback."""
+    status, got, pivots = _lemke_kernel.lemke_run(
+        np.asfortranarray(A), c, basic, Binv, x, d, r, cap, tol, pivot_tol, A, _finish)
+    if status == _lemke_kernel.SOLVED:
+        return (*got, pivots)
+    if status == _lemke_kernel.INFEASIBLE:
+        raise _RunFailed(f"final basis infeasible after {pivots} pivots", pivots)
+    if status == _lemke_kernel.CAP:
+        raise _RunFailed(f"pivot cap {cap} reached", pivots)
+    raise _RunFailed(f"ray termination after {pivots} pivots", pivots)
+
+
+# The pivoting loop, the principal solve and the cold start, chosen here and only here: the
+# compiled kernel when it was built (pip install compiles it; see setup.py), else numpy
+# (`_lemke_kernel` is None). Both give the same pivots and the same answers, bit for bit.
+if _lemke_kernel is None:
+    _lemke_run, _try_basis, _cold_start = _lemke_run_numpy, _try_basis_numpy, _cold_start_numpy
+else:
+    _lemke_run = _lemke_run_compiled
+    _try_basis, _cold_start = _lemke_kernel.try_basis, _lemke_kernel.cold_start
+PIVOTING = "numpy" if _lemke_kernel is None else "compiled"
 
 
 def _finish(A, c, basic, x, tol):

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from stridelab.backends import lcp
 from stridelab.backends._pin_contact import SoleCorners
 from stridelab.backends.lcp import ContactProblem, friction_directions, solve_pyramid
 from stridelab.backends.pinocchio import PinocchioPlant
@@ -52,6 +53,21 @@ def _standing(robot: RobotParams, ground: str, solver: str, **opts) -> Pinocchio
     return p
 
 
+def _numpy_path(fn):
+    """``fn`` with backends/lcp.py's numpy pivoting loop, principal solve and cold start."""
+
+    def run():
+        saved = lcp._lemke_run, lcp._try_basis, lcp._cold_start
+        lcp._lemke_run, lcp._try_basis, lcp._cold_start = (
+            lcp._lemke_run_numpy, lcp._try_basis_numpy, lcp._cold_start_numpy)
+        try:
+            fn()
+        finally:
+            lcp._lemke_run, lcp._try_basis, lcp._cold_start = saved
+
+    return run
+
+
 def cases():
     robot = RobotParams()
     D = friction_directions(4)
@@ -73,6 +89,12 @@ def cases():
            lambda: solve_pyramid(stand, D), 200)
     yield ("pinocchio: LCP 8 contacts, Lemke cold, sliding feet",
            lambda: solve_pyramid(slide, D), 50)
+    # the same two cold solves on the numpy path (what runs when the compiled kernel,
+    # backends/_lemke_kernel.pyx, is not built)
+    yield ("pinocchio: LCP 8 contacts, Lemke cold, resting feet, numpy path",
+           _numpy_path(lambda: solve_pyramid(stand, D)), 50)
+    yield ("pinocchio: LCP 8 contacts, Lemke cold, sliding feet, numpy path",
+           _numpy_path(lambda: solve_pyramid(slide, D)), 10)
     yield ("pinocchio: LCP 8 contacts, Lemke warm (previous step's basis), resting",
            lambda: solve_pyramid(stand, D, basis_guess=basis_stand), 500)
     yield ("pinocchio: LCP 8 contacts, Lemke warm (previous step's basis), sliding",

@@ -1,0 +1,24 @@
+"""Build of the compiled Lemke kernel (backends/_lemke_kernel.pyx); all other metadata and
+the package layout are in pyproject.toml.
+
+The extension is optional: where it cannot be compiled (no C compiler) the install still
+succeeds and backends/lcp.py falls back to its numpy pivoting loop (tests/test_lcp_kernel.py
+fails then, unless STRIDELAB_ALLOW_NUMPY_LEMKE=1, so CI notices). ``-ffp-contract=off``
+keeps ``x - d * xr`` two roundings, as in numpy, so the pivots are those of the numpy path.
+"""
+
+import sys
+
+from Cython.Build import cythonize
+from setuptools import Extension, setup
+
+args = [] if sys.platform == "win32" else ["-O2", "-ffp-contract=off"]
+kernel = Extension(
+    "stridelab.backends._lemke_kernel",
+    ["backends/_lemke_kernel.pyx"],
+    extra_compile_args=args,
+)
+extensions = cythonize([kernel], language_level=3)
+for ext in extensions:  # cythonize's copies drop `optional`
+    ext.optional = True
+setup(ext_modules=extensions)
