@@ -14,6 +14,7 @@ Starts are independent and deterministic, so ``jobs > 1`` (processes) gives the 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from collections.abc import Callable
@@ -199,12 +200,10 @@ def _parallel(pd, rd, seed, starts, jobs, maxiter, progress) -> list[StartOutcom
                     for i in range(starts)]
             pending = set(futs)
             while pending:
-                try:
+                with contextlib.suppress(_q.Empty):  # no progress message this interval
                     ev = q.get(timeout=0.2)
                     if progress is not None:
                         progress(*ev)
-                except _q.Empty:
-                    pass
                 for f in [f for f in pending if f.done()]:
                     pending.discard(f)
                     o = f.result()

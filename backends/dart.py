@@ -46,6 +46,7 @@ Collision detector: option ``collision_detector``, measured in `DETECTOR_NOTES`.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
@@ -125,10 +126,8 @@ class _StderrCapture:
 
     def run(self, fn) -> str:
         with _STDERR_LOCK:
-            try:
+            with contextlib.suppress(AttributeError, OSError, ValueError):
                 sys.stderr.flush()
-            except (AttributeError, OSError, ValueError):
-                pass
             saved = os.dup(2)
             try:
                 os.dup2(self._fd, 2)
@@ -143,10 +142,8 @@ class _StderrCapture:
                 data = os.read(self._fd, n)
                 os.lseek(self._fd, 0, os.SEEK_SET)
                 os.ftruncate(self._fd, 0)
-                try:
+                with contextlib.suppress(OSError):  # the caller's stderr may be closed
                     os.write(saved, data)
-                except OSError:
-                    pass
                 return data.decode("utf-8", "replace")
             finally:
                 os.close(saved)
@@ -706,10 +703,8 @@ class DartPlant(Plant):
 
     # ------------------------------------------------------------------ lifetime
     def __del__(self) -> None:
-        try:
+        with contextlib.suppress(Exception):  # never raise from a finaliser
             self.close()
-        except Exception:  # noqa: BLE001 - never raise from a finaliser
-            pass
 
     def close(self) -> None:
         if self._closed:

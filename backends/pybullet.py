@@ -155,6 +155,7 @@ snapshot object is garbage-collected.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import tempfile
@@ -265,10 +266,8 @@ class PyBulletSnapshot:
 def _remove_state(plant_ref: weakref.ref, state_id: int) -> None:
     plant = plant_ref()
     if plant is not None and plant._cid >= 0:
-        try:
+        with contextlib.suppress(pb.error):  # the client may already be gone
             pb.removeState(state_id, physicsClientId=plant._cid)
-        except pb.error:
-            pass
 
 
 class PyBulletPlant(Plant):
@@ -702,16 +701,12 @@ class PyBulletPlant(Plant):
     def close(self) -> None:
         cid, self._cid = getattr(self, "_cid", -1), -1
         if cid >= 0:
-            try:
+            with contextlib.suppress(pb.error):  # already disconnected
                 pb.disconnect(physicsClientId=cid)
-            except pb.error:
-                pass
 
     def __del__(self) -> None:
-        try:
+        with contextlib.suppress(Exception):  # never raise from a finaliser
             self.close()
-        except Exception:  # noqa: BLE001 - never raise from a finaliser
-            pass
 
 
 @hookimpl

@@ -174,11 +174,9 @@ def _quiet_stdout():
     object and errors stay one line. Import errors are Python exceptions, kept by the host."""
     fds = []
     for stream in (sys.stdout, sys.stderr):
-        try:
+        with contextlib.suppress(AttributeError, OSError, ValueError):  # no real file
             stream.flush()
             fds.append(stream.fileno())
-        except (AttributeError, OSError, ValueError):
-            pass
     saved = [os.dup(fd) for fd in fds]
     null = os.open(os.devnull, os.O_WRONLY)
     try:
