@@ -56,3 +56,23 @@ class SoleCorners:
         centres = np.array([data.oMf[self.sole_frames[0]].translation,
                             data.oMf[self.sole_frames[1]].translation])
         return P, J, centres
+
+
+def all_corners_problem(fm: FloatingModel, state, dt: float = 1e-3, friction: float = 0.7):
+    """The rigid contact problem of one step from ``state`` with all eight corners active
+    and zero torques: Delassus G = J M⁻¹ Jᵀ and free corner velocities J (v + dt M⁻¹(−h)).
+    For benchmarks and solver tests that want the robot's own LCP without a plant."""
+    from .lcp import ContactProblem
+
+    m, d = fm.model, fm.model.createData()
+    q, v = fm.to_pinocchio(state)
+    pin.computeAllTerms(m, d, q, v)
+    pin.updateFramePlacements(m, d)
+    pin.cholesky.decompose(m, d)
+    Minv = pin.cholesky.computeMinv(m, d)
+    v_free = v + dt * Minv @ (-d.nle)
+    _, Jc, _ = SoleCorners(fm).evaluate(d)
+    J = Jc.reshape(3 * N_CORNERS, m.nv)
+    G = J @ Minv @ J.T
+    return ContactProblem(0.5 * (G + G.T), J @ v_free, np.full(N_CORNERS, friction),
+                          np.zeros(3 * N_CORNERS))

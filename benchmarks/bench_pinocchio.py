@@ -12,10 +12,9 @@ step tried first, as the plant does every step).
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 
 from stridelab.backends import lcp
-from stridelab.backends._pin_contact import SoleCorners
+from stridelab.backends._pin_contact import all_corners_problem
 from stridelab.backends.lcp import ContactProblem, friction_directions, solve_pyramid
 from stridelab.backends.pinocchio import PinocchioPlant
 from stridelab.core.models import FloatingModel
@@ -29,18 +28,7 @@ KD = np.array([2.0 if ("yaw" in n or "ankle" in n) else 20.0 for n in JOINT_NAME
 
 def _problem(robot: RobotParams, state: RobotState, dt: float = 1e-3) -> ContactProblem:
     """The contact problem of the first step from ``state`` with all 8 corners."""
-    fm = FloatingModel(robot)
-    m, d = fm.model, fm.model.createData()
-    q, v = fm.to_pinocchio(state)
-    pin.computeAllTerms(m, d, q, v)
-    pin.updateFramePlacements(m, d)
-    pin.cholesky.decompose(m, d)
-    Minv = pin.cholesky.computeMinv(m, d)
-    v_free = v + dt * Minv @ (-d.nle)
-    _, Jc, _ = SoleCorners(fm).evaluate(d)
-    J = Jc.reshape(24, m.nv)
-    G = J @ Minv @ J.T
-    return ContactProblem(0.5 * (G + G.T), J @ v_free, np.full(8, 0.7), np.zeros(24))
+    return all_corners_problem(FloatingModel(robot), state, dt)
 
 
 def _standing(robot: RobotParams, ground: str, solver: str, **opts) -> PinocchioPlant:

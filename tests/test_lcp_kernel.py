@@ -16,7 +16,6 @@ import contextlib
 import os
 
 import numpy as np
-import pinocchio as pin
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -176,23 +175,11 @@ def test_pivot_cap_and_failure_messages_match():
 
 
 def _robot_problem(robot, state, dt=1e-3):
-    """The contact problem of the first step from ``state`` with all 8 corners (as in
-    benchmarks/bench_pinocchio.py)."""
-    from stridelab.backends._pin_contact import SoleCorners
+    """The contact problem of the first step from ``state`` with all 8 corners."""
+    from stridelab.backends._pin_contact import all_corners_problem
     from stridelab.core.models import FloatingModel
 
-    fm = FloatingModel(robot)
-    m, d = fm.model, fm.model.createData()
-    q, v = fm.to_pinocchio(state)
-    pin.computeAllTerms(m, d, q, v)
-    pin.updateFramePlacements(m, d)
-    pin.cholesky.decompose(m, d)
-    Minv = pin.cholesky.computeMinv(m, d)
-    v_free = v + dt * Minv @ (-d.nle)
-    _, Jc, _ = SoleCorners(fm).evaluate(d)
-    J = Jc.reshape(24, m.nv)
-    G = J @ Minv @ J.T
-    return lcp.ContactProblem(0.5 * (G + G.T), J @ v_free, np.full(8, 0.7), np.zeros(24))
+    return all_corners_problem(FloatingModel(robot), state, dt)
 
 
 @pytest.fixture(scope="module")
