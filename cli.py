@@ -159,12 +159,14 @@ def simulate(backend, controller, duration, dt, ground, params, options, out, as
 @click.option("--eps-yaw", type=float, default=0.2, show_default=True,
               help="time scale of the stance-ankle-yaw row (the sole resists it by friction "
                    "only); 0 for the paper's single ε")
-@click.option("--sink", type=float, default=0.0, show_default=True,
-              help="start the soles this deep in the ground (m): engines that detect contact "
-                   "only after overlap (pybullet, dart) then have it on the first tick")
+@click.option("--sink", type=float, default=None,
+              help="start the soles this deep in the ground (m) so that engines that detect "
+                   "contact only after overlap have it on the first tick [default: the "
+                   "backend's walk default]")
 @click.option("--perturb", default=None,
               help="initial error: 'q2=0.01,dq2=0.01,dtheta=0.01' or 'paper'")
-@click.option("--dt", type=float, default=1e-3, show_default=True, help="time step (s)")
+@click.option("--dt", type=float, default=None,
+              help="time step (s) [default: the backend's walk default]")
 @click.option("--params", type=str, default=None, help="robot-parameter TOML file")
 @click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
 @click.option("--option", "options", multiple=True, help="backend option KEY=VALUE")
@@ -199,8 +201,10 @@ def walk(backend, controller, steps, ground, m1, eps, eps_yaw, sink, perturb, dt
         _bad(f"--m1 applies to wang2012 only, not {controller!r}")
     else:
         m1v = None
-    if sink < 0:
+    if sink is not None and sink < 0:
         _bad(f"--sink must be >= 0, got {sink}")
+    if dt is not None and not dt > 0:
+        _bad(f"--dt must be positive, got {dt}")
     est = steps * 0.8
     res = run_walk(backend, controller, steps, ground, m1v, parse_perturbation(perturb), dt,
                    robot, gait, _parse_options(options), controller_params=params_,
@@ -209,7 +213,7 @@ def walk(backend, controller, steps, ground, m1, eps, eps_yaw, sink, perturb, dt
     metrics.update({"backend": backend, "controller": controller, "ground": ground,
                     "m1": None if m1v is None else m1v.tolist(), "seed": seed,
                     "eps": eps if controller == "wang2012" else None,
-                    "eps_yaw": eps_yaw if controller == "wang2012" else None, "sink": sink})
+                    "eps_yaw": eps_yaw if controller == "wang2012" else None})
     if out:
         res.sim.trajectory.save(out)
     if plot_dir:
@@ -250,9 +254,9 @@ def _print_walk(m: dict) -> None:
     from rich.table import Table
 
     t = Table(title="stridelab walk", show_header=False)
-    for k in ("backend", "controller", "ground", "m1", "steps_completed", "fell", "reason",
-              "detail", "max_zmp_error", "max_stance_corner_height", "mean_speed", "gait_speed",
-              "realtime_factor"):
+    for k in ("backend", "controller", "ground", "dt", "sink", "m1", "steps_completed", "fell",
+              "reason", "detail", "max_zmp_error", "max_zmp_error_settled",
+              "max_stance_corner_height", "mean_speed", "gait_speed", "realtime_factor"):
         if k in m and m[k] is not None:
             v = m[k]
             t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))

@@ -1,8 +1,10 @@
-"""Build of the compiled Lemke kernel (backends/_lemke_kernel.pyx); all other metadata and
-the package layout are in pyproject.toml.
+"""Build of the compiled kernels — Lemke's pivoting loop (backends/_lemke_kernel.pyx) and the
+row assembly of `wang2012` (controllers/_wang2012_kernel.pyx); all other metadata and the
+package layout are in pyproject.toml.
 
-The extension is optional: where it cannot be compiled (no C compiler) the install still
-succeeds and backends/lcp.py falls back to its numpy pivoting loop (tests/test_lcp_kernel.py
+The extensions are optional: where they cannot be compiled (no C compiler) the install still
+succeeds, controllers/wang2012.py assembles its rows with numpy, and backends/lcp.py falls
+back to its numpy pivoting loop (tests/test_lcp_kernel.py
 fails then, unless STRIDELAB_ALLOW_NUMPY_LEMKE=1, so CI notices). ``-ffp-contract=off``
 keeps ``x - d * xr`` two roundings, as in numpy, so the pivots are those of the numpy path.
 """
@@ -18,7 +20,12 @@ kernel = Extension(
     ["backends/_lemke_kernel.pyx"],
     extra_compile_args=args,
 )
-extensions = cythonize([kernel], language_level=3)
+rows = Extension(
+    "stridelab.controllers._wang2012_kernel",
+    ["controllers/_wang2012_kernel.pyx"],
+    extra_compile_args=args,
+)
+extensions = cythonize([kernel, rows], language_level=3)
 for ext in extensions:  # cythonize's copies drop `optional`
     ext.optional = True
 setup(ext_modules=extensions)

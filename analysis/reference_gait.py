@@ -358,19 +358,32 @@ class ReferenceGait:
         rows = [tuple(float(v) for v in c[:, i, :].T.ravel()) for i in range(s.size - 1)]
         return s, c, rows
 
+    def _zmp_scalar(self, theta: float) -> tuple[float, float]:
+        s_tab, _, rows = self._zmp_tab
+        n = s_tab.size - 1
+        s = self._s_scalar(theta)
+        i = int(s * n)
+        if i > n - 1:
+            i = n - 1
+        u = s - i / n
+        a0, b0, c0, d0, a1, b1, c1, d1 = rows[i]
+        return ((a0 * u + b0) * u + c0) * u + d0, ((a1 * u + b1) * u + c1) * u + d1
+
+    def at(self, theta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+        """(h_d, h_d', h_d'', ZMP_d x, ZMP_d y) at one θ: the walking law's query of every
+        tick, in one call and without copies — the arrays are the memo's, read them only."""
+        th = float(theta)
+        h, dh, ddh = self._scalar(th)
+        zx, zy = self._zmp_scalar(th)
+        return h, dh, ddh, zx, zy
+
     def zmp(self, theta) -> np.ndarray:
         """ZMP_d(θ), (2,) (or (n, 2)): x forward, y left, in the stance sole frame relative to
         the sole centre (m). Holds the end value outside the step."""
         s_tab, c, rows = self._zmp_tab
         n = s_tab.size - 1
         if np.ndim(theta) == 0:
-            s = self._s_scalar(float(theta))
-            i = int(s * n)
-            if i > n - 1:
-                i = n - 1
-            u = s - i / n
-            a0, b0, c0, d0, a1, b1, c1, d1 = rows[i]
-            return np.array((((a0 * u + b0) * u + c0) * u + d0, ((a1 * u + b1) * u + c1) * u + d1))
+            return np.array(self._zmp_scalar(float(theta)))
         s = self.phase(theta)
         i = np.minimum((s * n).astype(int), n - 1)
         u = (s - s_tab[i])[:, None]

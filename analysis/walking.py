@@ -16,6 +16,10 @@ from ..core.simulation import LoopSettings, SimulationResult, simulate
 from ..core.stance import THETA_WEIGHTS, StanceChain, StanceCoordinates, theta
 from ..core.state import RobotState
 
+#: ``max_zmp_error_settled`` leaves out this long (s) after the start and each touchdown: the
+#: engines' impacts last 1-3 ticks (measured), during which the ZMP is set by the impulse.
+ZMP_SETTLE_TIME = 0.005
+
 #: Perturbation keys of `--perturb` and what they act on (§6.2).
 PERTURB_KEYS = ("q2", "dq2", "dtheta")
 
@@ -85,17 +89,36 @@ class WalkResult:
     metrics: dict[str, Any] = field(default_factory=dict)
 
 
+def walk_settings(backend: str, dt: float | None = None, sink: float | None = None,
+                  options: dict[str, Any] | None = None) -> tuple[float, float, dict[str, Any]]:
+    """(dt, sink, options) for walking on ``backend``: what is given, else the backend's
+    ``walk_defaults`` (`core.plant.Plant.walk_defaults`), else 1 ms, no sink, no options."""
+    from ..core.registry import host
+
+    d = getattr(host().backend(backend), "walk_defaults", {}) or {}
+    dt = float(d.get("dt", 1e-3) if dt is None else dt)
+    sink = float(d.get("sink", 0.0) if sink is None else sink)
+    if not dt > 0:
+        raise InvalidInput(f"dt must be positive (s), got {dt}")
+    if sink < 0:
+        raise InvalidInput(f"sink must be >= 0 (m), got {sink}")
+    return dt, sink, {**d.get("options", {}), **(options or {})}
+
+
 def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 20,
          ground: str = "rigid", m1=None, perturb: dict[str, float] | None = None,
-         dt: float = 1e-3, robot: RobotParams | None = None, gait=None,
+         dt: float | None = None, robot: RobotParams | None = None, gait=None,
          options: dict[str, Any] | None = None, controller_params: dict[str, Any] | None = None,
-         progress=None, sink: float = 0.0) -> WalkResult:
-    """Walk ``steps`` steps from the gait's initial state on ``backend`` (``sink``: see
-    `initial_state`)."""
+         progress=None, sink: float | None = None,
+         loop: LoopSettings | None = None) -> WalkResult:
+    """Walk ``steps`` steps from the gait's initial state on ``backend``. ``dt``, ``sink``
+    (see `initial_state`) and ``options`` default to the backend's `walk_settings`; the
+    ones used are in ``metrics["dt"]``, ``["sink"]``, ``["options"]``."""
     from .reference_gait import ReferenceGait
 
     if steps < 1:
         raise InvalidInput(f"steps must be >= 1, got {steps}")
+    dt, sink, options = walk_settings(backend, dt, sink, options)
     robot = robot or RobotParams()
     gait = gait or ReferenceGait.load()
     params = dict(controller_params or {})
@@ -108,12 +131,15 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
     chain = StanceChain(robot)
     s0 = initial_state(chain, gait, perturb, sink=sink)
     settings = PlantSettings(dt=dt, ground=make_ground(ground))
-    with make_plant(backend, robot, settings, **(options or {})) as plant:
+    with make_plant(backend, robot, settings, **options) as plant:
         duration = steps * gait.duration * 1.6 + 0.5
         sim = simulate(plant, ctrl, s0, "right", duration, max_steps=steps,
-                       settings=LoopSettings(), progress=progress,
-                       meta={"perturbation": perturb or {}, "m1": m1, "gait": gait.params})
-    return WalkResult(sim, walk_metrics(sim, chain, gait))
+                       settings=loop or LoopSettings(), progress=progress,
+                       meta={"perturbation": perturb or {}, "m1": m1, "gait": gait.params,
+                             "sink": sink})
+    metrics = walk_metrics(sim, chain, gait)
+    metrics.update({"dt": dt, "sink": sink, "options": options})
+    return WalkResult(sim, metrics)
 
 
 def walk_metrics(sim: SimulationResult, chain: StanceChain, gait) -> dict[str, Any]:
@@ -144,6 +170,24 @@ def walk_metrics(sim: SimulationResult, chain: StanceChain, gait) -> dict[str, A
         err = np.linalg.norm((tr.zmp[:, :2] - zd[:, :2])[ss], axis=1)
         out["max_zmp_error"] = float(np.nanmax(err))
         out["mean_zmp_error"] = float(np.nanmean(err))
+        # the same without the ticks of the impacts (start and each touchdown +
+        # ZMP_SETTLE_TIME): there the ground impulse is the engine's, not a force the law sets
+        starts = np.array([0.0] + [e["time"] for e in tr.events if e["kind"] == "touchdown"])
+        k = np.searchsorted(starts, tr.time, side="right") - 1
+        settled = ss & (tr.time - starts[np.maximum(k, 0)] >= ZMP_SETTLE_TIME - 1e-12)
+        if settled.any():
+            e2 = np.linalg.norm((tr.zmp[:, :2] - zd[:, :2])[settled], axis=1)
+            out["max_zmp_error_settled"] = float(np.nanmax(e2))
+            out["zmp_settle_time"] = ZMP_SETTLE_TIME
+            # ticks where the ground carries less than half the weight in single support: an
+            # engine dropping resting contacts for a tick (DART), not a motion of the robot
+            fz = tr.wrenches[:, :, 2].sum(axis=1)
+            weight = chain.mass * float(tr.meta.get("settings", {}).get("gravity", 9.81))
+            loaded = settled & (fz >= 0.5 * weight)
+            out["unloaded_tick_fraction"] = float(1.0 - loaded.sum() / settled.sum())
+            if loaded.any():
+                e3 = np.linalg.norm((tr.zmp[:, :2] - zd[:, :2])[loaded], axis=1)
+                out["max_zmp_error_loaded"] = float(np.nanmax(e3))
     if ss.any():
         heights = tr.sole_corners[idx, st, :, 2][ss]
         out["max_stance_corner_height"] = float(heights.max())

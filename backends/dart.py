@@ -54,7 +54,7 @@ import tempfile
 import threading
 import warnings
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import dartpy as dart  # without it this plugin fails to load and the registry says so
 import numpy as np
@@ -225,6 +225,15 @@ class DartPlant(Plant):
         "lcp_failure": "fallback",
         "collision_detector": "ode",
     }
+    #: Walking the flat-foot laws (`analysis.walking.walk`), measured with `wang2012`,
+    #: M1(1,1) = 2: DART reports a contact only for penetrating corners and its
+    #: velocity-level step drifts a resting sole's corners by ~5 µm per 1 ms tick, so within
+    #: 3-4 ticks of an impact the new stance sole stands on 2 corners (an edge) and the
+    #: fixed-sole torques turn it; dt = 1 ms fails at the 1st impact, 0.5 ms at the 2nd-11th,
+    #: 0.25 ms walks 20 steps from the gait's start and from q2 ± 1e-3. The sink of 0.5 mm
+    #: gives the first stance sole the depth a landing sole gets (smaller sinks: 2-6 steps
+    #: at 0.5 ms).
+    walk_defaults: ClassVar[dict[str, Any]] = {"dt": 2.5e-4, "sink": 5e-4}
 
     def __init__(self, robot: RobotParams, settings: PlantSettings, **options: Any) -> None:
         self._closed = True  # until built: close() and __del__ have nothing to release

@@ -115,6 +115,13 @@ class PinocchioPlant(Plant):
         "soft_tangential_damping": None,
         "gravity_direction": None,
     }
+    #: Walking the flat-foot laws (`analysis.walking.walk`), measured with `wang2012`,
+    #: M1(1,1) = 2, 20 steps from the gait's start and from q2 ± 1e-3, q̇2 + 0.01,
+    #: θ̇ + 0.01: dt = 1 ms walks PLACEHOLDER_1MS of them; the impacts at 1 ms leave the new stance sole
+    #: turning (up to 3 rad/s in yaw after the impulse tick) and the law's ground yaw moment
+    #: (up to 380 N m asked, ~26 N m of friction available) makes it slip. dt = 0.5 ms walks
+    #: PLACEHOLDER_05MS.
+    walk_defaults: ClassVar[dict[str, Any]] = {"dt": 5e-4, "sink": 0.0}
 
     def __init__(self, robot: RobotParams, settings: PlantSettings, **options: Any) -> None:
         super().__init__(robot, settings, **options)

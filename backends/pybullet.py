@@ -160,7 +160,7 @@ import math
 import os
 import tempfile
 import weakref
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pybullet as pb
@@ -298,6 +298,16 @@ class PyBulletPlant(Plant):
         "split_impulse_penetration_threshold": -0.04,
         "restitution_velocity_threshold": 0.2,
     }
+    #: Walking the flat-foot laws (`analysis.walking.walk`), measured with `wang2012`,
+    #: M1(1,1) = 2, 20 steps from the gait's start and from q2 ± 1e-3, θ̇ + 0.01:
+    #: dt = 1 ms fails at the 1st-18th impact for every contact_erp in 0.005-0.08 (the
+    #: landing sole penetrates v dt ≈ 0.3 mm and Bullet's penetration recovery pushes it out
+    #: at contact_erp · depth / dt, 2.4 cm/s at the default 0.08: the sole the law takes as
+    #: fixed moves); dt = 0.5 ms with contact_erp = 0.01 walks all of them. The sink of
+    #: 0.1 mm puts the stance sole in contact on the first tick (Bullet reports none at zero
+    #: depth, and a first tick in the air with fixed-sole torques spins the foot).
+    walk_defaults: ClassVar[dict[str, Any]] = {
+        "dt": 5e-4, "sink": 1e-4, "options": {"contact_erp": 0.01}}
 
     def __init__(self, robot: RobotParams, settings: PlantSettings, **options: Any) -> None:
         super().__init__(robot, settings, **options)

@@ -1,11 +1,13 @@
-"""Walking controllers: one `wang2012` tick and one `computed-torque` tick at a mid-step state
-of the reference gait, and the real-time factor of a 2-step walk on each backend.
+"""Walking controllers: one `wang2012` tick and one `computed-torque` tick, and the real-time
+factor of a 2-step walk on each backend.
 
-A tick is what the simulation loop asks of the controller every millisecond:
-``torques(state, contacts, t)`` (coordinates, the 14 rows, the solve, inverse dynamics).
-Issue 8's target for the `wang2012` tick is a median under 150 µs. The walk cases
-(``number=1``) time a whole ``walk(backend, "wang2012", 2)`` and print its real-time factor
-(simulated / wall time); a backend that is not installed is skipped with its error.
+A tick is what the simulation loop asks of the controller every time step:
+``torques(state, contacts, t)`` (coordinates, the 14 rows, the solve, inverse dynamics). Each
+call takes the next of 64 states along a step of the reference gait (θ changes every tick as
+in a run, so the gait's per-θ memo never answers). Issue 8's target for the `wang2012` tick
+is a median under 150 µs. The walk cases (``number=1``) time a whole
+``walk(backend, "wang2012", 2)`` with the backend's walk defaults and print its real-time
+factor (simulated / wall time); a backend that is not installed is skipped with its error.
 """
 
 from __future__ import annotations
@@ -22,11 +24,24 @@ from stridelab.core.robot import RobotParams
 from stridelab.core.stance import StanceChain, StanceCoordinates
 
 
-def _mid_step_state(chain: StanceChain, gait: ReferenceGait):
-    t = 0.3 * gait.duration
-    q = gait.h(float(gait.theta_i + 0.3 * (gait.theta_f - gait.theta_i)))
-    dq = gait.dq_of_time(t)
-    return chain.to_state(StanceCoordinates("right", q, dq, pin.SE3.Identity(), np.zeros(6)))
+def _step_states(chain: StanceChain, gait: ReferenceGait, n: int = 64):
+    """States of the reference gait at n instants of the first 90 % of a step."""
+    out = []
+    for t in np.linspace(0.0, 0.9 * gait.duration, n):
+        q, dq = gait.q_of_time(t), gait.dq_of_time(t)
+        out.append(chain.to_state(StanceCoordinates("right", np.asarray(q, float),
+                                                    np.asarray(dq, float), pin.SE3.Identity(),
+                                                    np.zeros(6))))
+    return out
+
+
+def _cycling(ctrl, states, contacts):
+    it = [0]
+
+    def tick():
+        i = it[0] = (it[0] + 1) % len(states)
+        ctrl.torques(states[i], contacts, 0.0)
+    return tick
 
 
 def _walk_case(backend: str):
@@ -42,15 +57,15 @@ def cases():
     robot = RobotParams()
     gait = ReferenceGait.load()
     chain = StanceChain(robot)
-    state = _mid_step_state(chain, gait)
+    states = _step_states(chain, gait)
     contacts = {s: FootContact(s, s == "right", np.zeros(6), np.zeros(3)) for s in
                 ("right", "left")}
-    w = Wang2012Controller(robot, reference=gait, m1={6: 5.0})
-    w.reset(state, "right")
+    w = Wang2012Controller(robot, reference=gait, m1={1: 2.0})
+    w.reset(states[0], "right")
     ct = ComputedTorqueController(robot, reference=gait)
-    ct.reset(state, "right")
-    yield "walk: wang2012 tick (torques, mid-step)", lambda: w.torques(state, contacts, 0.0), 200
-    yield "walk: computed-torque tick (torques, mid-step)", \
-        lambda: ct.torques(state, contacts, 0.0), 200
+    ct.reset(states[0], "right")
+    yield "walk: wang2012 tick (torques, states along a step)", _cycling(w, states, contacts), 200
+    yield "walk: computed-torque tick (torques, states along a step)", \
+        _cycling(ct, states, contacts), 200
     for b in ("pinocchio", "pybullet", "dart"):
         yield f"walk: wang2012 2 steps on {b} (prints real-time factor)", _walk_case(b), 1

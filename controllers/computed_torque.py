@@ -23,15 +23,18 @@ from .reference import Correction, PathController, ReferencePath, zmp_world
 
 class ComputedTorqueController(PathController):
     """Eq. (38). ``kp = 400 1/s²`` and ``kd = 40 1/s`` put both poles of each joint's error
-    at −20 rad/s, the same bandwidth as `wang2012`'s default ε = 0.05 s, so the comparison
-    of §6 is between control structures, not gains."""
+    at −20 rad/s, the same bandwidth as `wang2012`'s class default ε = 0.05 s, so the
+    comparison of §6 is between control structures, not gains. ``transition``,
+    ``rest_speed``, ``rest_window``: as for `wang2012` (`PathController`)."""
 
     name = "computed-torque"
     walks = True
 
     def __init__(self, robot: RobotParams, reference: ReferencePath | None = None,
-                 kp: float = 400.0, kd: float = 40.0, correct_impacts: bool = True) -> None:
-        super().__init__(robot)
+                 kp: float = 400.0, kd: float = 40.0, correct_impacts: bool = True,
+                 transition: str = "rest", rest_speed: float = 0.02,
+                 rest_window: float = 0.01) -> None:
+        super().__init__(robot, transition, rest_speed, rest_window)
         if not (kp > 0 and kd > 0):
             raise InvalidParameter("kp/kd", (kp, kd), "gains must be positive")
         if reference is None:
@@ -77,6 +80,7 @@ class ComputedTorqueController(PathController):
         return ddh * (dth * dth) + dh * ddth_d - self.kd * (dq - dh * dth) - self.kp * (q - h)
 
     def torques(self, state: RobotState, contacts: FootContacts, t: float) -> np.ndarray:
+        self._follow_landing(state, t)
         c = self.chain.coordinates(state, self.stance)
         ddq = self.accelerations(c.q, c.dq)
         tau, wrench = self.chain.rnea(c.q, c.dq, ddq)

@@ -8,6 +8,7 @@ from typing import Protocol
 import numpy as np
 
 from ..core.controller import Controller, StepEvent
+from ..core.errors import InvalidParameter
 from ..core.state import RobotState
 
 
@@ -42,26 +43,31 @@ class Correction:
         self.y0 = np.asarray(y0, float)
         self.dy0 = np.asarray(dy0, float)
         self.active = self.theta_m > self.theta0
+        # the coefficients, fixed for the step (the law evaluates this every tick)
+        self._L = self.theta_m - self.theta0
+        self._b = self._L * self.dy0 + 3.0 * self.y0
+        #: b = L y0' + 3 y0 of p = (1 - x)³ (y0 + b x) (the compiled law evaluates p itself)
+        self.coefficient_b = self._b
+        z = np.zeros(self.y0.shape)
+        z.setflags(write=False)
+        self._zeros = (z, z, z)
 
     @classmethod
     def zero(cls, n: int) -> Correction:
         return cls(0.0, 0.0, np.zeros(n), np.zeros(n))
 
     def __call__(self, theta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(p, dp/dθ, d²p/dθ²) at θ."""
-        n = self.y0.shape
+        """(p, dp/dθ, d²p/dθ²) at θ (read-only zeros once θ >= θm)."""
         if not self.active or theta >= self.theta_m:
-            z = np.zeros(n)
-            return z, z, z
-        L = self.theta_m - self.theta0
-        x = (theta - self.theta0) / L
-        a = self.y0
-        b = L * self.dy0 + 3.0 * self.y0
-        w = 1.0 - x
-        p = w**3 * (a + b * x)
-        dp = (-3.0 * w**2 * (a + b * x) + w**3 * b) / L
-        ddp = (6.0 * w * (a + b * x) - 6.0 * w**2 * b) / (L * L)
-        return p, dp, ddp
+            return self._zeros
+        L = self._L
+        w = 1.0 - (theta - self.theta0) / L
+        x = 1.0 - w
+        b = self._b
+        ab = self.y0 + b * x  # a + b x
+        w2 = w * w
+        return (w2 * w) * ab, (-3.0 * w2 / L) * ab + (w2 * w / L) * b, \
+            (6.0 * w / (L * L)) * ab + (-6.0 * w2 / (L * L)) * b
 
 
 def zmp_world(coords, zmp_sole: np.ndarray) -> np.ndarray:
@@ -74,15 +80,47 @@ def zmp_world(coords, zmp_sole: np.ndarray) -> np.ndarray:
     return p
 
 
+#: How a path controller fixes its per-step corrections around an impact (see `PathController`).
+TRANSITIONS = ("rest", "paper")
+
+
 class PathController(Controller):
-    """A walking law on a reference path: at the start of the run and at every touchdown it
-    reads the stance coordinates (its own ``chain``) and recomputes the per-step corrections
-    in `_start_step`."""
+    """A walking law on a reference path: at the start of the run and after every touchdown
+    it reads the stance coordinates (its own ``chain``) and recomputes the per-step
+    corrections in `_start_step` (eq. 26-27 for `wang2012`).
+
+    The paper's impact is instantaneous, so the corrections start from the post-impact
+    state. An engine's impact takes a tick or two, and the tick the loop reports the
+    touchdown (the landing sole carries load) can be *before* the impulse that stops it:
+    measured on the Pinocchio backend at dt = 1 ms, 2 of 19 touchdowns carried 213-364 N
+    on that tick and the 2861-4050 N impulse came on the next, with θ̇ read as -1.09 and
+    2.32 rad/s (0.97 on the gait) — corrections fitted to that state asked for a 306 N m
+    ground yaw moment and the stance sole slipped. With ``transition="rest"`` (default)
+    the corrections are recomputed on every tick after a touchdown until the new stance
+    sole is at rest (its corners slower than ``rest_speed``, m/s) or ``rest_window`` (s)
+    has passed; ``"paper"`` fixes them on the touchdown tick.
+    """
 
     walks = True
 
+    def __init__(self, robot, transition: str = "rest", rest_speed: float = 0.02,
+                 rest_window: float = 0.01) -> None:
+        super().__init__(robot)
+        if transition not in TRANSITIONS:
+            raise InvalidParameter("transition", transition, f"valid: {', '.join(TRANSITIONS)}")
+        if not rest_speed > 0 or not rest_window >= 0:
+            raise InvalidParameter("rest_speed/rest_window", (rest_speed, rest_window),
+                                   "rest_speed must be positive, rest_window >= 0 (s)")
+        self.transition = transition
+        self.rest_speed = float(rest_speed)
+        self.rest_window = float(rest_window)
+        self._landing_since: float | None = None
+        #: half-diagonal of the sole: corner speed <= |v| + |ω| r
+        self._sole_radius = float(np.hypot(0.5 * robot.foot_length, 0.5 * robot.foot_width))
+
     def reset(self, state: RobotState, stance) -> None:
         super().reset(state, stance)
+        self._landing_since = None
         c = self.chain.coordinates(state, stance)
         self._start_step(c.q, c.dq)
 
@@ -90,6 +128,25 @@ class PathController(Controller):
         super().on_touchdown(event)
         c = self.chain.coordinates(event.state, self.stance)
         self._start_step(c.q, c.dq)
+        self._landing_since = event.time if self.transition == "rest" else None
+
+    def _follow_landing(self, state: RobotState, t: float) -> None:
+        """While the new stance sole is still moving after a touchdown, refit the corrections
+        to the current state (call at the start of ``torques``)."""
+        if self._landing_since is None:
+            return
+        if t - self._landing_since > self.rest_window + 1e-12:
+            self._landing_since = None
+            return
+        c = self.chain.coordinates(state, self.stance)
+        v = c.sole_twist
+        speed = float(np.linalg.norm(v[:3]) + np.linalg.norm(v[3:]) * self._sole_radius)
+        if speed > self.rest_speed:
+            self._start_step(c.q, c.dq)
+        else:
+            if t > self._landing_since:  # at rest after the impact: these corrections stay
+                self._start_step(c.q, c.dq)
+            self._landing_since = None
 
     @abc.abstractmethod
     def _start_step(self, q: np.ndarray, dq: np.ndarray) -> None:

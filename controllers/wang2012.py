@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from ..core.errors import InvalidParameter, SimulationFailed
 from ..core.hookspecs import hookimpl
@@ -32,9 +33,14 @@ from ..core.stance import Q_INDEX, THETA_WEIGHTS, StanceChain, theta
 from ..core.state import RobotState
 from .reference import Correction, PathController, ReferencePath, zmp_world
 
+try:  # the compiled row assembly (controllers/_wang2012_kernel.pyx); numpy otherwise
+    from . import _wang2012_kernel as _kernel
+except ImportError:  # pragma: no cover - not built (no C compiler)
+    _kernel = None
+if getattr(_kernel, "API", None) != 2:  # not built, or a stale build
+    _kernel = None
+
 _XYZQUAT_ID = np.array([0.0, 0, 0, 0, 0, 0, 1])
-_ZERO6 = np.zeros(6)
-_ZERO20 = np.zeros(20)
 
 
 def _orientation_error(R: np.ndarray, Rd: np.ndarray) -> np.ndarray:
@@ -95,10 +101,6 @@ def parse_m1(m1) -> np.ndarray:
     return a
 
 
-#: How the law treats the ticks of an impact (see `Wang2012Controller`).
-TRANSITIONS = ("paper", "settle")
-
-
 @dataclass
 class _StepMemory:
     """Per-step data fixed at each impact: the corrections u_c and ξ_xyc."""
@@ -111,9 +113,10 @@ class _StepMemory:
 class Rows:
     """The affine rows of the three controllers at one state (W q̈ + H = 0 each)."""
 
-    __slots__ = ("W", "H", "Ws", "Hs", "Wj", "Hj", "Mr", "hr", "xi", "zmp_d")
+    __slots__ = ("W", "H", "Ws", "Hs", "Wj", "Hj", "Mr", "hr", "xi", "zmp_d", "A", "B")
 
     def stack(self) -> tuple[np.ndarray, np.ndarray]:
+        """A, B of eq. (30), copied."""
         return np.vstack([self.W, self.Ws, self.Wj]), np.concatenate([self.H, self.Hs, self.Hj])
 
 
@@ -122,24 +125,17 @@ class Wang2012Controller(PathController):
     `analysis.reference_gait.ReferenceGait`); ``m1`` the 10 entries of M1 (paper indexing);
     ``gains`` a `Wang2012Gains`.
 
-    ``transition`` is how the law treats the ticks of an engine's impact, which the paper
-    takes as instantaneous: ``"paper"`` (default) fixes u_c, ξ_xyc (eq. 26-27) from the state
-    at the touchdown tick; ``"settle"`` recomputes them every tick while the released sole
-    still carries more than ``release_force`` (fraction of m g) within ``release_window`` s
-    of the touchdown (and for at least ``release_min`` s), and on any tick the stance sole
-    carries less than that, so the corrections start from the state after the impact has
-    ended. Measured on Pinocchio, M1(1,1)=2, ε=0.03: 6 -> 7 steps with the default yaw row;
-    no effect once the yaw row is slowed (``Wang2012Gains.eps_yaw``=0.2: 20 steps either
-    way)."""
+    ``transition``, ``rest_speed``, ``rest_window``: when the impact corrections are fixed
+    (`controllers.reference.PathController`)."""
 
     name = "wang2012"
     walks = True
 
     def __init__(self, robot: RobotParams, reference: ReferencePath | None = None, m1=None,
                  gains: Wang2012Gains | None = None, correct_impacts: bool = True,
-                 transition: str = "paper", release_force: float = 0.05,
-                 release_window: float = 0.03, release_min: float = 0.0) -> None:
-        super().__init__(robot)
+                 transition: str = "rest", rest_speed: float = 0.02,
+                 rest_window: float = 0.01) -> None:
+        super().__init__(robot, transition, rest_speed, rest_window)
         if reference is None:
             from ..analysis.reference_gait import ReferenceGait
 
@@ -149,13 +145,6 @@ class Wang2012Controller(PathController):
         self.gains = gains or Wang2012Gains()
         self._joint_gains = self.gains.joint_gains()
         self.correct_impacts = correct_impacts
-        if transition not in TRANSITIONS:
-            raise InvalidParameter("transition", transition, f"valid: {', '.join(TRANSITIONS)}")
-        self.transition = transition
-        self.release_force = float(release_force) * robot.total_mass * 9.81
-        self.release_window = float(release_window)
-        self.release_min = float(release_min)
-        self._since_touchdown: float | None = None
         self.chain = StanceChain(robot)
         self._data_d = self.chain.model.createData()
         self._ankle = self.chain.model.getJointId("swing_left_ankle_roll")
@@ -167,6 +156,14 @@ class Wang2012Controller(PathController):
         self.mem = _StepMemory()
         self.theta_m = 0.5 * (reference.theta_i + reference.theta_f)
         self._tick: tuple | None = None
+        self._ref_at = getattr(reference, "at", None)
+        self._k1 = self.gains.K1 / self.gains.eps
+        self._k2 = self.gains.K2 / self.gains.eps**2
+        # buffers of the per-tick computation (the law runs every millisecond)
+        self._qp = np.concatenate([_XYZQUAT_ID, np.zeros(14)])
+        self._qpd = self._qp.copy()
+        self._vp, self._vpd, self._apd, self._ap, self._a0 = (np.zeros(20) for _ in range(5))
+        self._A, self._B, self._xi = np.zeros((14, 14)), np.zeros(14), np.zeros(2)
 
     # ------------------------------------------------------------------ events
     def _start_step(self, q: np.ndarray, dq: np.ndarray) -> None:
@@ -196,119 +193,132 @@ class Wang2012Controller(PathController):
         return _orientation_error(R, Rd), (wd - w)[:2]
 
     # ------------------------------------------------------------------ the rows
-    def rows(self, q: np.ndarray, dq: np.ndarray) -> Rows:
-        """W, H (ZMP), W_s, H_s (swing ankle), W_j, H_j (partial joints) at (q, q̇)."""
-        g = self.gains
+    def rows(self, q: np.ndarray, dq: np.ndarray, compiled: bool | None = None) -> Rows:
+        """W, H (ZMP), W_s, H_s (swing ankle), W_j, H_j (partial joints) at (q, q̇), and the
+        stacked A, B of eq. (30) (``r.A``, ``r.B``; views of buffers the next call reuses).
+
+        Pinocchio computes the model terms; the rows are assembled by the compiled kernel
+        (controllers/_wang2012_kernel.pyx) when it is built, else by numpy (``compiled``
+        forces one or the other: False for numpy, True raises if the kernel is missing)."""
         m, d, dd = self.chain.model, self.chain.data, self._data_d
         jid = self._ankle
         r = Rows()
         c = THETA_WEIGHTS
         th = float(c @ q)
         dth = float(c @ dq)
-        h, dh, ddh = self.ref.h(th), self.ref.dh(th), self.ref.ddh(th)
-        qp = np.concatenate([_XYZQUAT_ID, q])
-        vp = np.concatenate([_ZERO6, dq])
+        ref = self.ref
+        if self._ref_at is not None:  # the shipped gait's one-call query
+            h, dh, ddh, px, py = self._ref_at(th)
+            p = np.array((px, py))
+        else:
+            h, dh, ddh = ref.h(th), ref.dh(th), ref.ddh(th)
+            p = ref.zmp(th)
+            px, py = float(p[0]), float(p[1])
+        r.zmp_d = p
+        qp, vp = self._qp, self._vp
+        qp[7:] = q
+        vp[6:] = dq
         # --- dynamics: τ_full = M [0; q̈] + nle; root rows are the ground wrench on the
         # stance foot in the sole frame. crba fills the upper triangle, which holds M[:6, 6:].
         M = pin.crba(m, d, qp)
         nle = pin.nonLinearEffects(m, d, qp, vp)
         r.Mr, r.hr = M[:6, 6:].copy(), nle[:6].copy()
-        # ZMP rows: moment about P = (px, py, 0): M_P = M_O - P × F
-        p = self.ref.zmp(th)
-        r.zmp_d = p
-        r.W = np.array([r.Mr[3] - p[1] * r.Mr[2], r.Mr[4] + p[0] * r.Mr[2]])
-        r.H = np.array([r.hr[3] - p[1] * r.hr[2], r.hr[4] + p[0] * r.hr[2]])
-        # --- swing ankle: angular velocity, Jacobian and drift of the frame after q13
-        pin.forwardKinematics(m, d, qp, vp, _ZERO20)
+        # --- swing ankle: angular velocity, Jacobian and drift of the frame after q13, at
+        # the state and at q_d = h, q̇_d = h' θ̇, q̈_d(θ̈ = 0) = h'' θ̇²
+        pin.forwardKinematics(m, d, qp, vp, self._a0)
         pin.computeJointJacobians(m, d, qp)
-        J = pin.getJointJacobian(m, d, jid, pin.LOCAL_WORLD_ALIGNED)[3:5, 6:]
+        J = pin.getJointJacobian(m, d, jid, pin.LOCAL_WORLD_ALIGNED)
         R = d.oMi[jid].rotation
-        w = R @ d.v[jid].angular
-        drift = R @ d.a[jid].angular
-        # desired: q_d = h, q̇_d = h' θ̇, q̈_d = h'' θ̇² + h' θ̈
-        dqd = dh * dth
-        qpd = np.concatenate([_XYZQUAT_ID, h])
-        pin.forwardKinematics(m, dd, qpd, np.concatenate([_ZERO6, dqd]),
-                              np.concatenate([_ZERO6, ddh * (dth * dth)]))
+        w = pin.getVelocity(m, d, jid, pin.LOCAL_WORLD_ALIGNED).angular
+        drift = pin.getAcceleration(m, d, jid, pin.LOCAL_WORLD_ALIGNED).angular
+        qpd, vpd, apd = self._qpd, self._vpd, self._apd
+        qpd[7:] = h
+        vpd[6:] = dh * dth
+        apd[6:] = ddh * (dth * dth)
+        pin.forwardKinematics(m, dd, qpd, vpd, apd)
         pin.computeJointJacobians(m, dd, qpd)
-        Jd = pin.getJointJacobian(m, dd, jid, pin.LOCAL_WORLD_ALIGNED)[3:5, 6:]
+        Jd = pin.getJointJacobian(m, dd, jid, pin.LOCAL_WORLD_ALIGNED)
         Rd = dd.oMi[jid].rotation
-        wd = Rd @ dd.v[jid].angular
-        drift_d = Rd @ dd.a[jid].angular  # includes J_d h'' θ̇²
-        xi = _orientation_error(R, Rd)
-        dxi = (wd - w)[:2]
-        r.xi = xi
+        wd = pin.getVelocity(m, dd, jid, pin.LOCAL_WORLD_ALIGNED).angular
+        drift_d = pin.getAcceleration(m, dd, jid, pin.LOCAL_WORLD_ALIGNED).angular  # J_d h'' θ̇²
+        kd, kp = self._joint_gains
+        A, B, xi = self._A, self._B, self._xi
+        if compiled is None:
+            compiled = _kernel is not None
+        if compiled:
+            if _kernel is None:
+                raise SimulationFailed("the compiled wang2012 kernel is not built "
+                                       "(pip install -e . builds it)")
+            uc, xc = self.mem.u_c, self.mem.xi_c
+            _kernel.assemble(M, nle, J, Jd, R, Rd, w, wd, drift, drift_d, q, dq, h, dh, ddh,
+                             px, py, self.S_u,
+                             uc.active, uc.theta0, uc.theta_m, uc.y0, uc.coefficient_b,
+                             xc.active, xc.theta0, xc.theta_m, xc.y0, xc.coefficient_b,
+                             self._k1, self._k2, kd, kp, c, A, B, xi)
+        else:
+            self._assemble_numpy(M, nle, J, Jd, R, Rd, w, wd, drift, drift_d, q, dq, h, dh,
+                                 ddh, p, self.mem.u_c(th), self.mem.xi_c(th), th, dth)
+        r.xi = xi.copy()
+        r.W, r.H, r.Ws, r.Hs, r.Wj, r.Hj = A[:2], B[:2], A[2:4], B[2:4], A[4:], B[4:]
+        r.A, r.B = A, B
+        return r
+
+    def _assemble_numpy(self, M, nle, J, Jd, R, Rd, w, wd, drift, drift_d, q, dq, h, dh, ddh,
+                        p, u_c, xi_c, th, dth) -> None:
+        """The rows into ``self._A``, ``self._B``, ``self._xi`` with numpy (the kernel's
+        reference: tests/test_wang2012.py compares the two)."""
+        c = THETA_WEIGHTS
+        A, B = self._A, self._B
+        Mr, hr = M[:6, 6:], nle[:6]
+        px, py = float(p[0]), float(p[1])
+        # ZMP rows: moment about P = (px, py, 0): M_P = M_O - P × F
+        A[0] = Mr[3] - py * Mr[2]
+        A[1] = Mr[4] + px * Mr[2]
+        B[0] = hr[3] - py * hr[2]
+        B[1] = hr[4] + px * hr[2]
         # ξ̈ = ω̇_d - ω̇ = (J_d h') θ̈ + drift_d - J q̈ - drift;  θ̈ = cᵀ q̈
-        xi_c, dxi_c, ddxi_c = self.mem.xi_c(th)
-        r.Ws = np.outer(Jd @ dh - dxi_c, c) - J
-        r.Hs = ((drift_d - drift)[:2] - ddxi_c * (dth * dth)
-                + (g.K1 / g.eps) * (dxi - dxi_c * dth) + (g.K2 / g.eps**2) * (xi - xi_c))
-        # --- partial joints: ü = S q̈; ü_d = S (h'' θ̇² + h' θ̈); ü_c = u_c'' θ̇² + u_c' θ̈
+        dqd = dh * dth
+        dth2 = dth * dth
+        xi = self._xi
+        xi[:] = _orientation_error(R, Rd)
+        dxi = (wd - w)[:2]
+        xic, dxic, ddxic = xi_c
+        Ws = A[2:4]
+        np.multiply((Jd[3:5, 6:] @ dh - dxic)[:, None], c, out=Ws)
+        Ws -= J[3:5, 6:]
+        B[2:4] = ((drift_d - drift)[:2] - ddxic * dth2
+                  + self._k1 * (dxi - dxic * dth) + self._k2 * (xi - xic))
+        # partial joints: ü = S q̈; ü_d = S (h'' θ̇² + h' θ̈); ü_c = u_c'' θ̇² + u_c' θ̈
         S = self.S_u
-        uc, duc, dduc = self.mem.u_c(th)
+        uc, duc, dduc = u_c
         y = S @ (q - h) - uc
         dy = S @ (dq - dqd) - duc * dth
-        r.Wj = S - np.outer(S @ dh + duc, c)
+        Wj = A[4:]
+        np.multiply((S @ dh + duc)[:, None], c, out=Wj)
+        np.subtract(S, Wj, out=Wj)
         kd, kp = self._joint_gains
-        r.Hj = -(S @ ddh + dduc) * (dth * dth) + kd * dy + kp * y
-        return r
+        B[4:] = -(S @ ddh + dduc) * dth2 + kd * dy + kp * y
 
     def accelerations(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, Rows]:
         """q̈ = -A⁻¹ B (eq. 30–31)."""
         r = self.rows(q, dq)
-        A, B = r.stack()
-        try:
-            ddq = -np.linalg.solve(A, B)
-        except np.linalg.LinAlgError as e:
-            raise SimulationFailed(f"wang2012: A (eq. 30) is singular at q={q}: {e}") from None
-        return ddq, r
+        _, _, x, info = _dgesv(r.A, r.B)
+        if info != 0:
+            raise SimulationFailed(f"wang2012: A (eq. 30) is singular at q={q} "
+                                   f"(LAPACK dgesv info {info})")
+        return -x, r
 
     def paper_torques(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, Rows, np.ndarray]:
         """Γ by the stance-chain inverse dynamics of the solved q̈ (eq. 1)."""
         ddq, r = self.accelerations(q, dq)
-        qp = np.concatenate([_XYZQUAT_ID, q])
-        tau = pin.rnea(self.chain.model, self.chain.data, qp, np.concatenate([_ZERO6, dq]),
-                       np.concatenate([_ZERO6, ddq]))
+        ap = self._ap
+        ap[6:] = ddq
+        tau = pin.rnea(self.chain.model, self.chain.data, self._qp, self._vp, ap)
         return tau[6:].copy(), r, ddq
 
-    def reset(self, state: RobotState, stance) -> None:
-        super().reset(state, stance)
-        self._since_touchdown = None
-
-    def on_touchdown(self, event) -> None:
-        super().on_touchdown(event)
-        self._since_touchdown = event.time
-
-    def _settling(self, contacts: FootContacts, t: float) -> bool:
-        """Whether the impact is still going on: the released sole still carries load, within
-        ``release_window`` of the touchdown."""
-        if self._since_touchdown is None:
-            return False
-        if t - self._since_touchdown > self.release_window:
-            self._since_touchdown = None
-            return False
-        if t - self._since_touchdown < self.release_min - 1e-9:
-            return True
-        swing = "left" if self.stance == "right" else "right"
-        c = contacts.get(swing) if contacts else None
-        if c is not None and c.in_contact and c.force[2] > self.release_force:
-            return True
-        self._since_touchdown = None
-        return False
-
-    def _stance_unloaded(self, contacts: FootContacts) -> bool:
-        """Whether the stance sole carries less than ``release_force`` (engines that detect
-        contact only after overlap report none on the first tick; DART drops it for a tick)."""
-        c = contacts.get(self.stance) if contacts else None
-        return c is not None and not (c.in_contact and c.force[2] > self.release_force)
-
     def torques(self, state: RobotState, contacts: FootContacts, t: float) -> np.ndarray:
+        self._follow_landing(state, t)
         q, dq = self.chain.joint_coordinates(state, self.stance)
-        if self.transition == "settle" and (self._settling(contacts, t)
-                                            or self._stance_unloaded(contacts)):
-            # the engine's impact lasts a few ticks (the released sole is still pressed on the
-            # ground): the corrections of eq. 26-27 start from the state once it has ended
-            self._start_step(q, dq)
         tau_p, r, ddq = self.paper_torques(q, dq)
         self._tick = (state, q, r, ddq)
         return self.chain.paper_torques_to_canonical(tau_p, self.stance)

@@ -156,6 +156,12 @@ class Plant(abc.ABC):
     capabilities: ClassVar[frozenset[str]] = frozenset()
     #: engine-specific options and their defaults
     default_options: ClassVar[dict[str, Any]] = {}
+    #: what walking the flat-foot laws on this engine needs, as measured by its backend:
+    #: ``dt`` (s), ``sink`` (m: the soles start this deep, so that an engine that detects
+    #: contact only once shapes overlap has the stance sole on the first tick) and
+    #: ``options`` (engine knobs). `analysis.walking.walk` and ``stridelab walk`` use them
+    #: unless told otherwise; missing keys mean dt = 1 ms, no sink, the default options.
+    walk_defaults: ClassVar[dict[str, Any]] = {}
 
     def __init__(self, robot: RobotParams, settings: PlantSettings, **options: Any) -> None:
         self.robot = robot

@@ -49,6 +49,14 @@ class LoopSettings:
     touchdown_min_points: int = 3
     #: ...unless the landing sole has carried load this long (s) without becoming flat.
     touchdown_max_wait: float = 0.03
+    #: a stance-sole corner this high (m) above the ground plane means the sole has rotated
+    #: about an edge (1.5 mm: a tilt of 0.02 rad across our 8 cm-wide sole, ten times the
+    #: rocking of an engine's impact, and no elastic deflection of a soft ground lifts a
+    #: corner above the plane): the run ends as a fall, "stance foot rotated", since every
+    #: flat-foot law has lost its assumption (§6.2 reports it for computed torque). Without
+    #: the check such a run goes on for a few ticks while the fixed-sole torques spin the
+    #: light foot, and ends as a divergence.
+    max_stance_lift: float | None = 1.5e-3
 
 
 @dataclass(frozen=True)
@@ -107,6 +115,7 @@ def simulate(
     robot = plant.robot
     weight = robot.total_mass * plant.settings.gravity
     has_body = "body_contacts" in plant.capabilities
+    sole_corners = robot.sole_corners_in_foot()
     plant.reset(initial)
     controller.reset(initial, stance)
     rec = Recorder()
@@ -131,6 +140,17 @@ def simulate(
                 reason = "fell"
                 detail = f"torso at z={state.base_pos[2]:.3f} m below fall height"
                 break
+            model.update(state)
+            if controller.walks and ls.max_stance_lift is not None:
+                M = model.data.oMf[model.foot_frame[controller.stance]]
+                z = M.rotation[2] @ sole_corners.T + M.translation[2]
+                if z.max() > ls.max_stance_lift:
+                    reason = "fell"
+                    j = int(np.argmax(z))
+                    detail = (f"stance foot rotated: corner P{j + 1} of the {controller.stance} "
+                              f"sole is {1e3 * z[j]:.1f} mm up (limit "
+                              f"{1e3 * ls.max_stance_lift:g} mm)")
+                    break
             if has_body:
                 touching = plant.body_contacts()
                 if touching:
@@ -199,7 +219,7 @@ def simulate(
 
 
 def _row(model: FloatingModel, state: RobotState, contacts, tau, t, stance: Side, step: int):
-    model.update(state)
+    """One tick's record; ``model`` has been updated to ``state``."""
     corners = np.empty((2, 4, 3))
     wrenches = np.empty((2, 6))
     origins = []

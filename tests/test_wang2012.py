@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -10,12 +12,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from stridelab.controllers.reference import Correction
+from stridelab.controllers import wang2012 as W2012
 from stridelab.controllers.wang2012 import Wang2012Controller, parse_m1
 from stridelab.core.errors import InvalidParameter
 from stridelab.core.robot import RobotParams
 from stridelab.core.stance import THETA_WEIGHTS, theta
 
 ROBOT = RobotParams()
+#: machines without a C compiler run the numpy assembly only (as for the Lemke kernel)
+_ALLOW_NUMPY = os.environ.get("STRIDELAB_ALLOW_NUMPY_LEMKE") == "1"
 
 
 class SmoothPath:
@@ -99,9 +104,23 @@ def _unit_construction(ctrl, q, dq):
     return W, H
 
 
+def test_compiled_row_kernel_is_built_and_in_use():
+    if W2012._kernel is None and _ALLOW_NUMPY:
+        pytest.skip("compiled row kernel not built (allowed by STRIDELAB_ALLOW_NUMPY_LEMKE)")
+    assert W2012._kernel is not None, (
+        "stridelab.controllers._wang2012_kernel is not importable: the extension was not built "
+        "(pip install -e . compiles it; set STRIDELAB_ALLOW_NUMPY_LEMKE=1 to accept numpy)")
+
+
+ASSEMBLIES = [pytest.param(False, id="numpy"),
+              pytest.param(True, id="compiled", marks=pytest.mark.skipif(
+                  W2012._kernel is None and _ALLOW_NUMPY, reason="kernel not built (allowed)"))]
+
+
+@pytest.mark.parametrize("compiled", ASSEMBLIES)
 @settings(max_examples=25, deadline=None)
-@given(vec14, rvec14, st.booleans())
-def test_closed_form_rows_equal_unit_acceleration_construction(q, dq, corrected):
+@given(q=vec14, dq=rvec14, corrected=st.booleans())
+def test_closed_form_rows_equal_unit_acceleration_construction(compiled, q, dq, corrected):
     ctrl = _controller(m1={6: 5.0})
     if corrected:  # an impact correction in force, as at the start of a step
         rng = np.random.default_rng(1)
@@ -109,7 +128,7 @@ def test_closed_form_rows_equal_unit_acceleration_construction(q, dq, corrected)
                                   rng.normal(0, 0.1, 10))
         ctrl.mem.xi_c = Correction(theta(q) - 0.05, theta(q) + 0.2, rng.normal(0, 0.02, 2),
                                    rng.normal(0, 0.1, 2))
-    r = ctrl.rows(q, dq)
+    r = ctrl.rows(q, dq, compiled=compiled)
     (W, Ws, Wj), (H, Hs, Hj) = _unit_construction(ctrl, q, dq)
     # tolerance: both evaluate the same rigid-body terms; the unit construction subtracts
     # two O(100 N m) evaluations, losing ~1e-13 relative; 1e-8 absolute is far below any
@@ -130,6 +149,27 @@ def test_solution_puts_zmp_at_desired_and_torques_are_inverse_dynamics(q, dq):
     if wrench[2] > 1.0:
         zmp = np.array([-wrench[4] / wrench[2], wrench[3] / wrench[2]])
         np.testing.assert_allclose(zmp, ctrl.ref.zmp(theta(q)), atol=1e-9)
+
+
+@settings(max_examples=25, deadline=None)
+@given(vec14, rvec14, st.booleans())
+def test_compiled_and_numpy_assemblies_agree_to_round_off(q, dq, corrected):
+    if W2012._kernel is None:
+        pytest.skip("compiled row kernel not built (see the test above)")
+    ctrl = _controller(m1={1: 2.0, 6: 5.0})
+    if corrected:
+        rng = np.random.default_rng(2)
+        ctrl.mem.u_c = Correction(theta(q) - 0.05, theta(q) + 0.2, rng.normal(0, 0.02, 10),
+                                  rng.normal(0, 0.1, 10))
+        ctrl.mem.xi_c = Correction(theta(q) - 0.05, theta(q) + 0.2, rng.normal(0, 0.02, 2),
+                                   rng.normal(0, 0.1, 2))
+    a = ctrl.rows(q, dq, compiled=True)
+    A, B, xi = a.A.copy(), a.B.copy(), a.xi.copy()
+    b = ctrl.rows(q, dq, compiled=False)
+    # the same sums in another order: round-off of the O(100) terms only
+    np.testing.assert_allclose(A, b.A, rtol=0, atol=1e-12 * (1 + np.abs(b.A).max()))
+    np.testing.assert_allclose(B, b.B, rtol=0, atol=1e-12 * (1 + np.abs(b.B).max()))
+    np.testing.assert_allclose(xi, b.xi, rtol=0, atol=1e-15)
 
 
 def test_m1_parsing_names_the_entry():

@@ -1,0 +1,107 @@
+# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True
+"""Compiled assembly of the 14 rows of `wang2012` (eq. 11, 16-17/28, 21-22/29) from the model
+quantities Pinocchio has computed: the same arithmetic as the numpy path of
+`controllers.wang2012.Wang2012Controller.rows`, in loops instead of ~60 small numpy calls
+(numpy's per-call overhead, ~1 µs, not the arithmetic, is the cost at this size).
+tests/test_wang2012.py checks it against the numpy path on hypothesis-drawn states.
+"""
+
+#: bumped when the signature changes, so that a stale build is not used
+API = 2
+
+
+cdef inline void _correction(double th, bint active, double th0, double thm,
+                             const double[:] y0, const double[:] b, double* p, double* dp,
+                             double* ddp, Py_ssize_t n) noexcept:
+    """p, dp/dθ, d²p/dθ² of `controllers.reference.Correction` (eq. 26-27) at θ."""
+    cdef Py_ssize_t i
+    cdef double L, w, x, w2, ab
+    if not active or th >= thm:
+        for i in range(n):
+            p[i] = 0.0
+            dp[i] = 0.0
+            ddp[i] = 0.0
+        return
+    L = thm - th0
+    w = 1.0 - (th - th0) / L
+    x = 1.0 - w
+    w2 = w * w
+    for i in range(n):
+        ab = y0[i] + b[i] * x
+        p[i] = (w2 * w) * ab
+        dp[i] = (-3.0 * w2 / L) * ab + (w2 * w / L) * b[i]
+        ddp[i] = (6.0 * w / (L * L)) * ab + (-6.0 * w2 / (L * L)) * b[i]
+
+
+def assemble(const double[:, :] M, const double[:] nle, const double[:, :] J, const double[:, :] Jd,
+             const double[:, :] R, const double[:, :] Rd, const double[:] w, const double[:] wd,
+             const double[:] acc, const double[:] accd, const double[:] q, const double[:] dq, const double[:] h,
+             const double[:] dh, const double[:] ddh, double px, double py, const double[:, :] S,
+             bint u_active, double u_th0, double u_thm, const double[:] u_y0,
+             const double[:] u_b, bint x_active, double x_th0, double x_thm,
+             const double[:] x_y0, const double[:] x_b, double k1, double k2, const double[:] kd, const double[:] kp,
+             const double[:] c, double[:, :] A, double[:] B, double[:] xi):
+    """Fill A (14 x 14) and B (14) of eq. (30) and ξ_xy (2).
+
+    M, nle: crba (upper triangle) and nonLinearEffects of the stance chain (20 coordinates:
+    6 free-flyer at the stance sole, then q1..q14); J, Jd: 6 x 20 LOCAL_WORLD_ALIGNED Jacobians
+    of the frame after q13 at q and at h_d(θ); R, Rd its rotations; w, wd, acc, accd its
+    world-aligned angular velocities and velocity-product accelerations; S: u = S q; c: θ = cᵀq;
+    u_*, x_*: the corrections u_c and ξ_xyc (`Correction` fields: active, θ0, θm, y0, b).
+    """
+    cdef Py_ssize_t i, j, k, r
+    cdef double th = 0.0, dth = 0.0, dth2, g, s, sdh, sddh, y, dy
+    cdef double s21 = 0.0, s12 = 0.0, s02 = 0.0, s20 = 0.0
+    cdef double dqd[14]
+    cdef double uc[10]
+    cdef double duc[10]
+    cdef double dduc[10]
+    cdef double xic[2]
+    cdef double dxic[2]
+    cdef double ddxic[2]
+    for j in range(14):
+        th += c[j] * q[j]
+        dth += c[j] * dq[j]
+    _correction(th, u_active, u_th0, u_thm, u_y0, u_b, uc, duc, dduc, 10)
+    _correction(th, x_active, x_th0, x_thm, x_y0, x_b, xic, dxic, ddxic, 2)
+    dth2 = dth * dth
+    for j in range(14):
+        dqd[j] = dh[j] * dth
+    # ZMP rows: moment about P = (px, py, 0) of the root wrench M_r q̈ + h_r
+    for j in range(14):
+        A[0, j] = M[3, 6 + j] - py * M[2, 6 + j]
+        A[1, j] = M[4, 6 + j] + px * M[2, 6 + j]
+    B[0] = nle[3] - py * nle[2]
+    B[1] = nle[4] + px * nle[2]
+    # swing ankle: ξ_xy = ½ vex(R_d Rᵀ − R R_dᵀ)_xy
+    for k in range(3):
+        s21 += Rd[2, k] * R[1, k]
+        s12 += Rd[1, k] * R[2, k]
+        s02 += Rd[0, k] * R[2, k]
+        s20 += Rd[2, k] * R[0, k]
+    xi[0] = 0.5 * (s21 - s12)
+    xi[1] = 0.5 * (s02 - s20)
+    for i in range(2):
+        g = -dxic[i]
+        for j in range(14):
+            g += Jd[3 + i, 6 + j] * dh[j]
+        for j in range(14):
+            A[2 + i, j] = g * c[j] - J[3 + i, 6 + j]
+        B[2 + i] = ((accd[i] - acc[i]) - ddxic[i] * dth2
+                    + k1 * ((wd[i] - w[i]) - dxic[i] * dth) + k2 * (xi[i] - xic[i]))
+    # partial joints: u = S q tracks u_d + u_c
+    for r in range(10):
+        sdh = 0.0
+        sddh = 0.0
+        y = -uc[r]
+        dy = -duc[r] * dth
+        for j in range(14):
+            s = S[r, j]
+            sdh += s * dh[j]
+            sddh += s * ddh[j]
+            y += s * (q[j] - h[j])
+            dy += s * (dq[j] - dqd[j])
+        g = sdh + duc[r]
+        for j in range(14):
+            A[4 + r, j] = S[r, j] - g * c[j]
+        B[4 + r] = -(sddh + dduc[r]) * dth2 + kd[r] * dy + kp[r] * y
