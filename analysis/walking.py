@@ -179,6 +179,8 @@ def walk_metrics(sim: SimulationResult, chain: StanceChain, gait) -> dict[str, A
             e2 = np.linalg.norm((tr.zmp[:, :2] - zd[:, :2])[settled], axis=1)
             out["max_zmp_error_settled"] = float(np.nanmax(e2))
             out["zmp_settle_time"] = ZMP_SETTLE_TIME
+            # share of those ticks within issue 8's 5 mm (a tick without a ZMP counts as out)
+            out["zmp_settled_within_5mm"] = float(np.mean(e2 <= 5e-3))
             # ticks where the ground carries less than half the weight in single support: an
             # engine dropping resting contacts for a tick (DART), not a motion of the robot
             fz = tr.wrenches[:, :, 2].sum(axis=1)

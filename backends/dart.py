@@ -229,10 +229,11 @@ class DartPlant(Plant):
     #: M1(1,1) = 2: DART reports a contact only for penetrating corners and its
     #: velocity-level step drifts a resting sole's corners by ~5 µm per 1 ms tick, so within
     #: 3-4 ticks of an impact the new stance sole stands on 2 corners (an edge) and the
-    #: fixed-sole torques turn it; dt = 1 ms fails at the 1st impact, 0.5 ms at the 2nd-11th,
-    #: 0.25 ms walks 20 steps from the gait's start and from q2 ± 1e-3. The sink of 0.5 mm
-    #: gives the first stance sole the depth a landing sole gets (smaller sinks: 2-6 steps
-    #: at 0.5 ms).
+    #: fixed-sole torques turn it: dt = 1 ms fails at the 1st impact, 0.5 ms at the 2nd-11th;
+    #: at 0.25 ms 4 of 5 starts walk 20 steps (the gait's, q2 ± 1e-3, θ̇ + 0.01; q̇2 + 0.01
+    #: diverges at the 5th). Even then ~2 % of single-support ticks carry under half the
+    #: weight (corners dropped for a tick). The sink of 0.5 mm gives the first stance sole
+    #: the depth a landing sole gets (smaller sinks: 2-6 steps at 0.5 ms).
     walk_defaults: ClassVar[dict[str, Any]] = {"dt": 2.5e-4, "sink": 5e-4}
 
     def __init__(self, robot: RobotParams, settings: PlantSettings, **options: Any) -> None:

@@ -116,11 +116,11 @@ class PinocchioPlant(Plant):
         "gravity_direction": None,
     }
     #: Walking the flat-foot laws (`analysis.walking.walk`), measured with `wang2012`,
-    #: M1(1,1) = 2, 20 steps from the gait's start and from q2 ± 1e-3, q̇2 + 0.01,
-    #: θ̇ + 0.01: dt = 1 ms walks PLACEHOLDER_1MS of them; the impacts at 1 ms leave the new stance sole
-    #: turning (up to 3 rad/s in yaw after the impulse tick) and the law's ground yaw moment
-    #: (up to 380 N m asked, ~26 N m of friction available) makes it slip. dt = 0.5 ms walks
-    #: PLACEHOLDER_05MS.
+    #: M1(1,1) = 2, 20 steps from 5 starts (the gait's, q2 ± 1e-3, θ̇ + 0.01, q̇2 + 0.01):
+    #: dt = 1 ms walks 3 of them (the gait's own start diverges at the 19th impact: the new
+    #: stance sole still turns at 3 rad/s after the impulse tick, and the ground yaw moment
+    #: the law then asks, 100-380 N m against ~26 N m of friction, makes it slip);
+    #: dt = 0.5 ms walks all 5.
     walk_defaults: ClassVar[dict[str, Any]] = {"dt": 5e-4, "sink": 0.0}
 
     def __init__(self, robot: RobotParams, settings: PlantSettings, **options: Any) -> None:

@@ -299,13 +299,14 @@ class PyBulletPlant(Plant):
         "restitution_velocity_threshold": 0.2,
     }
     #: Walking the flat-foot laws (`analysis.walking.walk`), measured with `wang2012`,
-    #: M1(1,1) = 2, 20 steps from the gait's start and from q2 ± 1e-3, θ̇ + 0.01:
-    #: dt = 1 ms fails at the 1st-18th impact for every contact_erp in 0.005-0.08 (the
-    #: landing sole penetrates v dt ≈ 0.3 mm and Bullet's penetration recovery pushes it out
-    #: at contact_erp · depth / dt, 2.4 cm/s at the default 0.08: the sole the law takes as
-    #: fixed moves); dt = 0.5 ms with contact_erp = 0.01 walks all of them. The sink of
-    #: 0.1 mm puts the stance sole in contact on the first tick (Bullet reports none at zero
-    #: depth, and a first tick in the air with fixed-sole torques spins the foot).
+    #: M1(1,1) = 2, 20 steps from 5 starts (the gait's, q2 ± 1e-3, θ̇ + 0.01, q̇2 + 0.01):
+    #: at dt = 1 ms the gait's own start fails at the 1st-18th impact for every contact_erp
+    #: in 0.005-0.08 (the landing sole penetrates v dt ≈ 0.3 mm and Bullet pushes it out at
+    #: contact_erp · depth / dt, 2.4 cm/s at the default 0.08: the sole the law takes as
+    #: fixed moves); at dt = 0.5 ms with contact_erp = 0.01 3 of the 5 walk (q2 + 1e-3
+    #: diverges at the 13th step, q̇2 + 0.01 falls at the 2nd). The sink of 0.1 mm puts the
+    #: stance sole in contact on the first tick (Bullet reports none at zero depth, and a first
+    #: tick in the air with fixed-sole torques spins the foot).
     walk_defaults: ClassVar[dict[str, Any]] = {
         "dt": 5e-4, "sink": 1e-4, "options": {"contact_erp": 0.01}}
 
