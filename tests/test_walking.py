@@ -193,8 +193,8 @@ def test_wang2012_walks_three_steps_on_pinocchio(short_walk, gait):
 #: stance-ankle-yaw row, whose time scale is 0.2 s: its torque is resisted by the sole's
 #: friction alone (~10-20 N m), and at ε = 0.03 it exceeded that at the 6th impact (the sole
 #: yaw-slipped, 3348 -> 3e5 N m, divergence); at eps_yaw = 0.1 the 8th impact; at 0.2 the
-#: 20 steps (Pinocchio backend, dt = 1 ms). eps_yaw does not change the restricted map (the outputs are zero on Z): 0.812
-#: for eps_yaw None and 0.1 alike.
+#: 20 steps (Pinocchio backend, dt = 1 ms). eps_yaw does not change the restricted map (the
+#: outputs are zero on Z): 0.812 for eps_yaw None and 0.1 alike.
 STABLE_M1 = {1: 2.0}
 STABLE_GAINS = Wang2012Gains(eps=0.03, eps_yaw=0.2)
 

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from stridelab.controllers.reference import Correction
 from stridelab.controllers import wang2012 as W2012
+from stridelab.controllers.reference import Correction
 from stridelab.controllers.wang2012 import Wang2012Controller, parse_m1
 from stridelab.core.errors import InvalidParameter
 from stridelab.core.robot import RobotParams
