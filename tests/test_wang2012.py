@@ -104,6 +104,14 @@ def _unit_construction(ctrl, q, dq):
     return W, H
 
 
+def _correct(ctrl, q, seed: int) -> None:
+    """Put random impact corrections u_c, ξ_xyc in force, started just before θ(q)."""
+    rng = np.random.default_rng(seed)
+    th = theta(q)
+    ctrl.mem.u_c = Correction(th - 0.05, th + 0.2, rng.normal(0, 0.02, 10), rng.normal(0, 0.1, 10))
+    ctrl.mem.xi_c = Correction(th - 0.05, th + 0.2, rng.normal(0, 0.02, 2), rng.normal(0, 0.1, 2))
+
+
 def test_compiled_row_kernel_is_built_and_in_use():
     if W2012._kernel is None and _ALLOW_NUMPY:
         pytest.skip("compiled row kernel not built (allowed by STRIDELAB_ALLOW_NUMPY_LEMKE)")
@@ -123,11 +131,7 @@ ASSEMBLIES = [pytest.param(False, id="numpy"),
 def test_closed_form_rows_equal_unit_acceleration_construction(compiled, q, dq, corrected):
     ctrl = _controller(m1={6: 5.0})
     if corrected:  # an impact correction in force, as at the start of a step
-        rng = np.random.default_rng(1)
-        ctrl.mem.u_c = Correction(theta(q) - 0.05, theta(q) + 0.2, rng.normal(0, 0.02, 10),
-                                  rng.normal(0, 0.1, 10))
-        ctrl.mem.xi_c = Correction(theta(q) - 0.05, theta(q) + 0.2, rng.normal(0, 0.02, 2),
-                                   rng.normal(0, 0.1, 2))
+        _correct(ctrl, q, seed=1)
     r = ctrl.rows(q, dq, compiled=compiled)
     (W, Ws, Wj), (H, Hs, Hj) = _unit_construction(ctrl, q, dq)
     # tolerance: both evaluate the same rigid-body terms; the unit construction subtracts
@@ -158,11 +162,7 @@ def test_compiled_and_numpy_assemblies_agree_to_round_off(q, dq, corrected):
         pytest.skip("compiled row kernel not built (see the test above)")
     ctrl = _controller(m1={1: 2.0, 6: 5.0})
     if corrected:
-        rng = np.random.default_rng(2)
-        ctrl.mem.u_c = Correction(theta(q) - 0.05, theta(q) + 0.2, rng.normal(0, 0.02, 10),
-                                  rng.normal(0, 0.1, 10))
-        ctrl.mem.xi_c = Correction(theta(q) - 0.05, theta(q) + 0.2, rng.normal(0, 0.02, 2),
-                                   rng.normal(0, 0.1, 2))
+        _correct(ctrl, q, seed=2)
     a = ctrl.rows(q, dq, compiled=True)
     A, B, xi = a.A.copy(), a.B.copy(), a.xi.copy()
     b = ctrl.rows(q, dq, compiled=False)
