@@ -201,7 +201,7 @@ def walk(backend, controller, steps, ground, m1, eps, eps_yaw, sink, perturb, dt
         _bad(f"--m1 applies to wang2012 only, not {controller!r}")
     else:
         m1v = None
-    if sink is not None and sink < 0:
+    if sink is not None and not sink >= 0:
         _bad(f"--sink must be >= 0, got {sink}")
     if dt is not None and not dt > 0:
         _bad(f"--dt must be positive, got {dt}")

@@ -4,9 +4,10 @@ package layout are in pyproject.toml.
 
 The extensions are optional: where they cannot be compiled (no C compiler) the install still
 succeeds, controllers/wang2012.py assembles its rows with numpy, and backends/lcp.py falls
-back to its numpy pivoting loop (tests/test_lcp_kernel.py
-fails then, unless STRIDELAB_ALLOW_NUMPY_LEMKE=1, so CI notices). ``-ffp-contract=off``
-keeps ``x - d * xr`` two roundings, as in numpy, so the pivots are those of the numpy path.
+back to its numpy pivoting loop (tests/test_lcp_kernel.py and the kernel test of
+tests/test_wang2012.py fail then, unless STRIDELAB_ALLOW_NUMPY_LEMKE=1, so CI notices).
+``-ffp-contract=off`` keeps ``x - d * xr`` two roundings, as in numpy, so the pivots are
+those of the numpy path.
 """
 
 import sys

@@ -298,6 +298,8 @@ class ReferenceGait:
             out = _continue(q, dh, ddh, th - t0)
         else:
             out = self._path_at_s(self._s_scalar(th))
+        for a in out:  # shared by every caller of this θ (`at` hands them out uncopied)
+            a.setflags(write=False)
         self._memo = (th, out)
         return out
 

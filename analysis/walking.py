@@ -100,7 +100,7 @@ def walk_settings(backend: str, dt: float | None = None, sink: float | None = No
     sink = float(d.get("sink", 0.0) if sink is None else sink)
     if not dt > 0:
         raise InvalidInput(f"dt must be positive (s), got {dt}")
-    if sink < 0:
+    if not sink >= 0:
         raise InvalidInput(f"sink must be >= 0 (m), got {sink}")
     return dt, sink, {**d.get("options", {}), **(options or {})}
 

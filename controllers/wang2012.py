@@ -9,7 +9,7 @@ the paper's coordinates, rooted at the stance sole, which the law assumes flat a
   P = ZMP_d(θ) is W q̈ + H.
 * Swing-ankle rows (eq. 12–17, 28): ξ from the orientation of the frame after q13 against the
   same frame at q_d = h_d(θ); ω̇ = J_ω q̈ + drift, and ω̇_d = J_ω(q_d) q̈_d + drift_d with
-  q̈_d = h'' θ̇² + h' θ̈, θ̈ = q̈3 + q̈4/2: affine in q̈.
+  q̈_d = h'' θ̇² + h' θ̈, θ̈ = −(q̈3 + q̈4/2) on our axes: affine in q̈.
 * Partial joint rows (eq. 19–22, 29): u = Q + M1 q2 tracks u_d(θ) + u_c(θ).
 
 The paper builds W, H, W_s, H_s by calling Newton–Euler with unit accelerations (eq. 4–5,
@@ -111,7 +111,9 @@ class _StepMemory:
 
 
 class Rows:
-    """The affine rows of the three controllers at one state (W q̈ + H = 0 each)."""
+    """The affine rows of the three controllers at one state (W q̈ + H = 0 each). W, H, Ws,
+    Hs, Wj, Hj, A, B are views of the controller's buffers, overwritten by its next `rows`
+    call; Mr, hr, xi, zmp_d are the row's own."""
 
     __slots__ = ("W", "H", "Ws", "Hs", "Wj", "Hj", "Mr", "hr", "xi", "zmp_d", "A", "B")
 
@@ -195,7 +197,7 @@ class Wang2012Controller(PathController):
     # ------------------------------------------------------------------ the rows
     def rows(self, q: np.ndarray, dq: np.ndarray, compiled: bool | None = None) -> Rows:
         """W, H (ZMP), W_s, H_s (swing ankle), W_j, H_j (partial joints) at (q, q̇), and the
-        stacked A, B of eq. (30) (``r.A``, ``r.B``; views of buffers the next call reuses).
+        stacked A, B of eq. (30) (``r.A``, ``r.B``; see `Rows` for what the next call reuses).
 
         Pinocchio computes the model terms; the rows are assembled by the compiled kernel
         (controllers/_wang2012_kernel.pyx) when it is built, else by numpy (``compiled``

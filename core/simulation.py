@@ -141,7 +141,9 @@ def simulate(
                 detail = f"torso at z={state.base_pos[2]:.3f} m below fall height"
                 break
             model.update(state)
-            if controller.walks and ls.max_stance_lift is not None:
+            # (not while a landing waits to become the stance foot: the outgoing sole may
+            # then leave the ground as it should)
+            if controller.walks and ls.max_stance_lift is not None and loaded_since is None:
                 M = model.data.oMf[model.foot_frame[controller.stance]]
                 z = M.rotation[2] @ sole_corners.T + M.translation[2]
                 if z.max() > ls.max_stance_lift:

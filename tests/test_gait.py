@@ -432,3 +432,21 @@ def test_odd_samples_rejected():
 
     with pytest.raises(InvalidInput, match="even"):
         GaitParams(samples=25)
+
+
+def test_at_is_h_dh_ddh_and_zmp_in_one_call_and_read_only():
+    """`ReferenceGait.at` (the walking law's per-tick query) gives exactly what h, dh, ddh and
+    zmp give, inside the step and on both continuations, and its memo arrays cannot be
+    written (they are shared with every later query of the same θ)."""
+    span = GAIT.theta_f - GAIT.theta_i
+    for th in np.concatenate([GAIT.theta_i + span * np.linspace(0.0, 1.0, 9),
+                              [GAIT.theta_i - 0.01, GAIT.theta_f + 0.01]]):
+        th = float(th)
+        h, dh, ddh, zx, zy = GAIT.at(th)
+        np.testing.assert_array_equal(h, GAIT.h(th))
+        np.testing.assert_array_equal(dh, GAIT.dh(th))
+        np.testing.assert_array_equal(ddh, GAIT.ddh(th))
+        np.testing.assert_array_equal([zx, zy], GAIT.zmp(th))
+        with pytest.raises(ValueError):
+            h[0] = 0.0
+    assert GAIT.h(0.0).flags.writeable  # the copying accessors still hand out own arrays

@@ -193,8 +193,10 @@ def test_wang2012_walks_three_steps_on_pinocchio(short_walk, gait):
 #: stance-ankle-yaw row, whose time scale is 0.2 s: its torque is resisted by the sole's
 #: friction alone (~10-20 N m), and at ε = 0.03 it exceeded that at the 6th impact (the sole
 #: yaw-slipped, 3348 -> 3e5 N m, divergence); at eps_yaw = 0.1 the 8th impact; at 0.2 the
-#: 20 steps (Pinocchio backend, dt = 1 ms). eps_yaw does not change the restricted map (the
-#: outputs are zero on Z): 0.812 for eps_yaw None and 0.1 alike.
+#: 20 steps (Pinocchio backend, dt = 1 ms, an earlier version of the loop; the gait's own start
+#: now diverges at the 19th impact at 1 ms, see `PinocchioPlant.walk_defaults`). eps_yaw
+#: does not change the restricted map (the outputs are zero on Z): 0.812 for eps_yaw None and
+#: 0.1 alike.
 STABLE_M1 = {1: 2.0}
 STABLE_GAINS = Wang2012Gains(eps=0.03, eps_yaw=0.2)
 
@@ -220,9 +222,10 @@ def test_wang2012_walks_twenty_steps_with_stabilising_m1(long_walk, gait):
     assert m["max_stance_corner_height"] < 1e-3
     # ...and the ZMP tracks ZMP_d within 5 mm (issue 8) once an impact is over
     # (ZMP_SETTLE_TIME after each touchdown): measured max 1.2 mm (pinocchio), 1.7 mm
-    # (pybullet). DART drops resting corners for single ticks (2.1 % of the ticks carry
-    # under half the weight; the ZMP of such a tick's contact set sits at an edge, up to
-    # 12 cm off): 96.3 % of its ticks are within 5 mm, and 0.9 bounds that drop-out rate
+    # (pybullet). DART's contact set changes from tick to tick (resting corners dropped and
+    # found again: 2.1 % of the ticks carry under half the weight, and ticks carrying most
+    # of it on 2 corners put the ZMP up to 9.5 cm off): 96.3 % of its ticks are within
+    # 5 mm, and 0.9 bounds that rate
     if backend == "dart":
         assert m["zmp_settled_within_5mm"] > 0.9
     else:
@@ -254,17 +257,29 @@ def test_walk_uses_the_backend_walk_defaults_unless_told():
 
 def test_computed_torque_with_the_paper_perturbation_rotates_the_stance_foot():
     """§6.2: under the same initial errors the classical law does not control the ZMP, the
-    ZMP reaches the edge of the sole and the stance foot rotates about it. Measured on the
-    Pinocchio backend: the ZMP leaves ZMP_d by 1.9 cm (the sole's lateral edge is 4 cm from
-    its centre, ZMP_d 2.8 cm to the side) and a corner is 1.5 mm up after 3 ms."""
+    ZMP reaches the edge of the sole along y and the stance foot rotates about it. Measured on
+    the Pinocchio backend (dt = 0.5 ms): on the first tick, with torques of the gait's size
+    (23 N m; the gait's peak is 31 N m), the ZMP is at the sole's lateral edge (4.2 cm from
+    the centre of a 4 cm half-width sole, ZMP_d at -2.7 cm); the sole then rocks edge to edge
+    under growing torques and a corner is 27 mm up at 2 ms."""
     r = walk("pinocchio", "computed-torque", steps=2, perturb=PAPER)
     m = r.metrics
     assert m["fell"] and "stance foot rotated" in m["detail"], m["detail"]
     assert m["fall_time"] < 0.05
     tr = r.sim.trajectory
-    zmp = tr.zmp[np.isfinite(tr.zmp[:, 0])]
     half_width = 0.5 * ROBOT.foot_width
-    assert np.abs(zmp[:, 1]).max() > 0.9 * half_width  # y is the axis that saturates (Fig. 9)
+    st = tr.stance.astype(int)
+    idx = np.arange(len(tr))
+    centre_y = tr.sole_corners[idx, st, :, 1].mean(axis=1)
+    # the ticks whose ground force comes from torques in the gait's range (its peak is
+    # 31 N m): row i holds the contact of the step that applied the torques of row i - 1
+    calm = np.zeros(len(tr), bool)
+    calm[1:] = np.isfinite(tr.zmp[1:, 1]) & (np.abs(tr.torques[:-1]).max(axis=1) < 62.0)
+    assert calm.any()
+    y = np.abs(tr.zmp[calm, 1] - centre_y[calm])
+    assert y.max() > 0.9 * half_width  # at the edge (a point contact's ZMP is at a corner)
+    zd = np.abs(tr.extras["zmp_d_world"][calm, 1] - centre_y[calm])
+    assert zd.max() < 0.75 * half_width  # where the reference wanted it: inside
 
 
 def test_wang2012_under_the_paper_perturbation_reports_q2_at_sections():

@@ -112,12 +112,18 @@ def _correct(ctrl, q, seed: int) -> None:
     ctrl.mem.xi_c = Correction(th - 0.05, th + 0.2, rng.normal(0, 0.02, 2), rng.normal(0, 0.1, 2))
 
 
-def test_compiled_row_kernel_is_built_and_in_use():
+def test_compiled_row_kernel_is_built_and_in_use(monkeypatch):
     if W2012._kernel is None and _ALLOW_NUMPY:
         pytest.skip("compiled row kernel not built (allowed by STRIDELAB_ALLOW_NUMPY_LEMKE)")
     assert W2012._kernel is not None, (
         "stridelab.controllers._wang2012_kernel is not importable: the extension was not built "
         "(pip install -e . compiles it; set STRIDELAB_ALLOW_NUMPY_LEMKE=1 to accept numpy)")
+    calls = []
+    real = W2012._kernel.assemble
+    monkeypatch.setattr(W2012._kernel, "assemble", lambda *a: calls.append(1) or real(*a))
+    ctrl = _controller()
+    ctrl.rows(np.zeros(14), np.full(14, 0.1))
+    assert calls == [1]  # rows() assembles with the kernel by default
 
 
 ASSEMBLIES = [pytest.param(False, id="numpy"),
