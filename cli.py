@@ -365,6 +365,7 @@ def poincare(m1, scan, gait_file, out, as_json) -> None:
         try:
             r = RestrictedPoincareMap(gait, m1=m).linearize()
             rec = {"m1": m.tolist(), "spectral_radius": r.spectral_radius, "stable": r.stable,
+                   "transient_gain": r.transient_gain(),
                    "eigenvalues": [[e.real, e.imag] for e in r.eigenvalues],
                    "A": r.A.tolist(), "fixed_point_residual": float(np.abs(r.residual).max())}
         except StridelabError as e:
@@ -376,6 +377,7 @@ def poincare(m1, scan, gait_file, out, as_json) -> None:
         if not as_json:
             nz = {i + 1: float(v) for i, v in enumerate(m) if v != 0}
             msg = (f"rho={rec['spectral_radius']:.4f} {'stable' if rec['stable'] else 'unstable'}"
+                   f", transient gain max_k |A^k| = {rec['transient_gain']:.3g}"
                    if "error" not in rec else f"failed: {rec['error']}")
             click.echo(f"M1 {nz or '{}'}: {msg}")
     if as_json:

@@ -41,6 +41,21 @@ class PoincareResult:
     def stable(self) -> bool:
         return self.spectral_radius < 1.0
 
+    def transient_gain(self, steps: int = 20) -> float:
+        """max over k = 1..steps of ‖A_z^k‖₂: the most a section error can grow before it
+        decays (x in rad and rad/s, so the paper's perturbation, 0.01 on each, is measured
+        evenly). ρ < 1 only says it decays eventually; a non-normal A_z can first grow it far:
+        for our gait with M1(1,1) = 2, ρ = 0.82 but the gain is 24 (‖A_z²‖), and a 0.01 rad
+        q2 error becomes a 0.11 rad/s θ̇ error one step later."""
+        if steps < 1:
+            raise ValueError(f"steps must be >= 1, got {steps}")
+        P = np.eye(self.A.shape[0])
+        best = 0.0
+        for _ in range(steps):
+            P = P @ self.A
+            best = max(best, float(np.linalg.norm(P, 2)))
+        return best
+
 
 class RestrictedPoincareMap:
     """P: x_k -> x_{k+1} for the `wang2012` law with a given M1 on the ideal model."""

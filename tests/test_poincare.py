@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stridelab.analysis.poincare import RestrictedPoincareMap
+from stridelab.analysis.poincare import PoincareResult, RestrictedPoincareMap
 from stridelab.analysis.reference_gait import ReferenceGait
 from stridelab.core.stance import THETA_WEIGHTS
 
@@ -50,3 +50,22 @@ def test_gait_is_a_fixed_point_and_m1_zero_is_unstable(pmap):
     assert np.abs(res.residual).max() < 1e-6
     assert res.spectral_radius > 1.0
     assert not res.stable
+
+
+def test_transient_gain_measures_growth_before_decay():
+    """A non-normal A with ρ < 1 can grow an error before it decays: the gain is
+    max_k ‖A^k‖₂, which is ‖A‖ for a normal A (never above 1 when ρ < 1)."""
+
+    def result(A):
+        A = np.asarray(A, float)
+        return PoincareResult(np.zeros(10), np.zeros(3), A, np.linalg.eigvals(A), np.zeros(3))
+
+    normal = result(np.diag([0.5, -0.8, 0.3]))
+    assert normal.transient_gain() == pytest.approx(0.8) and normal.stable
+    shear = result([[0.5, 10.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 0.1]])
+    assert shear.stable and shear.spectral_radius == pytest.approx(0.5)
+    # ‖A^k‖ ≈ 10 k 0.5^(k-1) peaks at k = 1..2 (10.0 and 10.0 + the diagonal)
+    assert shear.transient_gain() > 10.0
+    assert shear.transient_gain(1) == pytest.approx(np.linalg.norm(shear.A, 2))
+    with pytest.raises(ValueError):
+        shear.transient_gain(0)
