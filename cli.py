@@ -151,9 +151,10 @@ def simulate(backend, controller, duration, dt, ground, params, options, out, as
               help="wang2012 or computed-torque")
 @click.option("--steps", type=int, default=20, show_default=True, help="steps to walk")
 @click.option("--ground", default="rigid", show_default=True, help="rigid or soft")
-@click.option("--m1", default="1=2", show_default=True,
-              help="M1 entries, paper indexing ('0' for none); the default is stable on the "
-                   "ideal Poincaré map for the shipped gait (spectral radius 0.81)")
+@click.option("--m1", default=None,
+              help="M1 entries, paper indexing: '1=2' or '6=5,7=-1' ('0' for none) [default: "
+                   "wang2012.WALKING_M1, chosen on the ideal Poincaré map of the shipped gait: "
+                   "spectral radius 0.85, transient gain 0.93]")
 @click.option("--eps", type=float, default=0.03, show_default=True,
               help="time scale ε of the output dynamics (eq. 16, 21), s")
 @click.option("--eps-yaw", type=float, default=0.2, show_default=True,
@@ -188,7 +189,12 @@ def walk(backend, controller, steps, ground, m1, eps, eps_yaw, sink, perturb, dt
         from .analysis.reference_gait import ReferenceGait
 
         gait = ReferenceGait.load(gait_file)
-    m1v = None if m1 in (None, "", "0") else _parse_m1(m1)
+    if m1 is None and controller == "wang2012":
+        from .controllers.wang2012 import WALKING_M1, parse_m1
+
+        m1v = parse_m1(WALKING_M1)
+    else:
+        m1v = None if m1 in (None, "", "0") else _parse_m1(m1)
     params_ = {}
     if controller == "wang2012":
         from .controllers.wang2012 import Wang2012Gains
@@ -197,7 +203,7 @@ def walk(backend, controller, steps, ground, m1, eps, eps_yaw, sink, perturb, dt
             params_["gains"] = Wang2012Gains(eps=eps, eps_yaw=eps_yaw or None)
         except StridelabError as e:
             raise InvalidInput(str(e)) from None
-    elif m1v is not None and m1 != "1=2":
+    elif m1v is not None:
         _bad(f"--m1 applies to wang2012 only, not {controller!r}")
     else:
         m1v = None

@@ -83,6 +83,16 @@ class Wang2012Gains:
         return self.Kd / e, self.Kp / e**2
 
 
+#: The M1 `stridelab walk` uses by default (paper indexing 1..10), chosen on the restricted
+#: Poincaré map of the shipped gait (`analysis.poincare`) by Nelder–Mead over the 10 entries:
+#: transient gain max_k ‖A_z^k‖ 0.93 (M1(1,1) = 2 alone: 24) at spectral radius 0.85, with
+#: a penalty on the ground yaw moment the law asks at the start of the paper's perturbation
+#: (10.1 N m; friction gives ~26). Measured, 20 steps from 5 starts on each engine at its
+#: walk defaults: 14 of 15 (M1(1,1) = 2: 12 of 15), |q2 error| at the sections ≤ 0.0073 rad.
+WALKING_M1 = {1: 2.29, 2: 0.29, 3: -0.09, 4: 0.69, 5: 0.24, 6: -1.13, 7: -0.67, 8: 0.34,
+              9: 0.62, 10: 0.24}
+
+
 def parse_m1(m1) -> np.ndarray:
     """M1 (10 entries, paper indexing 1..10) from an array or {index: value} mapping."""
     if m1 is None:

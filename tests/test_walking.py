@@ -14,7 +14,7 @@ import pytest
 
 from stridelab.analysis.reference_gait import ReferenceGait
 from stridelab.analysis.walking import initial_state, parse_perturbation, poincare_crossings, walk
-from stridelab.controllers.wang2012 import Wang2012Gains, parse_m1
+from stridelab.controllers.wang2012 import WALKING_M1, Wang2012Gains, parse_m1
 from stridelab.core.errors import InvalidInput, InvalidParameter
 from stridelab.core.models import FloatingModel
 from stridelab.core.robot import SIDES, RobotParams
@@ -188,16 +188,14 @@ def test_wang2012_walks_three_steps_on_pinocchio(short_walk, gait):
 
 
 # --------------------------------------------------------------------------- 20 steps (issue 8)
-#: M1(1,1) = 2 (stance ankle yaw follows −2 q2): spectral radius 0.812 of the restricted
-#: Poincaré map on the ideal model (M1 = 0: 1.18, unstable). ε = 0.03 for all rows but the
-#: stance-ankle-yaw row, whose time scale is 0.2 s: its torque is resisted by the sole's
-#: friction alone (~10-20 N m), and at ε = 0.03 it exceeded that at the 6th impact (the sole
-#: yaw-slipped, 3348 -> 3e5 N m, divergence); at eps_yaw = 0.1 the 8th impact; at 0.2 the
-#: 20 steps (Pinocchio backend, dt = 1 ms, an earlier version of the loop; the gait's own start
-#: now diverges at the 19th impact at 1 ms, see `PinocchioPlant.walk_defaults`). eps_yaw
-#: does not change the restricted map (the outputs are zero on Z): 0.812 for eps_yaw None and
-#: 0.1 alike.
-STABLE_M1 = {1: 2.0}
+#: The default M1 of `stridelab walk` (`controllers.wang2012.WALKING_M1`: spectral radius
+#: 0.85 and transient gain 0.93 on the ideal restricted Poincaré map; M1 = 0 gives 1.18,
+#: unstable). ε = 0.03 for all rows but the stance-ankle-yaw row, whose time scale is 0.2 s:
+#: its torque is resisted by the sole's friction alone (~10-20 N m); with M1(1,1) = 2 and
+#: ε = 0.03 it exceeded that at the 6th impact (Pinocchio backend, dt = 1 ms, an earlier
+#: version of the loop). eps_yaw does not change the restricted map (the outputs are zero on
+#: Z): 0.812 for M1(1,1) = 2 with eps_yaw None and 0.1 alike.
+STABLE_M1 = WALKING_M1
 STABLE_GAINS = Wang2012Gains(eps=0.03, eps_yaw=0.2)
 
 
@@ -214,17 +212,17 @@ def test_wang2012_walks_twenty_steps_with_stabilising_m1(long_walk, gait):
     m = run.metrics
     assert m["reason"] == "steps" and m["steps_completed"] == 20, m["detail"]
     assert len(m["sections"]) == 20
-    # the HZD is stable (ρ = 0.81) but the engines' impacts keep kicking q2: measured
-    # max |q2 error| at the sections 0.013 (pinocchio), 0.008 (pybullet), 0.005 (dart);
-    # 0.015 rad is where the runs that fell had gone (0.016 at the last section before)
+    # the HZD is stable (ρ = 0.85) but the engines' impacts keep kicking q2: measured
+    # max |q2 error| at the sections 0.0033 (pinocchio), 0.0052 (pybullet), 0.0023 (dart);
+    # 0.015 rad is where runs that fell had gone (0.016 at the last section before a fall)
     assert max(abs(e) for e in m["q2_error_at_sections"]) < 0.015
     # Figs. 6-7: the stance sole stays flat (issue 8: corners within 1 mm of the ground)
     assert m["max_stance_corner_height"] < 1e-3
     # ...and the ZMP tracks ZMP_d within 5 mm (issue 8) once an impact is over
-    # (ZMP_SETTLE_TIME after each touchdown): measured max 1.2 mm (pinocchio), 1.7 mm
+    # (ZMP_SETTLE_TIME after each touchdown): measured max 0.9 mm (pinocchio), 2.3 mm
     # (pybullet). DART's contact set changes from tick to tick (resting corners dropped and
     # found again: 2.1 % of the ticks carry under half the weight, and ticks carrying most
-    # of it on 2 corners put the ZMP up to 9.5 cm off): 96.3 % of its ticks are within
+    # of it on 2 corners put the ZMP up to 12 cm off): 95.9 % of its ticks are within
     # 5 mm, and 0.9 bounds that rate
     if backend == "dart":
         assert m["zmp_settled_within_5mm"] > 0.9
