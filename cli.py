@@ -170,7 +170,8 @@ def simulate(backend, controller, duration, dt, ground, params, options, out, as
               help="time step (s) [default: the backend's walk default]")
 @click.option("--params", type=str, default=None, help="robot-parameter TOML file")
 @click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
-@click.option("--option", "options", multiple=True, help="backend option KEY=VALUE")
+@click.option("--option", "options", multiple=True,
+              help="backend option KEY=VALUE (merged over the backend's walk options)")
 @click.option("--seed", type=int, default=None, help="unused by deterministic engines; recorded")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="save the trajectory (.npz)")

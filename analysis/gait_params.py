@@ -10,7 +10,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from ..core.errors import InvalidInput
+from ..core.errors import InvalidInput, reject_unknown_fields
 
 #: name -> (low, high, unit, meaning): the valid range of each parameter (closed interval).
 RANGES: dict[str, tuple[float, float, str, str]] = {
@@ -107,9 +107,5 @@ class GaitParams:
 
     @classmethod
     def from_dict(cls, d: dict) -> GaitParams:
-        known = {f.name for f in dataclasses.fields(cls)}
-        bad = set(d) - known
-        if bad:
-            raise InvalidInput(f"unknown gait parameter(s) {', '.join(sorted(bad))}; "
-                               f"valid: {', '.join(sorted(known))}")
+        reject_unknown_fields(cls, d, "gait parameter")
         return cls(**d)

@@ -9,6 +9,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..core.errors import InvalidInput
+from ._figures import pyplot, save
 from .reference_gait import ReferenceGait
 
 #: the paper's coordinates, named (right stance)
@@ -23,15 +24,6 @@ _STICK = ("stance_right_ankle_pitch", "stance_right_knee", "stance_right_hip_pit
           "swing_left_hip_pitch", "swing_left_knee", "swing_left_ankle_pitch")
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_all(gait: ReferenceGait, out_dir: str | Path) -> list[Path]:
     """Write every figure into ``out_dir`` (created if needed); returns the paths."""
     d = Path(out_dir)
@@ -44,7 +36,7 @@ def plot_all(gait: ReferenceGait, out_dir: str | Path) -> list[Path]:
 
 
 def joint_paths(gait: ReferenceGait, path: Path) -> Path:
-    plt = _plt()
+    plt = pyplot()
     span = gait.theta_f - gait.theta_i
     th = np.linspace(gait.theta_i, gait.theta_f, 401)
     ext = np.linspace(gait.theta_f, gait.theta_f + 0.1 * span, 41)
@@ -64,14 +56,11 @@ def joint_paths(gait: ReferenceGait, path: Path) -> Path:
         ax.set_ylabel("rad")
     fig.suptitle(f"h_d(θ), θ from {gait.theta_i:.3f} to {gait.theta_f:.3f} rad "
                  "(dashed: quadratic continuation past θ_f)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save(fig, path, 100)
 
 
 def zmp(gait: ReferenceGait, path: Path) -> Path:
-    plt = _plt()
+    plt = pyplot()
     r = gait.robot
     a, b = r.foot_length / 2, r.foot_width / 2
     m = float(gait.params.get("zmp_margin", 0.0))
@@ -92,10 +81,7 @@ def zmp(gait: ReferenceGait, path: Path) -> Path:
     ax.set_ylabel("y left (m)")
     ax.set_title("ZMP_d in the stance sole")
     ax.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save(fig, path, 100)
 
 
 def _points(gait: ReferenceGait, q: np.ndarray) -> np.ndarray:
@@ -113,7 +99,7 @@ def _points(gait: ReferenceGait, q: np.ndarray) -> np.ndarray:
 
 
 def stick_figure(gait: ReferenceGait, path: Path) -> Path:
-    plt = _plt()
+    plt = pyplot()
     s = np.linspace(0.0, 1.0, 9)
     Q = gait.state_at_s(s)[0]
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 6), gridspec_kw={"width_ratios": [2, 1]})
@@ -136,14 +122,11 @@ def stick_figure(gait: ReferenceGait, path: Path) -> Path:
     ax2.set_title("front view")
     fig.suptitle(f"one step: {gait.step_length:.2f} m in {gait.duration:.2f} s, "
                  "s = 0 (purple) to 1 (yellow)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save(fig, path, 100)
 
 
 def torques(gait: ReferenceGait, path: Path) -> Path:
-    plt = _plt()
+    plt = pyplot()
     s = np.linspace(0.0, 1.0, 301)
     Q, dQ, ddQ = gait.state_at_s(s)
     G = np.array([gait.chain.rnea(Q[k], dQ[k], ddQ[k])[0] for k in range(len(s))])
@@ -157,14 +140,11 @@ def torques(gait: ReferenceGait, path: Path) -> Path:
         ax.grid(alpha=0.3)
     axs[1].set_xlabel("t (s)")
     axs[0].set_title("joint torques along the step (stance leg, then swing leg)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save(fig, path, 100)
 
 
 def swing_foot(gait: ReferenceGait, path: Path) -> Path:
-    plt = _plt()
+    plt = pyplot()
     s = np.linspace(0.0, 1.0, 301)
     Q = gait.state_at_s(s)[0]
     ch = gait.chain
@@ -185,7 +165,4 @@ def swing_foot(gait: ReferenceGait, path: Path) -> Path:
     ax.set_title("swing-sole corners P1 front-left .. P4 rear-left")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save(fig, path, 100)

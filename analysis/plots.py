@@ -4,16 +4,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import pinocchio as pin
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
+from ..core.models import FloatingModel
+from ..core.robot import SIDES, RobotParams
+from ..core.trajectory import Trajectory
+from ._figures import pyplot, save
 
-from ..core.models import FloatingModel  # noqa: E402
-from ..core.robot import SIDES, RobotParams  # noqa: E402
-from ..core.trajectory import Trajectory  # noqa: E402
+plt = pyplot()
 
 
 def _sole_frame_points(tr: Trajectory, pts_world: np.ndarray) -> np.ndarray:
@@ -51,10 +50,7 @@ def plot_zmp(tr: Trajectory, path: Path, robot: RobotParams) -> Path:
         ax[k].set_ylabel(f"ZMP {lab} in sole (m)")
     ax[0].legend(fontsize=7, loc="upper right")
     ax[1].set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path, 120)
 
 
 def plot_foot_heights(tr: Trajectory, path: Path) -> Path:
@@ -66,10 +62,7 @@ def plot_foot_heights(tr: Trajectory, path: Path) -> Path:
         ax[i].set_ylabel(f"height of {side} foot (m)")
     ax[0].legend(fontsize=7, ncol=4)
     ax[1].set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path, 120)
 
 
 def plot_q2_error(tr: Trajectory, path: Path) -> Path:
@@ -80,10 +73,7 @@ def plot_q2_error(tr: Trajectory, path: Path) -> Path:
         ax.plot(tr.time, np.degrees(e[:, 0]), lw=0.8)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("Δq2 (degree)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path, 120)
 
 
 def plot_ground_force(tr: Trajectory, path: Path) -> Path:
@@ -93,10 +83,7 @@ def plot_ground_force(tr: Trajectory, path: Path) -> Path:
         ax[i].plot(tr.time, tr.wrenches[:, i, 2], lw=0.8)
         ax[i].set_ylabel(f"GRF {side} (N)")
     ax[1].set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path, 120)
 
 
 def plot_stick(tr: Trajectory, path: Path, robot: RobotParams, seconds: float = 2.0,
@@ -130,10 +117,7 @@ def plot_stick(tr: Trajectory, path: Path, robot: RobotParams, seconds: float = 
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
     ax.set_box_aspect((2, 1, 1))
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path, 120)
 
 
 def plot_walk(tr: Trajectory, outdir: str | Path, robot: RobotParams | None = None) -> list[Path]:

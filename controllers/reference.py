@@ -45,9 +45,8 @@ class Correction:
         self.active = self.theta_m > self.theta0
         # the coefficients, fixed for the step (the law evaluates this every tick)
         self._L = self.theta_m - self.theta0
-        self._b = self._L * self.dy0 + 3.0 * self.y0
         #: b = L y0' + 3 y0 of p = (1 - x)³ (y0 + b x) (the compiled law evaluates p itself)
-        self.coefficient_b = self._b
+        self.coefficient_b = self._L * self.dy0 + 3.0 * self.y0
         z = np.zeros(self.y0.shape)
         z.setflags(write=False)
         self._zeros = (z, z, z)
@@ -63,7 +62,7 @@ class Correction:
         L = self._L
         w = 1.0 - (theta - self.theta0) / L
         x = 1.0 - w
-        b = self._b
+        b = self.coefficient_b
         ab = self.y0 + b * x  # a + b x
         w2 = w * w
         return (w2 * w) * ab, (-3.0 * w2 / L) * ab + (w2 * w / L) * b, \

@@ -127,10 +127,6 @@ class Rows:
 
     __slots__ = ("W", "H", "Ws", "Hs", "Wj", "Hj", "Mr", "hr", "xi", "zmp_d", "A", "B")
 
-    def stack(self) -> tuple[np.ndarray, np.ndarray]:
-        """A, B of eq. (30), copied."""
-        return np.vstack([self.W, self.Ws, self.Wj]), np.concatenate([self.H, self.Hs, self.Hj])
-
 
 class Wang2012Controller(PathController):
     """The paper's walking law. ``reference`` gives h_d(θ) and ZMP_d(θ) (default: the shipped

@@ -13,6 +13,18 @@ class InvalidInput(StridelabError, ValueError):
     """Bad input from the user (CLI exit status 2)."""
 
 
+def reject_unknown_fields(cls, given, what: str) -> None:
+    """Raise `InvalidInput` naming the keys of ``given`` that are not fields of the dataclass
+    ``cls`` and the valid ones: "unknown <what>(s) a, b; valid: ..."."""
+    import dataclasses
+
+    known = {f.name for f in dataclasses.fields(cls)}
+    bad = set(given) - known
+    if bad:
+        raise InvalidInput(f"unknown {what}(s) {', '.join(sorted(bad))}; "
+                           f"valid: {', '.join(sorted(known))}")
+
+
 class InvalidParameter(InvalidInput):
     """A robot or plant parameter is out of its valid range; the message names the field."""
 

@@ -13,7 +13,7 @@ from typing import Any
 import pluggy
 
 from . import hookspecs
-from .errors import InvalidInput, PluginLoadError, UnknownName
+from .errors import InvalidInput, PluginLoadError, UnknownName, reject_unknown_fields
 
 #: Built-in plugins, registered exactly like third-party ones.
 BUILTIN_PLUGINS: tuple[str, ...] = (
@@ -217,16 +217,9 @@ def make_plant(backend: str, robot=None, settings=None, **options: Any):
 
 
 def _settings_from_dict(d: dict) -> Any:
-    import dataclasses
-
     from .plant import GroundModel, PlantSettings
 
-    valid = {f.name for f in dataclasses.fields(PlantSettings)}
-    bad = set(d) - valid
-    if bad:
-        raise InvalidInput(
-            f"unknown plant setting(s) {', '.join(sorted(bad))}; valid: {', '.join(sorted(valid))}"
-        )
+    reject_unknown_fields(PlantSettings, d, "plant setting")
     d = dict(d)
     g = d.get("ground")
     if isinstance(g, str):

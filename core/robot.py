@@ -25,7 +25,7 @@ from typing import Literal
 import numpy as np
 import tomli_w
 
-from .errors import InvalidInput, InvalidParameter
+from .errors import InvalidInput, InvalidParameter, reject_unknown_fields
 
 Side = Literal["right", "left"]
 SIDES: tuple[Side, Side] = ("right", "left")
@@ -193,13 +193,7 @@ class RobotParams:
 
     @classmethod
     def from_dict(cls, data: dict) -> RobotParams:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - known
-        if unknown:
-            raise InvalidInput(
-                f"unknown robot parameter(s) {', '.join(sorted(unknown))}; "
-                f"valid: {', '.join(sorted(known))}"
-            )
+        reject_unknown_fields(cls, data, "robot parameter")
         kw: dict = {}
         for k, v in data.items():
             if k in ("torso", "thigh", "shin", "foot", "housing"):
@@ -214,13 +208,7 @@ class RobotParams:
                         f"robot parameter {k} needs mass, com[3], inertia[3]: {e}"
                     ) from None
             elif k == "limits":
-                lk = {f.name for f in dataclasses.fields(JointLimits)}
-                bad = set(v) - lk
-                if bad:
-                    raise InvalidInput(
-                        f"unknown joint-limit field(s) {', '.join(sorted(bad))}; "
-                        f"valid: {', '.join(sorted(lk))}"
-                    )
+                reject_unknown_fields(JointLimits, v, "joint-limit field")
                 kw[k] = JointLimits(
                     **{
                         a: (tuple(float(x) for x in b) if isinstance(b, list | tuple) else b)

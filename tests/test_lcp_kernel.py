@@ -37,7 +37,9 @@ if _lemke_kernel is None:
 
 REL = 1e-12
 # without the kernel only test_kernel_is_built_and_in_use fails (the build is broken)
-needs_kernel = pytest.mark.skipif(_lemke_kernel is None, reason="compiled kernel not built")
+needs_kernel = pytest.mark.skipif(
+    _lemke_kernel is None,
+    reason="backends/_lemke_kernel is not built: test_kernel_is_built_and_in_use fails instead")
 
 
 def test_kernel_is_built_and_in_use():

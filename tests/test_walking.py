@@ -157,6 +157,16 @@ def test_walk_metrics_fields(short_walk):
     assert len(m["section_fixed_point"]) == 3
 
 
+def test_plot_walk_writes_the_papers_figures(short_walk, tmp_path):
+    from stridelab.analysis.plots import plot_walk
+
+    paths = plot_walk(short_walk.sim.trajectory, tmp_path, ROBOT)
+    assert [p.name for p in paths] == ["zmp.png", "foot_heights.png", "q2_error.png",
+                                       "ground_force.png", "stick_figure.png"]
+    for p in paths:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", p  # a PNG file was written
+
+
 def test_wang2012_walks_three_steps_on_pinocchio(short_walk, gait):
     m = short_walk.metrics
     assert not m["fell"] and m["reason"] == "steps", m["detail"]

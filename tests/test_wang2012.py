@@ -112,9 +112,17 @@ def _correct(ctrl, q, seed: int) -> None:
     ctrl.mem.xi_c = Correction(th - 0.05, th + 0.2, rng.normal(0, 0.02, 2), rng.normal(0, 0.1, 2))
 
 
+#: the kernel may be missing only where the environment says a C compiler is absent
+#: (STRIDELAB_ALLOW_NUMPY_LEMKE=1); then the compiled variants are skipped, everywhere else a
+#: missing kernel fails `test_compiled_row_kernel_is_built_and_in_use`
+NO_KERNEL_ALLOWED = W2012._kernel is None and _ALLOW_NUMPY
+NO_KERNEL_REASON = ("controllers/_wang2012_kernel is not built and STRIDELAB_ALLOW_NUMPY_LEMKE=1 "
+                    "accepts the numpy assembly")
+needs_row_kernel = pytest.mark.skipif(NO_KERNEL_ALLOWED, reason=NO_KERNEL_REASON)
+
+
+@needs_row_kernel
 def test_compiled_row_kernel_is_built_and_in_use(monkeypatch):
-    if W2012._kernel is None and _ALLOW_NUMPY:
-        pytest.skip("compiled row kernel not built (allowed by STRIDELAB_ALLOW_NUMPY_LEMKE)")
     assert W2012._kernel is not None, (
         "stridelab.controllers._wang2012_kernel is not importable: the extension was not built "
         "(pip install -e . compiles it; set STRIDELAB_ALLOW_NUMPY_LEMKE=1 to accept numpy)")
@@ -127,8 +135,7 @@ def test_compiled_row_kernel_is_built_and_in_use(monkeypatch):
 
 
 ASSEMBLIES = [pytest.param(False, id="numpy"),
-              pytest.param(True, id="compiled", marks=pytest.mark.skipif(
-                  W2012._kernel is None and _ALLOW_NUMPY, reason="kernel not built (allowed)"))]
+              pytest.param(True, id="compiled", marks=needs_row_kernel)]
 
 
 @pytest.mark.parametrize("compiled", ASSEMBLIES)
@@ -161,11 +168,10 @@ def test_solution_puts_zmp_at_desired_and_torques_are_inverse_dynamics(q, dq):
         np.testing.assert_allclose(zmp, ctrl.ref.zmp(theta(q)), atol=1e-9)
 
 
+@needs_row_kernel
 @settings(max_examples=25, deadline=None)
 @given(vec14, rvec14, st.booleans())
 def test_compiled_and_numpy_assemblies_agree_to_round_off(q, dq, corrected):
-    if W2012._kernel is None:
-        pytest.skip("compiled row kernel not built (see the test above)")
     ctrl = _controller(m1={1: 2.0, 6: 5.0})
     if corrected:
         _correct(ctrl, q, seed=2)
