@@ -151,10 +151,14 @@ def simulate(backend, controller, duration, dt, ground, params, options, out, as
               help="wang2012 or computed-torque")
 @click.option("--steps", type=int, default=20, show_default=True, help="steps to walk")
 @click.option("--ground", default="rigid", show_default=True, help="rigid or soft")
+@click.option("--stiffness", type=float, default=None,
+              help="soft ground: spring per contact point, N/m [default: 3.4e4, a 1 mm sink]")
+@click.option("--damping", type=float, default=None,
+              help="soft ground: damper per contact point, N s/m [default: 300]")
 @click.option("--m1", default=None,
               help="M1 entries, paper indexing: '1=2' or '6=5,7=-1' ('0' for none) [default: "
-                   "wang2012.WALKING_M1, chosen on the ideal Poincaré map of the shipped gait: "
-                   "spectral radius 0.85, transient gain 0.93]")
+                   "wang2012.WALKING_M1, found by simulating the paper's perturbation; on the "
+                   "ideal Poincaré map: spectral radius 0.92, transient gain 1.66]")
 @click.option("--eps", type=float, default=0.03, show_default=True,
               help="time scale ε of the output dynamics (eq. 16, 21), s")
 @click.option("--eps-yaw", type=float, default=0.2, show_default=True,
@@ -178,8 +182,8 @@ def simulate(backend, controller, duration, dt, ground, params, options, out, as
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
               help="write the paper's figures (PNG) here")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def walk(backend, controller, steps, ground, m1, eps, eps_yaw, sink, perturb, dt, params,
-         gait_file, options, seed, out, plot_dir, as_json) -> None:
+def walk(backend, controller, steps, ground, stiffness, damping, m1, eps, eps_yaw, sink, perturb,
+         dt, params, gait_file, options, seed, out, plot_dir, as_json) -> None:
     """Walk the robot with a walking controller and report the paper's figures."""
     from .analysis.walking import parse_perturbation
     from .analysis.walking import walk as run_walk
@@ -195,7 +199,7 @@ def walk(backend, controller, steps, ground, m1, eps, eps_yaw, sink, perturb, dt
 
         m1v = parse_m1(WALKING_M1)
     else:
-        m1v = None if m1 in (None, "", "0") else _parse_m1(m1)
+        m1v = _parse_m1(m1)
     params_ = {}
     if controller == "wang2012":
         from .controllers.wang2012 import Wang2012Gains
@@ -212,12 +216,25 @@ def walk(backend, controller, steps, ground, m1, eps, eps_yaw, sink, perturb, dt
         _bad(f"--sink must be >= 0, got {sink}")
     if dt is not None and not dt > 0:
         _bad(f"--dt must be positive, got {dt}")
+    ground_model = ground
+    soft_params = {k: v for k, v in (("stiffness", stiffness), ("damping", damping))
+                   if v is not None}
+    if soft_params:
+        if ground != "soft":
+            _bad(f"--stiffness and --damping apply to --ground soft only, not {ground!r}")
+        from .core.registry import make_ground
+
+        try:
+            ground_model = make_ground("soft", **soft_params)
+        except StridelabError as e:
+            raise InvalidInput(str(e)) from None
     est = steps * 0.8
-    res = run_walk(backend, controller, steps, ground, m1v, parse_perturbation(perturb), dt,
+    res = run_walk(backend, controller, steps, ground_model, m1v, parse_perturbation(perturb), dt,
                    robot, gait, _parse_options(options), controller_params=params_,
                    progress=_progress(est), sink=sink)
     metrics = dict(res.metrics)
     metrics.update({"backend": backend, "controller": controller, "ground": ground,
+                    "ground_params": soft_params or None,
                     "m1": None if m1v is None else m1v.tolist(), "seed": seed,
                     "eps": eps if controller == "wang2012" else None,
                     "eps_yaw": eps_yaw if controller == "wang2012" else None})
@@ -237,7 +254,8 @@ def walk(backend, controller, steps, ground, m1, eps, eps_yaw, sink, perturb, dt
 
 
 def _parse_m1(text: str | None):
-    if not text:
+    """'ROW=VALUE,...' -> the 10 entries; None for no text or '0' (M1 = 0)."""
+    if not text or text.strip() == "0":
         return None
     from .controllers.wang2012 import parse_m1
 
@@ -328,7 +346,8 @@ def validate(backends_, checks, examples, seed, as_json) -> None:
 
 
 @main.command()
-@click.option("--m1", default=None, help="M1 entries, paper indexing: '1=2' or '6=5,7=-1'")
+@click.option("--m1", default=None,
+              help="M1 entries, paper indexing: '1=2' or '6=5,7=-1' [default: '0', M1 = 0]")
 @click.option("--scan", default=None,
               help="scan one entry, others as --m1: 'ROW=START:STOP:N' e.g. '6=-2:10:13'")
 @click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")

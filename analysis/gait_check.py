@@ -132,6 +132,8 @@ def evaluate(gait: ReferenceGait, n: int = DENSE) -> dict:
         "impact_speed_loss": float(np.linalg.norm(com_pre - _com_velocity(fm, post))),
         "theta_monotonic": bool(th_rate.min() > 0),
         "theta_rate_min": float(th_rate.min()),
+        # the steepest reference: |∂h_d/∂θ| = |q̇_j| / |θ̇| over joints and samples
+        "phase_slope_max": float((np.abs(dQ) / np.abs(th_rate)[:, None]).max()),
         "torque_peak": float(np.abs(G).max()),
         "torque_peak_joint": f"q{peak + 1}",
         "torque_rms": float(np.sqrt(tau2.mean() / 14)),
@@ -160,6 +162,7 @@ def evaluate(gait: ReferenceGait, n: int = DENSE) -> dict:
         "torque_limit": m["torque_peak"] <= r.limits.effort,
         "joint_speed_limit": m["joint_speed_peak"] <= r.limits.velocity,
         "theta_monotonic": m["theta_monotonic"] and m["theta_rate_min"] >= p.theta_rate_min - tol,
+        "phase_slope": m["phase_slope_max"] <= getattr(p, "phase_slope_max", np.inf) + 1e-6,
         "torso_upright": m["torso_tilt_max"] <= p.torso_tilt_max + tol
         and m["torso_yaw_max"] <= p.torso_yaw_max + tol,
         "knee_bent": m["knee_min"] >= p.knee_min - tol,

@@ -27,6 +27,7 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "torso_tilt_max": (0.02, 0.4, "rad", "largest torso roll and pitch"),
     "torso_yaw_max": (0.02, 0.4, "rad", "largest torso yaw relative to the stance sole"),
     "theta_rate_min": (0.0, 1.0, "rad/s", "least |dθ/dt| (θ strictly monotonic)"),
+    "phase_slope_max": (0.5, 100.0, "rad/rad", "largest |∂h_d/∂θ| of any joint (θ as phase)"),
     "release_speed": (0.0, 0.3, "m/s", "least upward speed of the released sole's corners"),
     "landing_speed": (0.0, 0.3, "m/s", "least downward speed of the landing sole's corners"),
     "landing_speed_max": (0.05, 2.0, "m/s", "largest speed of the landing sole's corners"),
@@ -53,7 +54,14 @@ class GaitParams:
     knee): torso roll/pitch/yaw within 0.1 rad, hip and ankle yaw within 0.2 rad, knees bent at
     least 0.15 rad, swing sole tilted at most 0.3 rad, every joint 0.05 rad inside its limits,
     the landing sole's corners arriving at 0.02-0.3 m/s, the released sole's corners leaving
-    at >= 0.02 m/s. ``smoothing`` adds 1e-4 ∫|q̈|² dt (about 0.1 % of the
+    at >= 0.02 m/s. ``phase_slope_max`` = 2 keeps every joint's |∂h_d/∂θ| <= 2 rad/rad:
+    θ is the law's phase, and an impact that lands δθ away from θ_i shifts every reference by
+    up to that slope times δθ, which the eq. (26)-(27) correction must absorb in half a step.
+    Without it the optimum has 6.6 rad/rad on the stance knee at θ_i; the paper's
+    perturbation then lands 0.026 rad past θ_i, the correction asks the knee for 20 rad/s²
+    and the law unloads the sole (44 N, then -225 N asked) at the 2nd impact (measured on
+    Pinocchio). With it the torque cost is 18 % higher and that perturbation is walked
+    through (README.md). ``smoothing`` adds 1e-4 ∫|q̈|² dt (about 0.1 % of the
     objective) so that the light swing foot's joints, on which the torque cost is nearly
     flat, have one well-defined optimum: starts then agree, and the path is smoother.
     """
@@ -71,6 +79,7 @@ class GaitParams:
     torso_tilt_max: float = 0.1
     torso_yaw_max: float = 0.1
     theta_rate_min: float = 0.1
+    phase_slope_max: float = 2.0
     release_speed: float = 0.02
     landing_speed: float = 0.02
     landing_speed_max: float = 0.3

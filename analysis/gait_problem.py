@@ -46,7 +46,7 @@ YAW = np.array([0, 6, 7, 13])
 #: design margins beyond the acceptance thresholds (absorb what happens between samples)
 TIGHTEN = {"zmp": 0.002, "friction": 0.03, "clearance": 0.002, "limits": 0.01,
            "torque": 0.02, "tilt": 0.005, "knee": 0.01, "gap": 0.002,
-           "height": 0.002}
+           "height": 0.002, "slope": 0.1}
 
 #: the polynomial conditions: rows of A (power basis) for [q(0), q'(0), q(1), q'(1), vias]
 _COND_S = np.array([0.0, 0.0, 1.0, 1.0, *VIA_S])
@@ -228,6 +228,7 @@ class GaitProblem:
         side_min = self.half_sole[1] + p.feet_gap + TIGHTEN["gap"]
         kmin = p.knee_min + TIGHTEN["knee"]
         th_rate = self.direction * (dQ @ THETA_WEIGHTS)
+        slope = p.phase_slope_max - TIGHTEN["slope"]
         ineq = [
             (ax - zx) / ax, (ax + zx) / ax, (ay - zy) / ay, (ay + zy) / ay,
             (fz - p.normal_force_min) / self.weight,
@@ -243,6 +244,8 @@ class GaitProblem:
             1.0 - (np.arctan2(Rs[:, 2, 1], Rs[:, 2, 2]) / swt) ** 2,
             1.0 - (np.arcsin(np.clip(-Rs[:, 2, 0], -1.0, 1.0)) / swt) ** 2,
             th_rate - p.theta_rate_min,
+            # |∂h_d/∂θ| = |q̇_j| / θ̇ <= phase_slope_max, every joint and sample
+            (1.0 - (dQ / (slope * np.maximum(th_rate, 1e-3))[:, None]) ** 2).ravel(),
             (Q[:, 3] - kmin) / 0.2,
             (Q[:, 10] - kmin) / 0.2,
         ]

@@ -106,12 +106,14 @@ def walk_settings(backend: str, dt: float | None = None, sink: float | None = No
 
 
 def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 20,
-         ground: str = "rigid", m1=None, perturb: dict[str, float] | None = None,
+         ground: str = "rigid", m1="default", perturb: dict[str, float] | None = None,
          dt: float | None = None, robot: RobotParams | None = None, gait=None,
          options: dict[str, Any] | None = None, controller_params: dict[str, Any] | None = None,
          progress=None, sink: float | None = None,
          loop: LoopSettings | None = None) -> WalkResult:
-    """Walk ``steps`` steps from the gait's initial state on ``backend``. ``dt``, ``sink``
+    """Walk ``steps`` steps from the gait's initial state on ``backend``. ``m1``: "default"
+    is `controllers.wang2012.WALKING_M1` (what ``stridelab walk`` uses), None is M1 = 0;
+    the controller's gains default to `Wang2012Gains()`, also the CLI's. ``dt``, ``sink``
     (see `initial_state`) and ``options`` default to the backend's `walk_settings`; the
     ones used are in ``metrics["dt"]``, ``["sink"]``, ``["options"]``."""
     from .reference_gait import ReferenceGait
@@ -123,6 +125,15 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
     gait = gait or ReferenceGait.load()
     params = dict(controller_params or {})
     params["reference"] = gait
+    if isinstance(m1, str):
+        if m1 != "default":
+            raise InvalidInput(f"m1 {m1!r}: valid are 'default' (wang2012.WALKING_M1), None "
+                               "(M1 = 0), 10 entries or a {row: value} mapping")
+        m1 = None
+        if controller == "wang2012":
+            from ..controllers.wang2012 import WALKING_M1
+
+            m1 = WALKING_M1
     if controller == "wang2012":
         params["m1"] = m1
     elif m1 is not None and np.any(np.asarray(m1, float) != 0):
@@ -130,7 +141,8 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
     ctrl = make_controller(controller, robot, **params)
     chain = StanceChain(robot)
     s0 = initial_state(chain, gait, perturb, sink=sink)
-    settings = PlantSettings(dt=dt, ground=make_ground(ground))
+    gm = make_ground(ground) if isinstance(ground, str) else ground  # a name or a GroundModel
+    settings = PlantSettings(dt=dt, ground=gm)
     with make_plant(backend, robot, settings, **options) as plant:
         duration = steps * gait.duration * 1.6 + 0.5
         sim = simulate(plant, ctrl, s0, "right", duration, max_steps=steps,

@@ -55,18 +55,21 @@ class Wang2012Gains:
 
     The paper does not print its values. Ours: each output error obeys
     ÿ + (K/ε) ẏ + (Kp/ε²) y = 0; K1 = Kd = 2, K2 = Kp = 1 make it critically damped with
-    both poles at -1/ε; ε = 0.05 s puts them at -20 rad/s, a tenth of a 0.7 s step and far
-    below the 1 kHz control rate.
+    both poles at -1/ε; ε = 0.03 s puts them at -33 rad/s, a twentieth of a 0.75 s step and
+    far below the control rate. The stance-ankle-yaw row is slower (``eps_yaw`` = 0.2 s,
+    poles at -5 rad/s): its torque is the ground's yaw moment, which the sole can only
+    resist by friction (about 26 N m here). These are the values `stridelab walk` uses and
+    the ones the default M1 and every walking figure in README.md were measured with.
     """
 
     K1: float = 2.0
     K2: float = 1.0
     Kd: float = 2.0
     Kp: float = 1.0
-    eps: float = 0.05
+    eps: float = 0.03
     #: time scale of the first partial-joint row only (u1 = q1 + M1(1,1) q2, the stance ankle
     #: yaw, whose torque the sole must resist by friction alone); None: ``eps``
-    eps_yaw: float | None = None
+    eps_yaw: float | None = 0.2
 
     def __post_init__(self) -> None:
         for k in ("K1", "K2", "Kd", "Kp", "eps"):
@@ -83,14 +86,16 @@ class Wang2012Gains:
         return self.Kd / e, self.Kp / e**2
 
 
-#: The M1 `stridelab walk` uses by default (paper indexing 1..10), chosen on the restricted
-#: Poincaré map of the shipped gait (`analysis.poincare`) by Nelder–Mead over the 10 entries:
-#: transient gain max_k ‖A_z^k‖ 0.93 (M1(1,1) = 2 alone: 24) at spectral radius 0.85, with
-#: a penalty on the ground yaw moment the law asks at the start of the paper's perturbation
-#: (10.1 N m; friction gives ~26). Measured, 20 steps from 5 starts on each engine at its
-#: walk defaults: 14 of 15 (M1(1,1) = 2: 12 of 15), |q2 error| at the sections ≤ 0.0073 rad.
-WALKING_M1 = {1: 2.29, 2: 0.29, 3: -0.09, 4: 0.69, 5: 0.24, 6: -1.13, 7: -0.67, 8: 0.34,
-              9: 0.62, 10: 0.24}
+#: The M1 `stridelab walk` uses by default (paper indexing 1..10), found for the shipped
+#: gait by simulation (CMA-ES over the 10 entries, 160 runs on the Pinocchio backend): each
+#: candidate walked 6 steps from the paper's perturbation (§6.2), scored by how far it got
+#: and its last q2 errors, with penalties on the ideal restricted Poincaré map's spectral
+#: radius above 0.85 and on its transient gain (`analysis.poincare`). This one has
+#: spectral radius 0.92 and transient gain 1.66 and, measured at each engine's walk defaults,
+#: walks 20 steps from the paper's perturbation on all three engines (q2 error 0.0245 rad at
+#: the first section, below 0.0055 over the last five) and from five other starts on each.
+WALKING_M1 = {1: 1.9399, 2: 0.7017, 3: 0.0973, 4: 0.2185, 5: 0.2463, 6: -1.296, 7: -1.216,
+              8: 1.3924, 9: -0.1741, 10: -0.6078}
 
 
 def parse_m1(m1) -> np.ndarray:

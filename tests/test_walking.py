@@ -199,41 +199,38 @@ def test_wang2012_walks_three_steps_on_pinocchio(short_walk, gait):
 
 # --------------------------------------------------------------------------- 20 steps (issue 8)
 #: The default M1 of `stridelab walk` (`controllers.wang2012.WALKING_M1`: spectral radius
-#: 0.85 and transient gain 0.93 on the ideal restricted Poincaré map; M1 = 0 gives 1.18,
-#: unstable). ε = 0.03 for all rows but the stance-ankle-yaw row, whose time scale is 0.2 s:
-#: its torque is resisted by the sole's friction alone (~10-20 N m); with M1(1,1) = 2 and
-#: ε = 0.03 it exceeded that at the 6th impact (Pinocchio backend, dt = 1 ms, an earlier
-#: version of the loop). eps_yaw does not change the restricted map (the outputs are zero on
-#: Z): 0.812 for M1(1,1) = 2 with eps_yaw None and 0.1 alike.
+#: 0.92 and transient gain 1.66 on the ideal restricted Poincaré map of the shipped gait;
+#: M1 = 0 gives 3.18, unstable), found by simulating the paper's perturbation (README.md).
 STABLE_M1 = WALKING_M1
-STABLE_GAINS = Wang2012Gains(eps=0.03, eps_yaw=0.2)
 
 
 @pytest.fixture(scope="module", params=["pinocchio", "pybullet", "dart"])
 def long_walk(request):
-    """20 steps with the stabilising M1 on each engine, at the engine's walk defaults
-    (`Plant.walk_defaults`: dt, initial sink, options, each with its measured reason)."""
+    """20 steps with the default M1 and gains from the gait's start on each engine, at the
+    engine's walk defaults (`Plant.walk_defaults`: dt, initial sink, options, each with its
+    measured reason)."""
+    return request.param, walk(request.param, "wang2012", steps=20, m1=STABLE_M1)
+
+
+@pytest.fixture(scope="module", params=["pinocchio", "pybullet", "dart"])
+def perturbed_walk(request):
+    """The same from the paper's perturbation (§6.2: 0.01 rad on q2, 0.01 rad/s on q̇2, θ̇)."""
     return request.param, walk(request.param, "wang2012", steps=20, m1=STABLE_M1,
-                               controller_params={"gains": STABLE_GAINS})
+                               perturb=PAPER)
 
 
-def test_wang2012_walks_twenty_steps_with_stabilising_m1(long_walk, gait):
-    backend, run = long_walk
+def _check_twenty_steps(backend, run, gait):
     m = run.metrics
     assert m["reason"] == "steps" and m["steps_completed"] == 20, m["detail"]
     assert len(m["sections"]) == 20
-    # the HZD is stable (ρ = 0.85) but the engines' impacts keep kicking q2: measured
-    # max |q2 error| at the sections 0.0033 (pinocchio), 0.0052 (pybullet), 0.0023 (dart);
-    # 0.015 rad is where runs that fell had gone (0.016 at the last section before a fall)
-    assert max(abs(e) for e in m["q2_error_at_sections"]) < 0.015
     # Figs. 6-7: the stance sole stays flat (issue 8: corners within 1 mm of the ground)
     assert m["max_stance_corner_height"] < 1e-3
     # ...and the ZMP tracks ZMP_d within 5 mm (issue 8) once an impact is over
-    # (ZMP_SETTLE_TIME after each touchdown): measured max 0.9 mm (pinocchio), 2.3 mm
-    # (pybullet). DART's contact set changes from tick to tick (resting corners dropped and
-    # found again: 2.1 % of the ticks carry under half the weight, and ticks carrying most
-    # of it on 2 corners put the ZMP up to 12 cm off): 95.9 % of its ticks are within
-    # 5 mm, and 0.9 bounds that rate
+    # (ZMP_SETTLE_TIME after each touchdown): measured at most 0.6 mm (pinocchio) and
+    # 1.7 mm (pybullet). DART's contact set changes from tick to tick (resting corners
+    # dropped and found again: ~2 % of the ticks carry under half the weight, and ticks
+    # carrying most of it on 2 corners put the ZMP up to 12 cm off): 95.7-96.0 % of its
+    # ticks are within 5 mm, and 0.9 bounds that rate
     if backend == "dart":
         assert m["zmp_settled_within_5mm"] > 0.9
     else:
@@ -241,6 +238,27 @@ def test_wang2012_walks_twenty_steps_with_stabilising_m1(long_walk, gait):
     assert m["mean_speed"] == pytest.approx(gait.speed, rel=0.25)
     tds = [e for e in run.sim.trajectory.events if e["kind"] == "touchdown"]
     assert len(tds) == 20
+    return np.abs(m["q2_error_at_sections"])
+
+
+def test_wang2012_walks_twenty_steps_with_stabilising_m1(long_walk, gait):
+    backend, run = long_walk
+    q2 = _check_twenty_steps(backend, run, gait)
+    # the HZD is stable (ρ = 0.92) but the engines' impacts keep kicking q2: measured
+    # max |q2 error| at the sections 0.0018-0.0032 rad; 0.015 rad is where runs that fell
+    # had gone (0.016 at the last section before a fall)
+    assert q2.max() < 0.015
+
+
+def test_wang2012_walks_twenty_steps_from_the_papers_perturbation(perturbed_walk, gait):
+    """§6.2, Fig. 10: the q2 error first grows (the ZMP is held, q2 is free: 0.0245 rad at
+    the first section on every engine), then decays step by step."""
+    backend, run = perturbed_walk
+    q2 = _check_twenty_steps(backend, run, gait)
+    assert 0.015 < q2[0] < 0.035  # grown from the 0.01 it starts with
+    # decayed: the last five sections are below a third of the first (measured: below
+    # 0.0055 rad, a fifth of it, on every engine)
+    assert q2[-5:].max() < q2[0] / 3
 
 
 def test_walk_uses_the_backend_walk_defaults_unless_told():
@@ -291,10 +309,9 @@ def test_computed_torque_with_the_paper_perturbation_rotates_the_stance_foot():
 
 
 def test_wang2012_under_the_paper_perturbation_reports_q2_at_sections():
-    """The paper's perturbation with M1 = 0: the run ends (ours is not stable there: ρ = 1.18)
+    """The paper's perturbation with M1 = 0: the run ends (ours is not stable there: ρ = 3.18)
     and every section crossed before the end is reported, with the fall's reason."""
-    r = walk("pinocchio", "wang2012", steps=3, perturb=PAPER, m1=None,
-             controller_params={"gains": STABLE_GAINS})
+    r = walk("pinocchio", "wang2012", steps=3, perturb=PAPER, m1=None)
     m = r.metrics
     assert m["steps_completed"] < 3 and m["reason"] in ("fell", "diverged")
     assert m["fall_state"]["q"] and len(m["q2_error_at_sections"]) == len(m["sections"])
@@ -307,7 +324,7 @@ def test_eps_yaw_only_changes_the_first_joint_row():
     assert kd[0] == pytest.approx(2.0 / 0.2) and kp[0] == pytest.approx(1.0 / 0.04)
     np.testing.assert_allclose(kd[1:], 2.0 / 0.03)
     np.testing.assert_allclose(kp[1:], 1.0 / 0.03**2)
-    kd0, kp0 = Wang2012Gains(eps=0.03).joint_gains()
+    kd0, kp0 = Wang2012Gains(eps=0.03, eps_yaw=None).joint_gains()
     np.testing.assert_allclose(kd0, 2.0 / 0.03)
     with pytest.raises(InvalidParameter):
         Wang2012Gains(eps_yaw=0.0)

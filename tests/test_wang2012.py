@@ -95,7 +95,8 @@ def _unit_construction(ctrl, q, dq):
         y = S @ (q - qd) - uc
         dy = S @ (dq - dqd) - duc * dth
         ddy = S @ (ddq - ddqd) - (dduc * dth**2 + duc * ddth)
-        joints = ddy + g.Kd / g.eps * dy + g.Kp / g.eps**2 * y
+        kd, kp = g.joint_gains()  # per row: the first (stance ankle yaw) uses eps_yaw
+        joints = ddy + kd * dy + kp * y
         return zmp_rows, ankle, joints
 
     H = f(np.zeros(14))
