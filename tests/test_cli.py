@@ -26,6 +26,8 @@ def run(*args):
         (("simulate", "--ground", "mud"), "valid: rigid, soft"),
         (("walk", "--m1", "11=1"), "M1(11,1)"),
         (("walk", "--perturb", "q3=1"), "valid: q2, dq2, dtheta"),
+        (("walk", "--stiffness", "1e5"), "apply to --ground soft only"),
+        (("walk", "--ground", "soft", "--damping", "-1"), "ground.damping"),
         (("validate", "--checks", "nope"), "valid: mass_matrix"),
         (("poincare", "--scan", "6=a:b"), "ROW=START:STOP:N"),
     ],

@@ -115,6 +115,16 @@ def test_theta_strictly_monotonic_and_hip_moves_forward():
     assert (GAIT.theta_f - GAIT.theta_i) * sign > 0
 
 
+def test_theta_is_a_usable_phase_every_reference_slope_bounded():
+    """|∂h_d/∂θ| = |q̇_j|/|θ̇| <= phase_slope_max (2 rad/rad) on the fine grid: an impact that
+    lands δθ from θ_i moves no joint reference by more than 2 δθ (the design's reason, in
+    `GaitParams`). Checked on the data's polynomials and on `ReferenceGait.dh` alike."""
+    rate = np.abs(DQ @ THETA_WEIGHTS)
+    assert (np.abs(DQ) / rate[:, None]).max() <= PAR["phase_slope_max"] + 1e-6
+    th = GAIT.theta_i + (GAIT.theta_f - GAIT.theta_i) * np.linspace(0.0, 1.0, 401)
+    assert np.abs(GAIT.path(th)[1]).max() <= PAR["phase_slope_max"] + 1e-6
+
+
 def test_swing_sole_clear_and_lands_flat(fine):
     c = fine["corners"]
     low = c[:, :, 2].min(axis=1)

@@ -2,9 +2,10 @@
 perturbation parsers, the walk metrics, and a short closed-loop walk of `wang2012` on the
 Pinocchio backend (the engine whose impacts are one-tick and whose contact is exact).
 
-Runtime on one core: the 3-step walk (shared by a module fixture) ~10 s; the 20-step walks
-with a stabilising M1 at each engine's walk defaults ~35 s (pinocchio and pybullet, 0.5 ms)
-and ~85 s (dart, 0.25 ms); the perturbed runs fall within 2 s of simulated time.
+Runtime on one core: the 3-step walk (shared by a module fixture) ~5 s; each 20-step walk at
+the engine's walk defaults ~15 s (pinocchio and pybullet, 0.5 ms) and ~30 s (dart, 0.25 ms),
+from the gait's start and from the paper's perturbation; the runs that fall end within 2 s
+of simulated time.
 """
 
 from __future__ import annotations
@@ -86,6 +87,11 @@ def test_parse_m1():
         parse_m1({0: 1.0})
     with pytest.raises(InvalidParameter):
         parse_m1(np.zeros(9))
+
+
+def test_walk_m1_names_its_options():
+    with pytest.raises(InvalidInput, match="'default'"):
+        walk("pinocchio", "wang2012", steps=1, m1="paper")
 
 
 def test_parse_perturbation():
