@@ -46,7 +46,7 @@ def parse_perturbation(text: str | None) -> dict[str, float]:
 
 
 def initial_state(chain: StanceChain, gait, perturb: dict[str, float] | None = None,
-                  tol: float = 1e-12, sink: float = 0.0) -> RobotState:
+                  tol: float = 1e-12, sink: float = 0.0, swing_lift: float = 0.0) -> RobotState:
     """The gait's post-impact state in right stance with the stance sole at the origin,
     perturbed as in §6.2: δq2, δq̇2 and δθ̇ (through q̇3: θ̇ = −q̇3 − q̇4/2 on our axes, so
     q̇3 changes by −δθ̇ and θ̇ by +δθ̇); the swing-leg joints q8..q13 are
@@ -58,6 +58,9 @@ def initial_state(chain: StanceChain, gait, perturb: dict[str, float] | None = N
     fid = chain.swing_sole_frame
     pin.framesForwardKinematics(m, d, chain.pin_configuration(q))
     target = d.oMf[fid].copy()
+    # ``swing_lift``: the swing sole this much higher than the gait has it, so that after
+    # ``sink`` it starts on the surface of a soft ground, unloaded as in the gait
+    target.translation = target.translation + np.array([0.0, 0.0, swing_lift])
     q[1] += p.get("q2", 0.0)
     dq[1] += p.get("dq2", 0.0)
     dq[2] += p.get("dtheta", 0.0) / THETA_WEIGHTS[2]
@@ -115,13 +118,31 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
     is `controllers.wang2012.WALKING_M1` (what ``stridelab walk`` uses), None is M1 = 0;
     the controller's gains default to `Wang2012Gains()`, also the CLI's. ``dt``, ``sink``
     (see `initial_state`) and ``options`` default to the backend's `walk_settings`; the
-    ones used are in ``metrics["dt"]``, ``["sink"]``, ``["options"]``."""
+    ones used are in ``metrics["dt"]``, ``["sink"]``, ``["options"]``. ``ground`` is a
+    registered ground's name or a `GroundModel`; on a soft one the run starts from the
+    ground's static sink with the swing sole on the surface, and a landing counts once all
+    4 sole corners touch (both with their measured reason in the source)."""
     from .reference_gait import ReferenceGait
 
     if steps < 1:
         raise InvalidInput(f"steps must be >= 1, got {steps}")
-    dt, sink, options = walk_settings(backend, dt, sink, options)
+    gm = make_ground(ground) if isinstance(ground, str) else ground  # a name or a GroundModel
     robot = robot or RobotParams()
+    swing_lift = 0.0
+    if gm.kind == "soft":
+        # start where the gait starts: the whole weight on the stance sole, sunk to its
+        # static depth m g / (4 k) on its 4 corners, and the swing sole on the surface,
+        # unloaded (from the backend's rigid-ground sink, both soles would be pressed in
+        # and the swing sole would push the robot over: measured falls within 6 ms)
+        if sink is None:
+            sink = robot.total_mass * PlantSettings().gravity / (4.0 * gm.stiffness)
+        swing_lift = sink
+        # a landing sole on a soft ground is flat once all 4 corners are in: with the rigid
+        # ground's 3, the legs were exchanged while the sole still rotated onto its 4th
+        # corner, and the fixed-sole law diverged at the 5th impact (10x stiffer ground)
+        if loop is None:
+            loop = LoopSettings(touchdown_min_points=4)
+    dt, sink, options = walk_settings(backend, dt, sink, options)
     gait = gait or ReferenceGait.load()
     params = dict(controller_params or {})
     params["reference"] = gait
@@ -140,8 +161,7 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
         raise InvalidInput(f"--m1 applies to wang2012 only, not {controller!r}")
     ctrl = make_controller(controller, robot, **params)
     chain = StanceChain(robot)
-    s0 = initial_state(chain, gait, perturb, sink=sink)
-    gm = make_ground(ground) if isinstance(ground, str) else ground  # a name or a GroundModel
+    s0 = initial_state(chain, gait, perturb, sink=sink, swing_lift=swing_lift)
     settings = PlantSettings(dt=dt, ground=gm)
     with make_plant(backend, robot, settings, **options) as plant:
         duration = steps * gait.duration * 1.6 + 0.5
