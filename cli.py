@@ -410,6 +410,60 @@ def poincare(m1, scan, gait_file, out, as_json) -> None:
         click.echo(json.dumps(results[0] if len(results) == 1 and not scan else results))
 
 
+@main.command("m1-search")
+@click.option("--start", default="default",
+              help="the first mean: 'default' (WALKING_M1), '0', or entries '1=2,7=-1'")
+@click.option("--backend", default="pinocchio", show_default=True,
+              help="engine the candidates walk on")
+@click.option("--steps", type=int, default=6, show_default=True, help="steps per candidate")
+@click.option("--perturb", default="paper", show_default=True,
+              help="initial error of every candidate (as walk --perturb)")
+@click.option("--generations", type=int, default=30, show_default=True)
+@click.option("--popsize", type=int, default=10, show_default=True)
+@click.option("--sigma", type=float, default=0.4, show_default=True,
+              help="CMA-ES initial step in every entry")
+@click.option("--seed", type=int, default=2, show_default=True)
+@click.option("--rho-target", type=float, default=0.85, show_default=True,
+              help="ideal-map spectral radius above which the score is penalised")
+@click.option("--jobs", type=int, default=1, show_default=True, help="worker processes")
+@click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
+@click.option("--out", type=click.Path(dir_okay=False), default=None,
+              help="append every evaluation here (JSON lines); a rerun resumes from it")
+@click.option("--json", "as_json", is_flag=True, help="print the best record as JSON")
+def m1_search(start, backend, steps, perturb, generations, popsize, sigma, seed, rho_target,
+              jobs, gait_file, out, as_json) -> None:
+    """Choose M1 by simulation: CMA-ES over the 10 entries, each candidate walked from the
+    perturbation and scored with the ideal Poincaré map (analysis/m1_search.py)."""
+    from .analysis.m1_search import SearchSettings, search
+    from .analysis.walking import parse_perturbation
+    from .controllers.wang2012 import WALKING_M1, parse_m1
+
+    if start == "default":
+        x0 = parse_m1(WALKING_M1)
+    else:
+        x0 = _parse_m1(start)
+        x0 = np.zeros(10) if x0 is None else x0
+    if jobs < 1:
+        _bad(f"--jobs must be >= 1, got {jobs}")
+    settings = SearchSettings(backend=backend, steps=steps, perturb=parse_perturbation(perturb),
+                              rho_target=rho_target, sigma=sigma, popsize=popsize,
+                              generations=generations, seed=seed)
+
+    def prog(gen: int, best: dict) -> None:
+        if not as_json:
+            click.echo(f"generation {gen + 1}/{generations}: best cost {best['cost']:.3f}, "
+                       f"rho {best['rho']:.3f}, steps {best.get('steps')}", err=True)
+
+    best = search(x0, settings, out, jobs, gait_file, prog)
+    if as_json:
+        click.echo(json.dumps(best))
+    else:
+        m = ", ".join(f"{i + 1}: {v:.4f}" for i, v in enumerate(best["m1"]))
+        click.echo(f"best M1 {{{m}}}\ncost {best['cost']:.3f}, rho {best['rho']:.3f}, "
+                   f"transient gain {best['gain']:.3g}, steps {best.get('steps')} "
+                   f"(generation {best['generation'] + 1})")
+
+
 def _progress(duration: float):
     """A progress bar on stderr for runs longer than a few seconds."""
     if duration < 3.0 or not sys.stderr.isatty():

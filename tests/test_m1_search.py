@@ -1,0 +1,61 @@
+"""The M1 search by simulation (`analysis.m1_search`): scores, the record file, and resuming.
+
+Runtime ~25 s on one core: one generation of two candidates, each an ideal Poincaré map
+(~3 s) and a 1-step walk from the paper's perturbation on Pinocchio (~2 s), run twice.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from stridelab.analysis.m1_search import SearchSettings, score, search
+from stridelab.controllers.wang2012 import WALKING_M1, parse_m1
+from stridelab.core.errors import InvalidInput
+
+TINY = SearchSettings(steps=1, popsize=2, generations=1, sigma=0.05)
+
+
+def test_score_of_the_default_walks_and_names_its_parts():
+    r = score(parse_m1(WALKING_M1), TINY)
+    assert r["steps"] == 1 and r["reason"] == "steps"
+    # WALKING_M1's ideal map (README): ρ 0.92, transient gain 1.66
+    assert r["rho"] == pytest.approx(0.9165, abs=2e-3)
+    assert r["gain"] == pytest.approx(1.655, abs=1e-2)
+    # -(1 step) - 3 (all walked) + the penalties + the section error terms, all >= 0
+    penalty = 4.0 * (r["rho"] - 0.85) + 0.3 * np.log(r["gain"])
+    assert r["cost"] >= -4.0 + penalty - 1e-12
+    assert len(r["q2_error_at_sections"]) == 1
+
+
+def test_an_unstable_m1_is_not_walked():
+    r = score(np.zeros(10), TINY)  # M1 = 0: ρ 3.18 > rho_walk_max 1.1
+    assert r["steps"] is None and r["rho"] > 3.0 and r["cost"] > 50.0
+
+
+def test_search_writes_as_it_goes_and_a_rerun_replays_it(tmp_path):
+    out = tmp_path / "s.jsonl"
+    x0 = parse_m1(WALKING_M1)
+    best = search(x0, TINY, out)
+    lines = out.read_text().splitlines()
+    assert len(lines) == 1 + TINY.popsize  # the header, then one record per candidate
+    header = json.loads(lines[0])
+    assert header["settings"]["steps"] == 1 and header["x0"] == x0.tolist()
+    recs = [json.loads(ln) for ln in lines[1:]]
+    assert best["cost"] == min(r["cost"] for r in recs)
+    # the same settings again: every candidate is found in the file, nothing is recomputed
+    again = search(x0, TINY, out)
+    assert out.read_text().splitlines() == lines
+    assert again["m1"] == best["m1"] and again["cost"] == best["cost"]
+    # other settings on the same file are refused, not mixed in
+    with pytest.raises(InvalidInput, match="other settings"):
+        search(x0, SearchSettings(steps=2, popsize=2, generations=1), out)
+
+
+def test_settings_are_checked():
+    with pytest.raises(InvalidInput, match="popsize"):
+        SearchSettings(popsize=1)
+    with pytest.raises(InvalidInput, match="10 M1 entries"):
+        search(np.zeros(3), TINY)
