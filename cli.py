@@ -158,7 +158,7 @@ def simulate(backend, controller, duration, dt, ground, params, options, out, as
 @click.option("--m1", default=None,
               help="M1 entries, paper indexing: '1=2' or '6=5,7=-1' ('0' for none) [default: "
                    "wang2012.WALKING_M1, found by simulating the paper's perturbation; on the "
-                   "ideal Poincaré map: spectral radius 0.92, transient gain 1.66]")
+                   "ideal Poincaré map: spectral radius 0.89, transient gain 1.37]")
 @click.option("--eps", type=float, default=0.03, show_default=True,
               help="time scale ε of the output dynamics (eq. 16, 21), s")
 @click.option("--eps-yaw", type=float, default=0.2, show_default=True,
@@ -416,11 +416,11 @@ def poincare(m1, scan, gait_file, out, as_json) -> None:
 @click.option("--backend", default="pinocchio", show_default=True,
               help="engine the candidates walk on")
 @click.option("--steps", type=int, default=6, show_default=True, help="steps per candidate")
-@click.option("--perturb", default="paper", show_default=True,
-              help="initial error of every candidate (as walk --perturb)")
-@click.option("--generations", type=int, default=30, show_default=True)
+@click.option("--perturb", default="q2=0.015,dq2=0.015,dtheta=0.015", show_default=True,
+              help="initial error of every candidate (as walk --perturb; 1.5x 'paper')")
+@click.option("--generations", type=int, default=25, show_default=True)
 @click.option("--popsize", type=int, default=10, show_default=True)
-@click.option("--sigma", type=float, default=0.4, show_default=True,
+@click.option("--sigma", type=float, default=0.3, show_default=True,
               help="CMA-ES initial step in every entry")
 @click.option("--seed", type=int, default=2, show_default=True)
 @click.option("--rho-target", type=float, default=0.85, show_default=True,

@@ -37,20 +37,22 @@ class SearchSettings:
     """What one candidate is scored on (see `score`) and how CMA-ES searches.
 
     Defaults are those of the search that found `WALKING_M1`: 6 steps on the Pinocchio
-    backend (the exact-contact engine, about 5 s per walking candidate), ρ penalised above
-    0.85, population 10, initial step 0.4 in every entry, 30 generations, seed 2."""
+    backend (the exact-contact engine, about 5 s per walking candidate) from 1.5 times the
+    paper's perturbation, ρ penalised above 0.85, population 10, initial step 0.3 in every
+    entry, 25 generations, seed 2."""
 
     backend: str = "pinocchio"
     steps: int = 6
-    perturb: dict[str, float] = field(default_factory=lambda: dict(PAPER_PERTURBATION))
+    perturb: dict[str, float] = field(
+        default_factory=lambda: {k: 1.5 * v for k, v in PAPER_PERTURBATION.items()})
     rho_target: float = 0.85
     rho_weight: float = 4.0
     gain_weight: float = 0.3
     #: candidates whose ideal map has ρ above this are not walked (they score 50 + penalty)
     rho_walk_max: float = 1.1
-    sigma: float = 0.4
+    sigma: float = 0.3
     popsize: int = 10
-    generations: int = 30
+    generations: int = 25
     seed: int = 2
 
     def __post_init__(self) -> None:

@@ -87,15 +87,15 @@ class Wang2012Gains:
 
 
 #: The M1 `stridelab walk` uses by default (paper indexing 1..10), found for the shipped
-#: gait by simulation (CMA-ES over the 10 entries, 160 runs on the Pinocchio backend): each
-#: candidate walked 6 steps from the paper's perturbation (§6.2), scored by how far it got
-#: and its last q2 errors, with penalties on the ideal restricted Poincaré map's spectral
-#: radius above 0.85 and on its transient gain (`analysis.poincare`). This one has
-#: spectral radius 0.92 and transient gain 1.66 and, measured at each engine's walk defaults,
-#: walks 20 steps from the paper's perturbation on all three engines (q2 error 0.0245 rad at
-#: the first section, below 0.0055 over the last five) and from five other starts on each.
-WALKING_M1 = {1: 1.9399, 2: 0.7017, 3: 0.0973, 4: 0.2185, 5: 0.2463, 6: -1.296, 7: -1.216,
-              8: 1.3924, 9: -0.1741, 10: -0.6078}
+#: gait by simulation (`analysis.m1_search`, CMA-ES over the 10 entries): each candidate
+#: walked 6 steps on the Pinocchio backend from 1.5 times the paper's perturbation (§6.2),
+#: scored on how far it got and its last q2 errors, with penalties on the ideal restricted
+#: Poincaré map's spectral radius above 0.85 and on its transient gain (`analysis.poincare`).
+#: It has spectral radius 0.89 and transient gain 1.37 and, measured at each engine's walk
+#: defaults, walks 20 steps on all three engines from the gait's start, from 1, 1.5 and 2
+#: times the paper's perturbation and from four small ones (README.md).
+WALKING_M1 = {1: 2.145, 2: 0.4671, 3: 1.0063, 4: 0.6779, 5: 0.0237, 6: -0.3537, 7: -1.2449,
+              8: 1.5365, 9: 1.1715, 10: -1.3252}
 
 
 def parse_m1(m1) -> np.ndarray:

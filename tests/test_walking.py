@@ -205,7 +205,7 @@ def test_wang2012_walks_three_steps_on_pinocchio(short_walk, gait):
 
 # --------------------------------------------------------------------------- 20 steps (issue 8)
 #: The default M1 of `stridelab walk` (`controllers.wang2012.WALKING_M1`: spectral radius
-#: 0.92 and transient gain 1.66 on the ideal restricted Poincaré map of the shipped gait;
+#: 0.89 and transient gain 1.37 on the ideal restricted Poincaré map of the shipped gait;
 #: M1 = 0 gives 3.18, unstable), found by simulating the paper's perturbation (README.md).
 STABLE_M1 = WALKING_M1
 
@@ -232,11 +232,11 @@ def _check_twenty_steps(backend, run, gait):
     # Figs. 6-7: the stance sole stays flat (issue 8: corners within 1 mm of the ground)
     assert m["max_stance_corner_height"] < 1e-3
     # ...and the ZMP tracks ZMP_d within 5 mm (issue 8) once an impact is over
-    # (ZMP_SETTLE_TIME after each touchdown): measured at most 0.6 mm (pinocchio) and
-    # 1.7 mm (pybullet). DART's contact set changes from tick to tick (resting corners
-    # dropped and found again: ~2 % of the ticks carry under half the weight, and ticks
-    # carrying most of it on 2 corners put the ZMP up to 12 cm off): 95.7-96.0 % of its
-    # ticks are within 5 mm, and 0.9 bounds that rate
+    # (ZMP_SETTLE_TIME after each touchdown): measured at most 0.5 mm (pinocchio) and
+    # 3.1 mm (pybullet; 4.2 mm from q2 - 0.001). DART's contact set changes from tick
+    # to tick (resting corners dropped and found again: ~2 % of the ticks carry under
+    # half the weight, and ticks carrying most of it on 2 corners put the ZMP up to 12 cm
+    # off): 95.8-96.0 % of its ticks are within 5 mm, and 0.9 bounds that rate
     if backend == "dart":
         assert m["zmp_settled_within_5mm"] > 0.9
     else:
@@ -250,20 +250,20 @@ def _check_twenty_steps(backend, run, gait):
 def test_wang2012_walks_twenty_steps_with_stabilising_m1(long_walk, gait):
     backend, run = long_walk
     q2 = _check_twenty_steps(backend, run, gait)
-    # the HZD is stable (ρ = 0.92) but the engines' impacts keep kicking q2: measured
-    # max |q2 error| at the sections 0.0018-0.0032 rad; 0.015 rad is where runs that fell
+    # the HZD is stable (ρ = 0.89) but the engines' impacts keep kicking q2: measured
+    # max |q2 error| at the sections 0.0014-0.0021 rad; 0.015 rad is where runs that fell
     # had gone (0.016 at the last section before a fall)
     assert q2.max() < 0.015
 
 
 def test_wang2012_walks_twenty_steps_from_the_papers_perturbation(perturbed_walk, gait):
-    """§6.2, Fig. 10: the q2 error first grows (the ZMP is held, q2 is free: 0.0245 rad at
-    the first section on every engine), then decays step by step."""
+    """§6.2, Fig. 10: the q2 error first grows (the ZMP is held, q2 is free: 0.0276-0.0278
+    rad at the first section), then decays step by step."""
     backend, run = perturbed_walk
     q2 = _check_twenty_steps(backend, run, gait)
     assert 0.015 < q2[0] < 0.035  # grown from the 0.01 it starts with
     # decayed: the last five sections are below a third of the first (measured: below
-    # 0.0055 rad, a fifth of it, on every engine)
+    # 0.0019 rad, a fourteenth of it, on every engine)
     assert q2[-5:].max() < q2[0] / 3
 
 
