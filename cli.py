@@ -152,7 +152,8 @@ def simulate(backend, controller, duration, dt, ground, params, options, out, as
 @click.option("--steps", type=int, default=20, show_default=True, help="steps to walk")
 @click.option("--ground", default="rigid", show_default=True, help="rigid or soft")
 @click.option("--stiffness", type=float, default=None,
-              help="soft ground: spring per contact point, N/m [default: 3.4e4, a 1 mm sink]")
+              help="soft ground: spring per contact point, N/m [default: 3.4e4; the robot sinks "
+                   "1 mm standing, 2 mm on one sole]")
 @click.option("--damping", type=float, default=None,
               help="soft ground: damper per contact point, N s/m [default: 300]")
 @click.option("--m1", default=None,
@@ -253,7 +254,7 @@ def walk(backend, controller, steps, ground, stiffness, damping, m1, eps, eps_ya
         sys.exit(1)
 
 
-def _parse_m1(text: str | None):
+def _parse_m1(text: str | None, option: str = "--m1"):
     """'ROW=VALUE,...' -> the 10 entries; None for no text or '0' (M1 = 0)."""
     if not text or text.strip() == "0":
         return None
@@ -262,12 +263,12 @@ def _parse_m1(text: str | None):
     entries = {}
     for item in text.split(","):
         if "=" not in item:
-            _bad(f"--m1 needs ROW=VALUE items (rows 1..10), got {item!r}")
+            _bad(f"{option} needs ROW=VALUE items (rows 1..10), got {item!r}")
         k, v = item.split("=", 1)
         try:
             entries[int(k)] = float(v)
         except ValueError:
-            _bad(f"--m1 item {item!r}: ROW must be an integer 1..10 and VALUE a number")
+            _bad(f"{option} item {item!r}: ROW must be an integer 1..10 and VALUE a number")
     try:
         return parse_m1(entries)
     except StridelabError as e:
@@ -441,7 +442,7 @@ def m1_search(start, backend, steps, perturb, generations, popsize, sigma, seed,
     if start == "default":
         x0 = parse_m1(WALKING_M1)
     else:
-        x0 = _parse_m1(start)
+        x0 = _parse_m1(start, "--start")
         x0 = np.zeros(10) if x0 is None else x0
     if jobs < 1:
         _bad(f"--jobs must be >= 1, got {jobs}")
@@ -449,19 +450,23 @@ def m1_search(start, backend, steps, perturb, generations, popsize, sigma, seed,
                               rho_target=rho_target, sigma=sigma, popsize=popsize,
                               generations=generations, seed=seed)
 
+    def _f(v) -> str:
+        return "-" if v is None else f"{v:.3g}"
+
     def prog(gen: int, best: dict) -> None:
         if not as_json:
             click.echo(f"generation {gen + 1}/{generations}: best cost {best['cost']:.3f}, "
-                       f"rho {best['rho']:.3f}, steps {best.get('steps')}", err=True)
+                       f"rho {_f(best.get('rho'))}, steps {best.get('steps')}", err=True)
 
     best = search(x0, settings, out, jobs, gait_file, prog)
     if as_json:
         click.echo(json.dumps(best))
     else:
         m = ", ".join(f"{i + 1}: {v:.4f}" for i, v in enumerate(best["m1"]))
-        click.echo(f"best M1 {{{m}}}\ncost {best['cost']:.3f}, rho {best['rho']:.3f}, "
-                   f"transient gain {best['gain']:.3g}, steps {best.get('steps')} "
-                   f"(generation {best['generation'] + 1})")
+        click.echo(f"best M1 {{{m}}}\ncost {best['cost']:.3f}, rho {_f(best.get('rho'))}, "
+                   f"transient gain {_f(best.get('gain'))}, steps {best.get('steps')} "
+                   f"(generation {best['generation'] + 1} of this output; 'generation' "
+                   f"{best['generation']} in --out, counted from 0)")
 
 
 def _progress(duration: float):

@@ -162,7 +162,9 @@ def evaluate(gait: ReferenceGait, n: int = DENSE) -> dict:
         "torque_limit": m["torque_peak"] <= r.limits.effort,
         "joint_speed_limit": m["joint_speed_peak"] <= r.limits.velocity,
         "theta_monotonic": m["theta_monotonic"] and m["theta_rate_min"] >= p.theta_rate_min - tol,
-        "phase_slope": m["phase_slope_max"] <= getattr(p, "phase_slope_max", np.inf) + 1e-6,
+        # gait files designed before the bound existed carry no phase_slope_max: unbounded
+        "phase_slope": m["phase_slope_max"]
+        <= gait.params.get("phase_slope_max", np.inf) + 1e-6,
         "torso_upright": m["torso_tilt_max"] <= p.torso_tilt_max + tol
         and m["torso_yaw_max"] <= p.torso_yaw_max + tol,
         "knee_bent": m["knee_min"] >= p.knee_min - tol,

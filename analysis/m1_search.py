@@ -26,7 +26,12 @@ from typing import Any
 
 import numpy as np
 
-from ..core.errors import InvalidInput
+from ..core.errors import InvalidInput, StridelabError
+
+#: version of `score`: a record file written by another version is not replayed
+SCORE_VERSION = 1
+#: the cost of a candidate whose map or walk raised (recorded with its ``error``)
+FAILED_COST = 100.0
 
 #: the perturbation of §6.2
 PAPER_PERTURBATION = {"q2": 0.01, "dq2": 0.01, "dtheta": 0.01}
@@ -82,20 +87,32 @@ def score(m1, settings: SearchSettings, gait=None) -> dict[str, Any]:
         raise InvalidInput(f"M1 needs 10 entries, got {m1.size}")
     gait = gait or ReferenceGait.load()
     s = settings
-    res = RestrictedPoincareMap(gait, m1=m1).linearize()
+    out: dict[str, Any] = {"m1": [float(v) for v in m1]}
+    try:
+        res = RestrictedPoincareMap(gait, m1=m1).linearize()
+    except StridelabError as e:  # the ideal map failed (e.g. no impact found)
+        out.update(cost=FAILED_COST, steps=None, rho=None, gain=None, error=str(e))
+        return out
     rho, gain = res.spectral_radius, res.transient_gain()
+    out.update(rho=rho, gain=gain)
+    if not (math.isfinite(rho) and math.isfinite(gain)):
+        out.update(cost=FAILED_COST, steps=None, error="non-finite A_z")
+        return out
     penalty = s.rho_weight * max(0.0, rho - s.rho_target) \
         + s.gain_weight * max(0.0, math.log(gain))
-    out: dict[str, Any] = {"m1": [float(v) for v in m1], "rho": rho, "gain": gain}
     if not rho <= s.rho_walk_max:
         out.update(cost=50.0 + penalty, steps=None)
         return out
-    r = walk(s.backend, "wang2012", s.steps, m1=m1, perturb=s.perturb, gait=gait)
+    try:
+        r = walk(s.backend, "wang2012", s.steps, m1=m1, perturb=s.perturb, gait=gait)
+    except StridelabError as e:
+        out.update(cost=FAILED_COST, steps=None, error=str(e))
+        return out
     m = r.metrics
     done = m["steps_completed"] >= s.steps
     th = r.sim.trajectory.extras.get("theta")
     frac = 0.0
-    if not done and th is not None and len(th):
+    if not done and th is not None and len(th) and np.isfinite(th[-1, 0]):
         frac = float(np.clip((th[-1, 0] - gait.theta_i) / (gait.theta_f - gait.theta_i), 0, 1))
     cost = -(m["steps_completed"] + frac) - (3.0 if done else 0.0) + penalty
     q2 = m.get("q2_error_at_sections", [])
@@ -105,6 +122,17 @@ def score(m1, settings: SearchSettings, gait=None) -> dict[str, Any]:
     out.update(cost=cost, steps=m["steps_completed"], reason=m["reason"],
                q2_error_at_sections=q2)
     return out
+
+
+def _gait_digest(gait_path: str | None) -> str:
+    """SHA-256 of the gait file (the shipped one for None): a record file is replayed only
+    for the gait it was scored on."""
+    import hashlib
+
+    from .reference_gait import default_path
+
+    p = Path(gait_path) if gait_path else default_path()
+    return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
 def _key(x) -> tuple:
@@ -132,19 +160,35 @@ def search(x0, settings: SearchSettings | None = None, out: str | Path | None = 
     x0 = np.asarray(x0, float).reshape(-1)
     if x0.shape != (10,):
         raise InvalidInput(f"the search starts from 10 M1 entries, got {x0.size}")
-    header = {"settings": asdict(s), "x0": x0.tolist(), "gait": gait_path}
+    header = json.loads(json.dumps({
+        "settings": asdict(s), "x0": x0.tolist(), "gait_sha256": _gait_digest(gait_path),
+        "score_version": SCORE_VERSION, "cma": cma.__version__}))
     stored: dict[tuple, dict] = {}
     path = Path(out) if out else None
-    if path is not None and path.exists():
-        lines = [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
-        if lines and lines[0].get("settings") is not None:
-            if lines[0] != json.loads(json.dumps(header)):
-                raise InvalidInput(f"{path} holds a search with other settings; use another "
-                                   "--out or the same settings to resume it")
-            lines = lines[1:]
-        stored = {_key(r["m1"]): r for r in lines}
-    elif path is not None:
-        path.write_text(json.dumps(header) + "\n")
+    if path is not None:
+        lines = path.read_text().splitlines() if path.exists() else []
+        recs = []
+        for n, ln in enumerate(lines):
+            if not ln.strip():
+                continue
+            try:
+                recs.append(json.loads(ln))
+            except json.JSONDecodeError:
+                if n == len(lines) - 1:  # a record cut short by a stop: recomputed
+                    break
+                raise InvalidInput(f"{path}:{n + 1} is not a JSON record") from None
+        if not recs:
+            path.write_text(json.dumps(header) + "\n")
+        elif recs[0] != header:
+            raise InvalidInput(f"{path} holds a search with other settings, start, gait or "
+                               "score version (or is not an m1-search file); use another "
+                               "--out or the same settings to resume it")
+        else:
+            stored = {_key(r["m1"]): r for r in recs[1:]}
+            # rewrite without a cut-off last line, so appended records start on their own
+            path.write_text("".join(json.dumps(r) + "\n" for r in recs))
+    # CMA-ES draws its samples from numpy's global random state (seeded by ``seed``):
+    # nothing else in this process may draw from it between asks, or a replay diverges
     es = cma.CMAEvolutionStrategy(x0.tolist(), s.sigma, {
         "popsize": s.popsize, "maxiter": s.generations, "seed": s.seed, "verbose": -9})
     best: dict[str, Any] | None = None
@@ -159,9 +203,9 @@ def search(x0, settings: SearchSettings | None = None, out: str | Path | None = 
             X = es.ask()
             todo = [x for x in X if _key(x) not in stored]
             args = [(np.asarray(x, float), s, gait_path) for x in todo]
-            fresh = pool.map(_score_job, args) if pool is not None else \
-                [_score_job(a) for a in args]
-            for rec in fresh:
+            results = pool.imap(_score_job, args) if pool is not None else \
+                map(_score_job, args)
+            for rec in results:  # each written as it finishes
                 rec["generation"] = gen
                 stored[_key(rec["m1"])] = rec
                 if path is not None:
@@ -175,6 +219,11 @@ def search(x0, settings: SearchSettings | None = None, out: str | Path | None = 
             if progress is not None:
                 progress(gen, best)
             gen += 1
+    except BaseException:
+        if pool is not None:
+            pool.terminate()
+            pool = None
+        raise
     finally:
         if pool is not None:
             pool.close()

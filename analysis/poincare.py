@@ -45,8 +45,9 @@ class PoincareResult:
         """max over k = 1..steps of ‖A_z^k‖₂: the most a section error can grow before it
         decays (x in rad and rad/s, so the paper's perturbation, 0.01 on each, is measured
         evenly). ρ < 1 only says it decays eventually; a non-normal A_z can first grow it far:
-        for our gait with M1(1,1) = 2, ρ = 0.82 but the gain is 24 (‖A_z²‖), and a 0.01 rad
-        q2 error becomes a 0.11 rad/s θ̇ error one step later."""
+        on the gait shipped before the phase-slope bound, M1(1,1) = 2 had ρ = 0.82 but gain
+        24 (‖A_z²‖), and a 0.01 rad q2 error became a 0.11 rad/s θ̇ error one step later
+        (the default M1 on the shipped gait: ρ 0.89, gain 1.37)."""
         if steps < 1:
             raise ValueError(f"steps must be >= 1, got {steps}")
         P = np.eye(self.A.shape[0])

@@ -109,7 +109,7 @@ def walk_settings(backend: str, dt: float | None = None, sink: float | None = No
 
 
 def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 20,
-         ground: str = "rigid", m1="default", perturb: dict[str, float] | None = None,
+         ground="rigid", m1="default", perturb: dict[str, float] | None = None,
          dt: float | None = None, robot: RobotParams | None = None, gait=None,
          options: dict[str, Any] | None = None, controller_params: dict[str, Any] | None = None,
          progress=None, sink: float | None = None,
@@ -120,8 +120,9 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
     (see `initial_state`) and ``options`` default to the backend's `walk_settings`; the
     ones used are in ``metrics["dt"]``, ``["sink"]``, ``["options"]``. ``ground`` is a
     registered ground's name or a `GroundModel`; on a soft one the run starts from the
-    ground's static sink with the swing sole on the surface, and a landing counts once all
-    4 sole corners touch (both with their measured reason in the source)."""
+    ground's static sink with the swing sole on the surface (unless ``sink`` is given), and,
+    unless ``loop`` is given, a landing counts once all 4 sole corners touch or
+    ``touchdown_max_wait`` has passed (both with their measured reason in the source)."""
     from .reference_gait import ReferenceGait
 
     if steps < 1:

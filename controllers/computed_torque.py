@@ -22,16 +22,18 @@ from .reference import Correction, PathController, ReferencePath, zmp_world
 
 
 class ComputedTorqueController(PathController):
-    """Eq. (38). ``kp = 400 1/s²`` and ``kd = 40 1/s`` put both poles of each joint's error
-    at −20 rad/s, the same bandwidth as `wang2012`'s class default ε = 0.05 s, so the
-    comparison of §6 is between control structures, not gains. ``transition``,
-    ``rest_speed``, ``rest_window``: as for `wang2012` (`PathController`)."""
+    """Eq. (38). ``kp = 1/ε²`` and ``kd = 2/ε`` with ε = 0.03 s (1111 1/s², 66.7 1/s) put
+    both poles of each joint's error at −33 rad/s, the bandwidth of `wang2012`'s default
+    joint rows (`Wang2012Gains`), so the comparison of §6 is between control structures,
+    not gains. ``transition``, ``rest_speed``, ``rest_window``: as for `wang2012`
+    (`PathController`)."""
 
     name = "computed-torque"
     walks = True
 
     def __init__(self, robot: RobotParams, reference: ReferencePath | None = None,
-                 kp: float = 400.0, kd: float = 40.0, correct_impacts: bool = True,
+                 kp: float = 1.0 / 0.03**2, kd: float = 2.0 / 0.03,
+                 correct_impacts: bool = True,
                  transition: str = "rest", rest_speed: float = 0.02,
                  rest_window: float = 0.01) -> None:
         super().__init__(robot, transition, rest_speed, rest_window)

@@ -55,7 +55,7 @@ class Wang2012Gains:
 
     The paper does not print its values. Ours: each output error obeys
     ÿ + (K/ε) ẏ + (Kp/ε²) y = 0; K1 = Kd = 2, K2 = Kp = 1 make it critically damped with
-    both poles at -1/ε; ε = 0.03 s puts them at -33 rad/s, a twentieth of a 0.75 s step and
+    both poles at -1/ε; ε = 0.03 s puts them at -33 rad/s, 1/25 of a 0.75 s step and
     far below the control rate. The stance-ankle-yaw row is slower (``eps_yaw`` = 0.2 s,
     poles at -5 rad/s): its torque is the ground's yaw moment, which the sole can only
     resist by friction (about 26 N m here). These are the values `stridelab walk` uses and
@@ -135,8 +135,9 @@ class Rows:
 
 class Wang2012Controller(PathController):
     """The paper's walking law. ``reference`` gives h_d(θ) and ZMP_d(θ) (default: the shipped
-    `analysis.reference_gait.ReferenceGait`); ``m1`` the 10 entries of M1 (paper indexing);
-    ``gains`` a `Wang2012Gains`.
+    `analysis.reference_gait.ReferenceGait`); ``m1`` the 10 entries of M1 (paper indexing;
+    None is M1 = 0, unstable for the shipped gait: pass `WALKING_M1` to walk);
+    ``gains`` a `Wang2012Gains` (default: the walking gains of `stridelab walk`).
 
     ``transition``, ``rest_speed``, ``rest_window``: when the impact corrections are fixed
     (`controllers.reference.PathController`)."""

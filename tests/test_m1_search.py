@@ -1,7 +1,8 @@
 """The M1 search by simulation (`analysis.m1_search`): scores, the record file, and resuming.
 
-Runtime ~25 s on one core: one generation of two candidates, each an ideal Poincaré map
-(~3 s) and a 1-step walk from the paper's perturbation on Pinocchio (~2 s), run twice.
+Runtime ~15 s on one core: one generation of two candidates, each an ideal Poincaré map
+(~3 s) and a 1-step walk from 1.5 times the paper's perturbation on Pinocchio (~2 s), plus
+one recomputed candidate after a cut-off record.
 """
 
 from __future__ import annotations
@@ -43,15 +44,25 @@ def test_search_writes_as_it_goes_and_a_rerun_replays_it(tmp_path):
     assert len(lines) == 1 + TINY.popsize  # the header, then one record per candidate
     header = json.loads(lines[0])
     assert header["settings"]["steps"] == 1 and header["x0"] == x0.tolist()
+    assert len(header["gait_sha256"]) == 64 and header["score_version"] == 1
     recs = [json.loads(ln) for ln in lines[1:]]
     assert best["cost"] == min(r["cost"] for r in recs)
     # the same settings again: every candidate is found in the file, nothing is recomputed
     again = search(x0, TINY, out)
     assert out.read_text().splitlines() == lines
     assert again["m1"] == best["m1"] and again["cost"] == best["cost"]
+    # a record cut short by a stop is dropped and recomputed
+    out.write_text("\n".join(lines[:-1]) + "\n" + lines[-1][: len(lines[-1]) // 2])
+    third = search(x0, TINY, out)
+    assert out.read_text().splitlines() == lines and third["cost"] == best["cost"]
     # other settings on the same file are refused, not mixed in
     with pytest.raises(InvalidInput, match="other settings"):
         search(x0, SearchSettings(steps=2, popsize=2, generations=1), out)
+    # ...and so is a file that is not a search's
+    other = tmp_path / "other.jsonl"
+    other.write_text(json.dumps({"m1": [0.0] * 10, "cost": 1.0}) + "\n")
+    with pytest.raises(InvalidInput, match="not an m1-search file"):
+        search(x0, TINY, other)
 
 
 def test_settings_are_checked():

@@ -45,7 +45,7 @@ def test_gait_is_a_fixed_point_and_m1_zero_is_unstable(pmap):
     """The designed gait is periodic under the law: P(x*) = x* to the RK4 integration and
     event-location error (1 ms steps, bisection to 1e-12 s): 1e-6 is three orders above the
     measured 2.6e-9. With M1 = 0 the map is unstable, as the paper finds for its gait
-    (measured spectral radius 1.18 for ours)."""
+    (measured spectral radius 3.18 for ours)."""
     res = pmap.linearize()
     assert np.abs(res.residual).max() < 1e-6
     assert res.spectral_radius > 1.0

@@ -290,10 +290,10 @@ def test_walk_uses_the_backend_walk_defaults_unless_told():
 def test_computed_torque_with_the_paper_perturbation_rotates_the_stance_foot():
     """§6.2: under the same initial errors the classical law does not control the ZMP, the
     ZMP reaches the edge of the sole along y and the stance foot rotates about it. Measured on
-    the Pinocchio backend (dt = 0.5 ms): on the first tick, with torques of the gait's size
-    (23 N m; the gait's peak is 31 N m), the ZMP is at the sole's lateral edge (4.2 cm from
-    the centre of a 4 cm half-width sole, ZMP_d at -2.7 cm); the sole then rocks edge to edge
-    under growing torques and a corner is 27 mm up at 2 ms."""
+    the Pinocchio backend (dt = 0.5 ms): the first tick's torques (45 N m; the gait's peak
+    is 36 N m) put the ZMP at the sole's lateral edge (4.0 cm from the centre of a 4 cm
+    half-width sole, ZMP_d at 0.1 mm); the torques then grow (633 N m) and a corner is
+    15 mm up at 1.5 ms."""
     r = walk("pinocchio", "computed-torque", steps=2, perturb=PAPER)
     m = r.metrics
     assert m["fell"] and "stance foot rotated" in m["detail"], m["detail"]
@@ -304,7 +304,7 @@ def test_computed_torque_with_the_paper_perturbation_rotates_the_stance_foot():
     idx = np.arange(len(tr))
     centre_y = tr.sole_corners[idx, st, :, 1].mean(axis=1)
     # the ticks whose ground force comes from torques in the gait's range (its peak is
-    # 31 N m): row i holds the contact of the step that applied the torques of row i - 1
+    # 36 N m): row i holds the contact of the step that applied the torques of row i - 1
     calm = np.zeros(len(tr), bool)
     calm[1:] = np.isfinite(tr.zmp[1:, 1]) & (np.abs(tr.torques[:-1]).max(axis=1) < 62.0)
     assert calm.any()
