@@ -220,15 +220,17 @@ def walk(backend, controller, steps, ground, stiffness, damping, m1, eps, eps_ya
     ground_model = ground
     soft_params = {k: v for k, v in (("stiffness", stiffness), ("damping", damping))
                    if v is not None}
-    if soft_params:
-        if ground != "soft":
-            _bad(f"--stiffness and --damping apply to --ground soft only, not {ground!r}")
+    if soft_params and ground != "soft":
+        _bad(f"--stiffness and --damping apply to --ground soft only, not {ground!r}")
+    if ground == "soft":
         from .core.registry import make_ground
 
         try:
             ground_model = make_ground("soft", **soft_params)
         except StridelabError as e:
             raise InvalidInput(str(e)) from None
+        # the values in effect, defaults included
+        soft_params = {"stiffness": ground_model.stiffness, "damping": ground_model.damping}
     est = steps * 0.8
     res = run_walk(backend, controller, steps, ground_model, m1v, parse_perturbation(perturb), dt,
                    robot, gait, _parse_options(options), controller_params=params_,
@@ -280,9 +282,10 @@ def _print_walk(m: dict) -> None:
     from rich.table import Table
 
     t = Table(title="stridelab walk", show_header=False)
-    for k in ("backend", "controller", "ground", "dt", "sink", "m1", "steps_completed", "fell",
-              "reason", "detail", "max_zmp_error", "max_zmp_error_settled",
-              "max_stance_corner_height", "mean_speed", "gait_speed", "realtime_factor"):
+    for k in ("backend", "controller", "ground", "ground_params", "dt", "sink", "m1",
+              "steps_completed", "fell", "reason", "detail", "max_zmp_error",
+              "max_zmp_error_settled", "max_stance_corner_height", "mean_speed", "gait_speed",
+              "realtime_factor"):
         if k in m and m[k] is not None:
             v = m[k]
             t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
