@@ -73,6 +73,8 @@ class RestrictedPoincareMap:
         dq = np.asarray(gait.dq_of_time(t), float)
         self.x_star = np.array([gait.h(self.theta_star)[1], dq[1], float(THETA_WEIGHTS @ dq)])
         self._data = self.chain.model.createData()
+        #: ground wrenches (sole frame) the law asks at each accepted RK4 step, while recording
+        self._wrenches: list[np.ndarray] | None = None
 
     # ------------------------------------------------------------------ Z ∩ S_θ
     def state_on_section(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -126,12 +128,14 @@ class RestrictedPoincareMap:
         return J[3:5, 6:]
 
     # ------------------------------------------------------------------ flow, guard, reset
-    def _f(self, y: np.ndarray) -> np.ndarray:
-        ddq, _ = self.ctrl.accelerations(y[:14], y[14:])
+    def _f(self, y: np.ndarray, record: bool = False) -> np.ndarray:
+        ddq, r = self.ctrl.accelerations(y[:14], y[14:])
+        if record and self._wrenches is not None:
+            self._wrenches.append(r.Mr @ ddq + r.hr)  # the ground wrench on the stance sole
         return np.concatenate([y[14:], ddq])
 
-    def _rk4(self, y: np.ndarray, h: float) -> np.ndarray:
-        k1 = self._f(y)
+    def _rk4(self, y: np.ndarray, h: float, record: bool = False) -> np.ndarray:
+        k1 = self._f(y, record)
         k2 = self._f(y + 0.5 * h * k1)
         k3 = self._f(y + 0.5 * h * k2)
         k4 = self._f(y + h * k3)
@@ -148,7 +152,7 @@ class RestrictedPoincareMap:
         th_mid = 0.5 * (self.gait.theta_i + self.gait.theta_f)
         hprev = self._swing_height(y[:14])
         for _ in range(int(t_max / self.h)):
-            y1 = self._rk4(y, self.h)
+            y1 = self._rk4(y, self.h, record=True)
             h1 = self._swing_height(y1[:14])
             if theta(y1[:14]) > th_mid and h1 <= 0.0 < hprev:
                 # bisection on the RK4 step length for the touchdown instant
@@ -179,7 +183,7 @@ class RestrictedPoincareMap:
         y = np.concatenate([q, dq])
         th_prev = theta(y[:14])
         for _ in range(int(t_max / self.h)):
-            y1 = self._rk4(y, self.h)
+            y1 = self._rk4(y, self.h, record=True)
             th1 = theta(y1[:14])
             if th_prev < self.theta_star <= th1:
                 lo, hi = 0.0, self.h
@@ -206,6 +210,31 @@ class RestrictedPoincareMap:
         qp, dqp = self.impact(qm, dqm)
         self.ctrl._start_step(qp, dqp)
         return self.flow_to_section(qp, dqp)
+
+    def contact_demands(self, x: np.ndarray, mu: float | None = None) -> dict[str, float]:
+        """What the law asks of the ground over one step of the map from x (section, impact,
+        next section), at every RK4 step: the ideal map holds the stance sole fixed, so
+        nothing in P(x) says whether a real ground can give it. Returns the least normal
+        force (N; <= 0 is a pull), the largest |F_t|/F_n (a Coulomb ground with friction
+        ``mu`` must have it <= mu; inf where F_n <= 0), the largest |yaw moment| (N m) and
+        ``x_next`` = P(x). At x* it is the gait's own step (``gait show``: normal force at
+        least 233 N, |F_t|/F_n 0.24 = its friction_ratio 0.34 of μ = 0.7, yaw moment
+        6.8 N m)."""
+        self._wrenches = []
+        try:
+            x_next = self(x)
+            W = np.array(self._wrenches)
+        finally:
+            self._wrenches = None
+        fz = W[:, 2]
+        ft = np.hypot(W[:, 0], W[:, 1])
+        ratio = np.where(fz > 0, ft / np.maximum(fz, 1e-300), np.inf)
+        out = {"min_normal_force": float(fz.min()), "max_friction_ratio": float(ratio.max()),
+               "max_yaw_moment": float(np.abs(W[:, 5]).max()), "samples": int(len(W)),
+               "x_next": [float(v) for v in x_next]}
+        if mu is not None:
+            out["within_friction"] = bool(out["max_friction_ratio"] <= mu)
+        return out
 
     def linearize(self, delta: np.ndarray | None = None) -> PoincareResult:
         """A_z by central differences about x* (steps ``delta``, default 1e-4 rad, rad/s)."""

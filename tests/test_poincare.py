@@ -69,3 +69,20 @@ def test_transient_gain_measures_growth_before_decay():
     assert shear.transient_gain(1) == pytest.approx(np.linalg.norm(shear.A, 2))
     with pytest.raises(ValueError):
         shear.transient_gain(0)
+
+
+def test_contact_demands_at_the_fixed_point_are_the_gaits():
+    """Over the map's step from x* the law asks exactly the gait's ground wrench: its least
+    normal force, |F_t|/F_n and largest yaw moment (`gait_check` metrics, on a 2001-sample
+    grid; here at every 1 ms RK4 step: they agree within the grids' resolution)."""
+    from stridelab.analysis.gait_check import evaluate
+    from stridelab.controllers.wang2012 import WALKING_M1
+
+    m = evaluate(GAIT)
+    pm = RestrictedPoincareMap(GAIT, m1=WALKING_M1)
+    d = pm.contact_demands(pm.x_star, mu=0.7)
+    assert d["min_normal_force"] == pytest.approx(m["normal_force_min"], abs=0.5)
+    assert d["max_yaw_moment"] == pytest.approx(m["stance_yaw_moment_max"], abs=0.05)
+    mu = GAIT.params["mu"]
+    assert d["max_friction_ratio"] == pytest.approx(m["stance_friction_ratio"] * mu, rel=0.01)
+    assert d["within_friction"] and np.allclose(d["x_next"], pm.x_star, atol=1e-6)
