@@ -120,7 +120,9 @@ class PinocchioPlant(Plant):
     #: dt = 1 ms walks 3 of them (the gait's own start diverges at the 19th impact: the new
     #: stance sole still turns at 3 rad/s after the impulse tick, and the ground yaw moment
     #: the law then asks, 100-380 N m against ~26 N m of friction, makes it slip);
-    #: dt = 0.5 ms walks all 5.
+    #: dt = 0.5 ms walks all 5. (Measured on the gait designed without the phase-slope
+    #: bound. With the shipped gait and `WALKING_M1`, 1 ms walks all 5 and the paper's
+    #: perturbation too; 0.5 ms is kept, the step every figure in README.md was measured at.)
     walk_defaults: ClassVar[dict[str, Any]] = {"dt": 5e-4, "sink": 0.0}
 
     def __init__(self, robot: RobotParams, settings: PlantSettings, **options: Any) -> None:
