@@ -196,9 +196,9 @@ def walk(backend, controller, steps, ground, stiffness, damping, m1, eps, eps_ya
 
         gait = ReferenceGait.load(gait_file)
     if m1 is None and controller == "wang2012":
-        from .controllers.wang2012 import WALKING_M1, parse_m1
+        from .controllers.wang2012 import parse_m1
 
-        m1v = parse_m1(WALKING_M1)
+        m1v = parse_m1("default")
     else:
         m1v = _parse_m1(m1)
     params_ = {}
@@ -440,10 +440,10 @@ def m1_search(start, backend, steps, perturb, generations, popsize, sigma, seed,
     perturbation and scored with the ideal Poincaré map (analysis/m1_search.py)."""
     from .analysis.m1_search import SearchSettings, search
     from .analysis.walking import parse_perturbation
-    from .controllers.wang2012 import WALKING_M1, parse_m1
+    from .controllers.wang2012 import parse_m1
 
     if start == "default":
-        x0 = parse_m1(WALKING_M1)
+        x0 = parse_m1("default")
     else:
         x0 = _parse_m1(start, "--start")
         x0 = np.zeros(10) if x0 is None else x0

@@ -120,9 +120,9 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
     (see `initial_state`) and ``options`` default to the backend's `walk_settings`; the
     ones used are in ``metrics["dt"]``, ``["sink"]``, ``["options"]``. ``ground`` is a
     registered ground's name or a `GroundModel`; on a soft one the run starts from the
-    ground's static sink with the swing sole on the surface (unless ``sink`` is given), and,
-    unless ``loop`` is given, a landing counts once all 4 sole corners touch or
-    ``touchdown_max_wait`` has passed (both with their measured reason in the source)."""
+    ground's static sink with the swing sole on the surface (unless ``sink`` is given;
+    the measured reason is in the source), and the loop counts a landing once all 4 sole
+    corners touch (`LoopSettings.touchdown_min_points_soft`)."""
     from .reference_gait import ReferenceGait
 
     if steps < 1:
@@ -138,27 +138,18 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
         if sink is None:
             sink = robot.total_mass * PlantSettings().gravity / (4.0 * gm.stiffness)
         swing_lift = sink
-        # a landing sole on a soft ground is flat once all 4 corners are in: with the rigid
-        # ground's 3, the legs were exchanged while the sole still rotated onto its 4th
-        # corner, and the fixed-sole law diverged at the 5th impact (10x stiffer ground)
-        if loop is None:
-            loop = LoopSettings(touchdown_min_points=4)
     dt, sink, options = walk_settings(backend, dt, sink, options)
     gait = gait or ReferenceGait.load()
     params = dict(controller_params or {})
     params["reference"] = gait
-    if isinstance(m1, str):
-        if m1 != "default":
-            raise InvalidInput(f"m1 {m1!r}: valid are 'default' (wang2012.WALKING_M1), None "
-                               "(M1 = 0), 10 entries or a {row: value} mapping")
-        m1 = None
-        if controller == "wang2012":
-            from ..controllers.wang2012 import WALKING_M1
-
-            m1 = WALKING_M1
     if controller == "wang2012":
+        from ..controllers.wang2012 import parse_m1
+
+        m1 = parse_m1(m1).tolist()  # "default" is WALKING_M1, None is M1 = 0
         params["m1"] = m1
-    elif m1 is not None and np.any(np.asarray(m1, float) != 0):
+    elif isinstance(m1, str) and m1 == "default":
+        m1 = None
+    elif m1 is not None and (isinstance(m1, str) or np.any(np.asarray(m1, float) != 0)):
         raise InvalidInput(f"--m1 applies to wang2012 only, not {controller!r}")
     ctrl = make_controller(controller, robot, **params)
     chain = StanceChain(robot)

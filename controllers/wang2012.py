@@ -99,9 +99,15 @@ WALKING_M1 = {1: 2.145, 2: 0.4671, 3: 1.0063, 4: 0.6779, 5: 0.0237, 6: -0.3537, 
 
 
 def parse_m1(m1) -> np.ndarray:
-    """M1 (10 entries, paper indexing 1..10) from an array or {index: value} mapping."""
+    """M1 (10 entries, paper indexing 1..10) from an array or {index: value} mapping;
+    ``"default"`` is `WALKING_M1`, None is M1 = 0."""
     if m1 is None:
         return np.zeros(10)
+    if isinstance(m1, str):
+        if m1 != "default":
+            raise InvalidParameter("M1", m1, "valid: 'default' (wang2012.WALKING_M1), None "
+                                   "(M1 = 0), 10 entries or a {row: value} mapping")
+        m1 = WALKING_M1
     if isinstance(m1, dict):
         out = np.zeros(10)
         for k, v in m1.items():
@@ -136,7 +142,7 @@ class Rows:
 class Wang2012Controller(PathController):
     """The paper's walking law. ``reference`` gives h_d(θ) and ZMP_d(θ) (default: the shipped
     `analysis.reference_gait.ReferenceGait`); ``m1`` the 10 entries of M1 (paper indexing;
-    None is M1 = 0, unstable for the shipped gait: pass `WALKING_M1` to walk);
+    ``"default"`` is `WALKING_M1`; None is M1 = 0, unstable for the shipped gait);
     ``gains`` a `Wang2012Gains` (default: the walking gains of `stridelab walk`).
 
     ``transition``, ``rest_speed``, ``rest_window``: when the impact corrections are fixed

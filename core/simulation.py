@@ -47,6 +47,11 @@ class LoopSettings:
     #: the old stance foot keeps the support and the swing-ankle controller keeps turning the
     #: landing sole flat.
     touchdown_min_points: int = 3
+    #: the same on a soft ground, where a landing sole is flat once all 4 corners are in:
+    #: with the rigid ground's 3 the legs were exchanged while the sole still rotated onto
+    #: its 4th corner, and the fixed-sole law diverged at the 5th impact (Pinocchio backend,
+    #: 10x the default soft ground; with 4 it walked 13 steps)
+    touchdown_min_points_soft: int = 4
     #: ...unless the landing sole has carried load this long (s) without becoming flat.
     touchdown_max_wait: float = 0.03
     #: a stance-sole corner this high (m) above the ground plane means the sole has rotated
@@ -115,6 +120,8 @@ def simulate(
     robot = plant.robot
     weight = robot.total_mass * plant.settings.gravity
     has_body = "body_contacts" in plant.capabilities
+    min_points = (ls.touchdown_min_points_soft if plant.settings.ground.kind == "soft"
+                  else ls.touchdown_min_points)
     sole_corners = robot.sole_corners_in_foot()
     plant.reset(initial)
     controller.reset(initial, stance)
@@ -170,7 +177,7 @@ def simulate(
                 elif airborne_since is not None and t - airborne_since >= ls.min_step_time:
                     if loaded_since is None:
                         loaded_since = t
-                    flat = not cs.points or len(cs.points) >= ls.touchdown_min_points
+                    flat = not cs.points or len(cs.points) >= min_points
                     if flat or t - loaded_since >= ls.touchdown_max_wait:
                         step_index += 1
                         ev = StepEvent(t, step_index, swing, state,

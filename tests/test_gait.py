@@ -120,6 +120,8 @@ def test_theta_is_a_usable_phase_every_reference_slope_bounded():
     lands δθ from θ_i moves no joint reference by more than 2 δθ (the design's reason, in
     `GaitParams`). Checked on the data's polynomials and on `ReferenceGait.dh` alike."""
     rate = np.abs(DQ @ THETA_WEIGHTS)
+    # 1e-6: the design check's own allowance (`gait_check`); the design aims 0.1 below the
+    # bound (TIGHTEN["slope"]) and the shipped gait's steepest is 1.92
     assert (np.abs(DQ) / rate[:, None]).max() <= PAR["phase_slope_max"] + 1e-6
     th = GAIT.theta_i + (GAIT.theta_f - GAIT.theta_i) * np.linspace(0.0, 1.0, 401)
     assert np.abs(GAIT.path(th)[1]).max() <= PAR["phase_slope_max"] + 1e-6

@@ -22,7 +22,9 @@ TINY = SearchSettings(steps=1, popsize=2, generations=1, sigma=0.05)
 def test_score_of_the_default_walks_and_names_its_parts():
     r = score(parse_m1(WALKING_M1), TINY)
     assert r["steps"] == 1 and r["reason"] == "steps"
-    # WALKING_M1's ideal map (README): ρ 0.89, transient gain 1.37
+    # WALKING_M1's ideal map (README): ρ 0.8889, transient gain 1.3675 as measured by
+    # `stridelab poincare`; the tolerances allow for the central differences of A_z (1e-4
+    # steps) and would catch any other M1 of the searches (the nearest had ρ 0.894)
     assert r["rho"] == pytest.approx(0.8889, abs=2e-3)
     assert r["gain"] == pytest.approx(1.368, abs=1e-2)
     # -(1 step) - 3 (all walked) + the penalties + the section error terms, all >= 0

@@ -261,7 +261,9 @@ def test_wang2012_walks_twenty_steps_from_the_papers_perturbation(perturbed_walk
     rad at the first section), then decays step by step."""
     backend, run = perturbed_walk
     q2 = _check_twenty_steps(backend, run, gait)
-    assert 0.015 < q2[0] < 0.035  # grown from the 0.01 it starts with
+    # grown from the 0.01 it starts with (the ZMP is held, q2 is free): measured 0.0276-0.0278;
+    # the bounds say "it grew, by less than the 0.04 of 1.5 times the perturbation"
+    assert 0.015 < q2[0] < 0.035
     # decayed: the last five sections are below a third of the first (measured: below
     # 0.0019 rad, a fourteenth of it, on every engine)
     assert q2[-5:].max() < q2[0] / 3
