@@ -19,8 +19,9 @@ from .robot import SIDES, Side
 from .state import RobotState
 from .trajectory import Recorder, Trajectory
 
-#: Why a run ended.
-END_REASONS = ("duration", "steps", "fell", "diverged", "error")
+#: Why a run ended. "done": the controller ended the run on purpose (its ``finished``, a
+#: method or attribute, gave a non-empty string, the detail); not a fall.
+END_REASONS = ("duration", "steps", "fell", "diverged", "error", "done")
 
 
 @dataclass(frozen=True)
@@ -196,6 +197,10 @@ def simulate(
             if not np.all(np.isfinite(tau)):
                 reason, detail = "diverged", "controller returned non-finite torques"
                 break
+            done = _finished(controller)
+            if done:
+                reason, detail = "done", done
+                break
             rec.add(controller.diagnostics(),
                     **_row(model, state, contacts, tau, t, controller.stance, step_index))
             plant.step(tau)
@@ -225,6 +230,15 @@ def simulate(
     }
     traj = rec.freeze(info)
     return SimulationResult(traj, fell, reason, detail, state, plant.time, wall, step_index)
+
+
+def _finished(controller: Controller) -> str | None:
+    """The controller's own end of the run: ``finished`` (a method or an attribute, optional)
+    giving a non-empty string ends it with reason "done" and that string as detail."""
+    f = getattr(controller, "finished", None)
+    if callable(f):
+        f = f()
+    return f if isinstance(f, str) and f else None
 
 
 def _row(model: FloatingModel, state: RobotState, contacts, tau, t, stance: Side, step: int):
