@@ -472,6 +472,115 @@ def m1_search(start, backend, steps, perturb, generations, popsize, sigma, seed,
                    f"{best['generation']} in --out, counted from 0)")
 
 
+@main.command()
+@click.option("--task", default="direction", show_default=True,
+              help="direction, door, goal or path")
+@click.option("--heading", type=float, default=0.0, show_default=True,
+              help="direction: the wanted walking direction (degrees from +x)")
+@click.option("--x", "gx", type=float, default=6.0, show_default=True, help="goal: x (m)")
+@click.option("--y", "gy", type=float, default=None,
+              help="door: y_d of the door (m) [default -0.5]; goal: y (m) [default 1]")
+@click.option("--k1", type=float, default=0.8, show_default=True,
+              help="door: gain of C_k = k1 (y_d - y_k), rad/m")
+@click.option("--waypoints", default=None, help="path: 'x,y;x,y;...' (m)")
+@click.option("--radius", type=float, default=0.2, show_default=True,
+              help="goal/path: a goal is reached once passed or this close (m)")
+@click.option("--backend", default="pinocchio", show_default=True, help="physics engine")
+@click.option("--steps", type=int, default=40, show_default=True, help="steps to walk at most")
+@click.option("--r", "r", type=float, default=5.0, show_default=True,
+              help="DLQR weight of δβ'δβ (eq. 47)")
+@click.option("--qsat", type=float, default=9.0, show_default=True,
+              help="saturation of the heading error, degrees (eq. 51)")
+@click.option("--perturb", default=None,
+              help="initial error: 'q2=0.01,dq2=0.01,dtheta=0.01' or 'paper'")
+@click.option("--dt", type=float, default=None,
+              help="time step (s) [default: the backend's walk default]")
+@click.option("--option", "options", multiple=True, help="backend option KEY=VALUE")
+@click.option("--out", type=click.Path(dir_okay=False), default=None,
+              help="save the trajectory (.npz)")
+@click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
+              help="write the feet at impacts and the headings (PNG) here")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def steer(task, heading, gx, gy, k1, waypoints, radius, backend, steps, r, qsat, perturb, dt,
+          options, out, plot_dir, as_json) -> None:
+    """Steer with the event-based DLQR law of §7 (wang2012-steer): walk in a direction,
+    pass a door, reach a goal or follow waypoints."""
+    from .analysis.steering import default_design
+    from .analysis.steering import steer as run_steer
+    from .analysis.walking import parse_perturbation
+    from .controllers import steering as st
+
+    if task not in st.TASKS:
+        _bad(f"unknown task {task!r}; valid: {', '.join(st.TASKS)}")
+    if not (np.isfinite(r) and r > 0):
+        _bad(f"--r must be a positive number, got {r}")
+    if not (np.isfinite(qsat) and qsat > 0):
+        _bad(f"--qsat must be a positive number of degrees, got {qsat}")
+    if steps < 1:
+        _bad(f"--steps must be >= 1, got {steps}")
+    if dt is not None and not dt > 0:
+        _bad(f"--dt must be positive, got {dt}")
+    try:
+        if task == "direction":
+            t = st.DirectionTask(heading)
+        elif task == "door":
+            t = st.DoorTask(-0.5 if gy is None else gy, k1)
+        elif task == "goal":
+            t = st.GoalTask(gx, 1.0 if gy is None else gy, radius)
+        else:
+            if not waypoints:
+                _bad("--task path needs --waypoints 'x,y;x,y;...'")
+            try:
+                pts = [[float(v) for v in p.split(",")] for p in waypoints.split(";") if p.strip()]
+            except ValueError:
+                pts = []
+            if not pts or any(len(p) != 2 for p in pts):
+                _bad(f"--waypoints needs 'x,y;x,y;...' (metres), got {waypoints!r}")
+            t = st.PathTask(pts, radius)
+    except StridelabError as e:
+        raise InvalidInput(str(e)) from None
+    design = default_design(progress=None)
+    res = run_steer(t, backend, steps, r, qsat, perturb=parse_perturbation(perturb),
+                    design_=design, dt=dt, options=_parse_options(options),
+                    progress=_progress(steps * 0.8))
+    m = dict(res.metrics)
+    m["backend"] = backend
+    m["closed_loop_eigenvalues"] = [[v.real, v.imag] for v in m["closed_loop_eigenvalues"]]
+    if out:
+        res.walk.sim.trajectory.save(out)
+    if plot_dir:
+        from .analysis.steering_plots import plot_steer
+
+        m["plots"] = [str(p) for p in plot_steer(res, plot_dir, res.walk.controller.robot,
+                                                 f"{task} on {backend}")]
+    if as_json:
+        click.echo(json.dumps(m, default=float))
+    else:
+        _print_steer(m)
+    if m["reason"] in ("fell", "diverged", "error"):
+        click.echo(f"stridelab: run failed: {m['reason']}: {m['detail']}", err=True)
+        sys.exit(1)
+
+
+def _print_steer(m: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title="stridelab steer", show_header=False)
+    for k in ("backend", "task", "steps_completed", "reason", "detail", "final_heading_deg",
+              "final_command_deg", "final_heading_error_deg", "lateral_error", "goal_distance",
+              "max_cross_track_error", "max_abs_beta"):
+        if m.get(k) is not None:
+            v = m[k]
+            t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
+    t.add_row("heading at sections (deg)", " ".join(f"{h:.1f}" for h in m["heading_deg"]))
+    t.add_row("closed-loop eigenvalues", " ".join(f"{complex(a, b):.4f}"
+                                                  for a, b in m["closed_loop_eigenvalues"]))
+    for p in m.get("plots", []):
+        t.add_row("plot", p)
+    Console().print(t)
+
+
 def _progress(duration: float):
     """A progress bar on stderr for runs longer than a few seconds."""
     if duration < 3.0 or not sys.stderr.isatty():

@@ -97,14 +97,14 @@ class RestrictedPoincareMap:
         # swing ankle pitch, roll (q12, q13) from ξ_xy = 0, then ξ̇_xy = 0 (linear)
         cols = np.array([11, 12])
         for _ in range(30):
-            xi, _ = self.ctrl._ankle_error(q, dq, hq, dh * dth)
+            xi, _ = self.ctrl.ankle_error(q, dq, hq, dh * dth)
             if np.max(np.abs(xi)) < 1e-13:
                 break
             J = self._xi_jacobian(q, hq, cols)
             q[cols] -= np.linalg.solve(J, xi)
         else:
             raise SimulationFailed(f"no swing-ankle angles put ξ_xy = 0 for x = {x}")
-        _, dxi = self.ctrl._ankle_error(q, dq, hq, dh * dth)
+        _, dxi = self.ctrl.ankle_error(q, dq, hq, dh * dth)
         Jw = self._omega_jacobian(q)
         dq[cols] += np.linalg.solve(Jw[:, cols], dxi)
         return q, dq
@@ -116,15 +116,15 @@ class RestrictedPoincareMap:
             a, b = q.copy(), q.copy()
             a[j] += eps
             b[j] -= eps
-            J[:, k] = (self.ctrl._ankle_error(a, z, qd, z)[0]
-                       - self.ctrl._ankle_error(b, z, qd, z)[0]) / (2 * eps)
+            J[:, k] = (self.ctrl.ankle_error(a, z, qd, z)[0]
+                       - self.ctrl.ankle_error(b, z, qd, z)[0]) / (2 * eps)
         return J
 
     def _omega_jacobian(self, q) -> np.ndarray:
         m, d = self.chain.model, self._data
         qp = self.chain.pin_configuration(q)
         pin.computeJointJacobians(m, d, qp)
-        J = pin.getJointJacobian(m, d, self.ctrl._ankle, pin.LOCAL_WORLD_ALIGNED)
+        J = pin.getJointJacobian(m, d, self.ctrl.swing_ankle_joint, pin.LOCAL_WORLD_ALIGNED)
         return J[3:5, 6:]
 
     # ------------------------------------------------------------------ flow, guard, reset
@@ -178,8 +178,9 @@ class RestrictedPoincareMap:
         post = self.chain.coordinates(res.state, "left")
         return post.q, post.dq
 
-    def flow_to_section(self, q, dq, t_max: float = 3.0) -> np.ndarray:
-        """From the start of a step, integrate to θ = θ*; return x = [q2, q̇2, θ̇] there."""
+    def flow_to_section(self, q, dq, t_max: float = 3.0, full: bool = False):
+        """From the start of a step, integrate to θ = θ*; return x = [q2, q̇2, θ̇] there
+        (and, with ``full``, the stance coordinates q, q̇ there too)."""
         y = np.concatenate([q, dq])
         th_prev = theta(y[:14])
         for _ in range(int(t_max / self.h)):
@@ -194,22 +195,32 @@ class RestrictedPoincareMap:
                     else:
                         hi = mid
                 y1 = self._rk4(y, hi)
-                return np.array([y1[1], y1[15], float(THETA_WEIGHTS @ y1[14:])])
+                x = np.array([y1[1], y1[15], float(THETA_WEIGHTS @ y1[14:])])
+                return (x, y1[:14], y1[14:]) if full else x
             y, th_prev = y1, th1
             if not np.all(np.isfinite(y)) or np.abs(y).max() > 1e3:
                 raise SimulationFailed("ideal-model flow diverged before the section")
         raise SimulationFailed("θ did not reach the section within the time limit")
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        """One step of the restricted Poincaré map."""
+    def __call__(self, x: np.ndarray, beta: np.ndarray | None = None) -> np.ndarray:
+        """One step of the restricted Poincaré map; ``beta`` (10 entries) is the steering
+        term of eq. (44)–(45) over this step, from the section to θ_f (§7.2: P(x, β))."""
+        return self.step_with_impact(x, beta)[0]
+
+    def step_with_impact(self, x: np.ndarray, beta: np.ndarray | None = None):
+        """(P(x, β), (q, q̇) on the section, (q, q̇) just before the impact, (q, q̇) just
+        after it, relabelled, (q, q̇) at the next section): what the extended map of §7.1
+        needs to follow the feet's yaw."""
         q, dq = self.state_on_section(np.asarray(x, float))
         # past mid-step: the corrections of the current step are zero (θ* > θ_m)
-        self.ctrl.mem.u_c.active = False
-        self.ctrl.mem.xi_c.active = False
+        self.ctrl.skip_corrections()
+        if beta is not None:
+            self.ctrl.set_steering(beta)
         qm, dqm = self.flow_to_impact(q, dq)
         qp, dqp = self.impact(qm, dqm)
-        self.ctrl._start_step(qp, dqp)
-        return self.flow_to_section(qp, dqp)
+        self.ctrl.start_step(qp, dqp)  # clears u_s: β acts on one step only
+        x1, q1, dq1 = self.flow_to_section(qp, dqp, full=True)
+        return x1, (q, dq), (qm, dqm), (qp, dqp), (q1, dq1)
 
     def contact_demands(self, x: np.ndarray, mu: float | None = None) -> dict[str, float]:
         """What the law asks of the ground over one step of the map from x (section, impact,

@@ -90,6 +90,8 @@ class WalkResult:
 
     sim: SimulationResult
     metrics: dict[str, Any] = field(default_factory=dict)
+    #: the controller as the run left it (a steering law keeps its per-section log there)
+    controller: Any = None
 
 
 def walk_settings(backend: str, dt: float | None = None, sink: float | None = None,
@@ -142,15 +144,18 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
     gait = gait or ReferenceGait.load()
     params = dict(controller_params or {})
     params["reference"] = gait
-    if controller == "wang2012":
-        from ..controllers.wang2012 import parse_m1
+    from ..controllers.wang2012 import Wang2012Controller, parse_m1
+    from ..core.registry import host
 
+    cls = host().controller(controller)
+    if isinstance(cls, type) and issubclass(cls, Wang2012Controller):  # the laws with an M1
         m1 = parse_m1(m1).tolist()  # "default" is WALKING_M1, None is M1 = 0
         params["m1"] = m1
     elif isinstance(m1, str) and m1 == "default":
         m1 = None
     elif m1 is not None and (isinstance(m1, str) or np.any(np.asarray(m1, float) != 0)):
-        raise InvalidInput(f"--m1 applies to wang2012 only, not {controller!r}")
+        raise InvalidInput(f"--m1 applies to wang2012 and its steering law only, not "
+                           f"{controller!r}")
     ctrl = make_controller(controller, robot, **params)
     chain = StanceChain(robot)
     s0 = initial_state(chain, gait, perturb, sink=sink, swing_lift=swing_lift)
@@ -163,7 +168,7 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
                              "sink": sink})
     metrics = walk_metrics(sim, chain, gait)
     metrics.update({"dt": dt, "sink": sink, "options": options})
-    return WalkResult(sim, metrics)
+    return WalkResult(sim, metrics, ctrl)
 
 
 def walk_metrics(sim: SimulationResult, chain: StanceChain, gait) -> dict[str, Any]:

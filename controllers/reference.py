@@ -69,6 +69,43 @@ class Correction:
             (6.0 * w / (L * L)) * ab + (-6.0 * w2 / (L * L)) * b
 
 
+class SteeringCorrection:
+    """The event-based term u_s of eq. (44)–(45) for a vector of outputs: a cubic in θ, zero
+    for θ <= θ_s, reaching β at θ_f.
+
+    Eq. (45) fixes two of its four coefficients (u_s = 0 at θ_s — it is identically zero
+    before — and u_s(θ_f) = β). We take the other two as u_s'(θ_s) = u_s''(θ_s) = 0, which
+    gives u_s = β s³ with s = (θ − θ_s)/(θ_f − θ_s): the law works at the acceleration level
+    (ü_d enters q̈ directly), so C² continuity at θ_s is what keeps the torques continuous
+    when the correction switches on mid-swing. Its slope at θ_f is then 3β/(θ_f − θ_s); the
+    impact correction u_c of the next step absorbs whatever u_s leaves at the landing. Past
+    θ_f (a late landing) the polynomial goes on.
+    """
+
+    def __init__(self, theta_s: float, theta_f: float, beta: np.ndarray) -> None:
+        self.theta_s = float(theta_s)
+        self.theta_f = float(theta_f)
+        self.beta = np.asarray(beta, float).copy()
+        if not self.theta_f > self.theta_s:
+            raise InvalidParameter("theta_s", theta_s, f"must be below theta_f = {theta_f}")
+        self.active = bool(np.any(self.beta != 0.0))
+        self._L = self.theta_f - self.theta_s
+
+    @classmethod
+    def zero(cls, n: int) -> SteeringCorrection:
+        return cls(0.0, 1.0, np.zeros(n))
+
+    def __call__(self, theta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u_s, du_s/dθ, d²u_s/dθ²) at θ."""
+        b = self.beta
+        if not self.active or theta <= self.theta_s:
+            z = np.zeros(b.shape)
+            return z, z, z
+        L = self._L
+        s = (theta - self.theta_s) / L
+        return b * s**3, b * (3.0 * s * s / L), b * (6.0 * s / (L * L))
+
+
 def zmp_world(coords, zmp_sole: np.ndarray) -> np.ndarray:
     """A ZMP given in the stance-sole frame (x forward, y left) as a world point; ``coords``
     are the `StanceCoordinates` the controller used (mirror image for left stance)."""

@@ -31,7 +31,13 @@ from ..core.plant import FootContacts
 from ..core.robot import RobotParams
 from ..core.stance import Q_INDEX, THETA_WEIGHTS, StanceChain, theta
 from ..core.state import RobotState
-from .reference import Correction, PathController, ReferencePath, zmp_world
+from .reference import (
+    Correction,
+    PathController,
+    ReferencePath,
+    SteeringCorrection,
+    zmp_world,
+)
 
 try:  # the compiled row assembly (controllers/_wang2012_kernel.pyx); numpy otherwise
     from . import _wang2012_kernel as _kernel
@@ -124,10 +130,13 @@ def parse_m1(m1) -> np.ndarray:
 
 @dataclass
 class _StepMemory:
-    """Per-step data fixed at each impact: the corrections u_c and ξ_xyc."""
+    """Per-step data fixed at each impact: the corrections u_c and ξ_xyc; and the
+    event-based steering term u_s (eq. 44), zero from the impact until it is set at the
+    section (`Wang2012Controller.set_steering`)."""
 
     u_c: Correction = field(default_factory=lambda: Correction.zero(10))
     xi_c: Correction = field(default_factory=lambda: Correction.zero(2))
+    u_s: SteeringCorrection = field(default_factory=lambda: SteeringCorrection.zero(10))
     theta_start: float = 0.0
 
 
@@ -175,6 +184,8 @@ class Wang2012Controller(PathController):
         self.S_u = S
         self.mem = _StepMemory()
         self.theta_m = 0.5 * (reference.theta_i + reference.theta_f)
+        #: the Poincaré section θ* = 0.4 θ_i + 0.6 θ_f (§5.1), where the steering term starts
+        self.theta_section = 0.4 * reference.theta_i + 0.6 * reference.theta_f
         self._tick: tuple | None = None
         self._ref_at = getattr(reference, "at", None)
         self._k1 = self.gains.K1 / self.gains.eps
@@ -199,6 +210,36 @@ class Wang2012Controller(PathController):
         xi, dxi = self._ankle_error(q, dq, qd, dqd)
         self.mem.u_c = Correction(th, self.theta_m, y3, dy3 / dth)
         self.mem.xi_c = Correction(th, self.theta_m, xi, dxi / dth)
+
+    def set_steering(self, beta, theta_s: float | None = None) -> None:
+        """Set β (10 entries, in the stance chain's coordinates: mirrored for left stance like
+        every output) for the rest of this step: u_s of eq. (44)–(45) from θ_s (default the
+        section θ*) to θ_f. The next impact clears it. β = 0 leaves the law as it is."""
+        beta = np.asarray(beta, float).reshape(-1)
+        if beta.shape != (10,) or not np.all(np.isfinite(beta)):
+            raise InvalidParameter("beta", beta, "needs 10 finite entries (one per output u)")
+        ts = self.theta_section if theta_s is None else float(theta_s)
+        self.mem.u_s = SteeringCorrection(ts, self.ref.theta_f, beta)
+
+    def skip_corrections(self) -> None:
+        """Make the impact corrections of the current step inactive (a run started past
+        mid-step, e.g. on the Poincaré section, where eq. 27 has them zero)."""
+        self.mem.u_c.active = False
+        self.mem.xi_c.active = False
+
+    def start_step(self, q: np.ndarray, dq: np.ndarray) -> None:
+        """Begin a step from the post-impact paper coordinates (q, q̇): the corrections of
+        eq. (27) are fitted to them and u_s is cleared."""
+        self._start_step(np.asarray(q, float), np.asarray(dq, float))
+
+    def ankle_error(self, q, dq, qd, dqd) -> tuple[np.ndarray, np.ndarray]:
+        """ξ_xy (eq. 13) and ξ̇_xy of the swing ankle at (q, q̇) against (q_d, q̇_d)."""
+        return self._ankle_error(q, dq, qd, dqd)
+
+    @property
+    def swing_ankle_joint(self) -> int:
+        """Joint id, in ``chain.model``, of the frame after q13 (the swing-ankle rows')."""
+        return self._ankle
 
     # ------------------------------------------------------------------ kinematics
     def _ankle_error(self, q, dq, qd, dqd) -> tuple[np.ndarray, np.ndarray]:
@@ -278,6 +319,13 @@ class Wang2012Controller(PathController):
         else:
             self._assemble_numpy(M, nle, J, Jd, R, Rd, w, wd, drift, drift_d, q, dq, h, dh,
                                  ddh, p, self.mem.u_c(th), self.mem.xi_c(th), th, dth)
+        us = self.mem.u_s
+        if us.active and th > us.theta_s:
+            # eq. (43): y3cs = u − u_d − u_c − u_s, so ü_s = u_s'' θ̇² + u_s' θ̈ joins the rows
+            # like u_c does; added after the assembly so that β = 0 is the plain law, bit for bit
+            s0, s1, s2 = us(th)
+            A[4:] -= np.outer(s1, c)
+            B[4:] -= s2 * (dth * dth) + kd * (s1 * dth) + kp * s0
         r.xi = xi.copy()
         r.W, r.H, r.Ws, r.Hs, r.Wj, r.Hj = A[:2], B[:2], A[2:4], B[2:4], A[4:], B[4:]
         r.A, r.B = A, B

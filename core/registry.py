@@ -22,6 +22,7 @@ BUILTIN_PLUGINS: tuple[str, ...] = (
     "stridelab.backends.pinocchio",
     "stridelab.controllers.stand",
     "stridelab.controllers.wang2012",
+    "stridelab.controllers.steering",
     "stridelab.controllers.computed_torque",
     "stridelab.core.grounds",
 )
