@@ -1,0 +1,461 @@
+"""The restricted Poincaré map of §5 measured on a physics engine (issue 15).
+
+`EnginePoincareMap` P_e: x_k -> x_{k+1} runs the `wang2012` law on a registered backend
+instead of the ideal model. From x = [q2, q̇2, θ̇] on Z ∩ S_θ the full state is rebuilt as
+the ideal map builds it (`RestrictedPoincareMap.state_on_section`, eq. 32–35), placed on the
+engine with the stance sole flat on the ground (sunk by the engine's walk-default sink, as
+`analysis.walking.initial_state` does), and `core.simulation.simulate` runs the closed loop
+through the engine's impact to the next crossing of θ = θ*, read from the recorded
+trajectory by `analysis.walking.poincare_crossings` (paper coordinates; left stance through
+the mirror symmetry, so every step's x compares with x*).
+
+Only the public `Plant` interface is used (`make_plant`, `reset`, `step`, `state`,
+`foot_contacts`, `walk_defaults` through `walk_settings`), so any registered backend works,
+including a plugin.
+
+On top of the map: the engine's fixed point (Broyden from the ideal x*), P_e's noise
+(repeats at tiny offsets), A_z by central differences with the step chosen from that noise
+and checked at a second step, A_z fitted by least squares to the section errors of a long
+perturbed walk, and the basin along a direction (bisection on the scale of the largest
+start that still walks ``steps`` steps).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from ..core.errors import InvalidInput, SimulationFailed
+from ..core.plant import PlantSettings
+from ..core.registry import make_controller, make_ground, make_plant
+from ..core.robot import RobotParams
+from ..core.simulation import LoopSettings, simulate
+from ..core.stance import StanceCoordinates
+from ..core.state import RobotState
+from .poincare import PoincareResult, RestrictedPoincareMap
+from .walking import poincare_crossings, walk_settings
+
+#: the perturbation direction of §6.2 in x = [q2, q̇2, θ̇] (0.01 rad, 0.01 rad/s, 0.01 rad/s)
+PAPER_DIRECTION = np.array([0.01, 0.01, 0.01])
+
+
+class EngineRunFailed(SimulationFailed):
+    """The engine run did not reach the section it was asked for: it fell, diverged or
+    stopped first. ``run`` is the `SectionRun` (where and why)."""
+
+    def __init__(self, message: str, run: SectionRun) -> None:
+        super().__init__(message)
+        self.run = run
+
+
+@dataclass(frozen=True)
+class SectionRun:
+    """One engine run from a section state: the section states reached after it (``xs``,
+    one row per later step, paper coordinates), how the run ended and where."""
+
+    x0: np.ndarray
+    xs: np.ndarray
+    reason: str
+    detail: str
+    fell: bool
+    sim_time: float
+    wall_time: float
+    steps_completed: int
+    times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def sections(self) -> int:
+        return int(len(self.xs))
+
+    def where(self) -> str:
+        """Where the run ended, for a report."""
+        return (f"{self.reason} at t = {self.sim_time:.4f} s after {self.steps_completed} "
+                f"touchdown(s), {self.sections} section(s) reached: {self.detail}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"x0": self.x0.tolist(), "xs": self.xs.tolist(), "reason": self.reason,
+                "detail": self.detail, "fell": self.fell, "sim_time": self.sim_time,
+                "wall_time": self.wall_time, "steps_completed": self.steps_completed,
+                "times": self.times.tolist()}
+
+
+def _as_x(x) -> np.ndarray:
+    a = np.asarray(x, float).reshape(-1)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise InvalidInput(f"a section state is x = [q2, dq2, dtheta] (3 finite numbers), got {x}")
+    return a
+
+
+class EnginePoincareMap:
+    """P_e: x_k -> x_{k+1} for `wang2012` with ``m1`` on ``backend``.
+
+    ``m1``: as `controllers.wang2012.parse_m1` ("default" is `WALKING_M1`, None is M1 = 0).
+    ``dt``, ``sink``, ``options``: the engine's `walk_settings` unless given; on a soft
+    ``ground`` the sink defaults to the ground's static sink m g / (4 k), as in
+    `analysis.walking.walk`. ``gains``: a `Wang2012Gains` (default: the walking gains).
+    One plant is built and reused (`Plant.reset` starts each run); `close` releases it.
+    """
+
+    def __init__(self, backend: str, m1="default", gait=None, robot: RobotParams | None = None,
+                 dt: float | None = None, sink: float | None = None,
+                 options: dict[str, Any] | None = None, ground="rigid", gains=None,
+                 loop: LoopSettings | None = None) -> None:
+        from ..controllers.wang2012 import parse_m1
+        from .reference_gait import ReferenceGait
+
+        self.backend = backend
+        self.robot = robot or RobotParams()
+        self.gait = gait or ReferenceGait.load()
+        self.m1 = parse_m1(m1)
+        self.gains = gains
+        self.ground = make_ground(ground) if isinstance(ground, str) else ground
+        if self.ground.kind == "soft" and sink is None:
+            sink = self.robot.total_mass * PlantSettings().gravity / (4.0 * self.ground.stiffness)
+        self.dt, self.sink, self.options = walk_settings(backend, dt, sink, options)
+        self.loop = loop or LoopSettings()
+        self.ideal = RestrictedPoincareMap(self.gait, m1=self.m1, robot=self.robot, gains=gains)
+        self.chain = self.ideal.chain
+        self.theta_star = self.ideal.theta_star
+        self.x_star = self.ideal.x_star.copy()
+        self._plant = None
+        #: engine runs made so far and their wall time (s)
+        self.evaluations = 0
+        self.wall_time = 0.0
+
+    # ------------------------------------------------------------------ plant
+    @property
+    def plant(self):
+        if self._plant is None:
+            settings = PlantSettings(dt=self.dt, ground=self.ground)
+            self._plant = make_plant(self.backend, self.robot, settings, **self.options)
+        return self._plant
+
+    def close(self) -> None:
+        if self._plant is not None:
+            self._plant.close()
+            self._plant = None
+
+    def __enter__(self) -> EnginePoincareMap:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def settings(self) -> dict[str, Any]:
+        """What the map runs with (for a record)."""
+        return {"backend": self.backend, "m1": self.m1.tolist(), "dt": self.dt,
+                "sink": self.sink, "options": self.options, "ground": self.ground.kind,
+                "theta_star": self.theta_star, "x_star": self.x_star.tolist()}
+
+    # ------------------------------------------------------------------ the map
+    def initial_state(self, x) -> RobotState:
+        """The floating state at the section for x: the ideal map's state on Z ∩ S_θ in
+        right stance, stance sole flat at the origin, lowered by the walk-default sink."""
+        q, dq = self.ideal.state_on_section(_as_x(x))
+        c = StanceCoordinates("right", q, dq, pin.SE3.Identity(), np.zeros(6))
+        s = self.chain.to_state(c)
+        return s.replace(base_pos=s.base_pos - np.array([0.0, 0.0, self.sink]))
+
+    def run(self, x, steps: int = 1) -> SectionRun:
+        """Run the engine from x until the section of the ``steps``-th step after it (or a
+        fall); the returned ``xs`` has one row per section reached."""
+        x = _as_x(x)
+        if steps < 1:
+            raise InvalidInput(f"steps must be >= 1, got {steps}")
+        s0 = self.initial_state(x)
+        ctrl = make_controller("wang2012", self.robot, reference=self.gait,
+                               m1=self.m1.tolist(), gains=self.gains)
+        T = self.gait.duration
+        # the section of step k comes about k step durations after the start; a run that
+        # has not reached it by then (a slower step) is continued from scratch with more
+        # time (the engines are deterministic after reset)
+        duration = steps * T + 0.15
+        t0 = time.perf_counter()
+        for _attempt in range(4):
+            sim = simulate(self.plant, ctrl, s0, "right", duration, max_steps=steps + 1,
+                           settings=self.loop)
+            tr = sim.trajectory
+            cross = [c for c in poincare_crossings(tr, self.chain, self.theta_star)
+                     if c["step"] >= 1][:steps]
+            if len(cross) >= steps or sim.reason != "duration":
+                break
+            duration *= 1.5
+        wall = time.perf_counter() - t0
+        self.evaluations += 1
+        self.wall_time += wall
+        xs = np.array([c["x"] for c in cross]).reshape(-1, 3)
+        return SectionRun(x, xs, sim.reason, sim.detail, sim.fell, sim.sim_time, wall,
+                          sim.steps_completed, np.array([c["time"] for c in cross]))
+
+    def steps(self, x, n: int) -> np.ndarray:
+        """The n-step map: the section states x_1..x_n (n × 3); raises `EngineRunFailed`
+        (with the run: where and why) if the engine falls before the n-th section."""
+        r = self.run(x, n)
+        if r.sections < n:
+            raise EngineRunFailed(f"{self.backend}: from x = {r.x0.tolist()} the run reached "
+                                  f"{r.sections} of {n} sections: {r.where()}", r)
+        return r.xs
+
+    def __call__(self, x) -> np.ndarray:
+        """One step of P_e."""
+        return self.steps(x, 1)[0]
+
+    # ------------------------------------------------------------------ noise, A_z
+    def noise(self, x=None, radius: float = 1e-4, points: int = 5,
+              seed: int = 0) -> dict[str, Any]:
+        """P_e's noise at x (default x*) at the scale ``radius``: P_e at ``points`` offsets
+        t d, t evenly in [−radius, radius] along a random unit direction d (seeded), less
+        the least-squares quadratic in t through them. What is left is not the map's
+        smooth part but what the engine's contact events add (a touchdown one tick
+        earlier, a contact point dropped for a tick): ``sigma`` (3) is its RMS per output
+        with points − 3 degrees of freedom, ``level`` their max. Offsets of 1e-9 see none
+        of it on any engine (the map is piecewise smooth), offsets of 1e-4 do on DART
+        (measured: residuals 4e-4 there, 1e-10 on PyBullet)."""
+        x = self.x_star if x is None else _as_x(x)
+        if points < 4 or points % 2 == 0:
+            raise InvalidInput(f"noise needs an odd number of points >= 5, got {points}")
+        rng = np.random.default_rng(seed)
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        ts = np.linspace(-radius, radius, points)
+        ys = np.array([self(x + t * d) for t in ts])
+        V = np.vander(ts / radius, 3)
+        c, *_ = np.linalg.lstsq(V, ys, rcond=None)
+        res = ys - V @ c
+        sigma = np.sqrt((res ** 2).sum(axis=0) / (points - 3))
+        return {"x": x.tolist(), "radius": radius, "points": points, "direction": d.tolist(),
+                "sigma": sigma.tolist(), "level": float(sigma.max()),
+                "max_residual": float(np.abs(res).max()),
+                "slope": (c[1] / radius).tolist(), "offsets": ts.tolist(),
+                "outputs": ys.tolist(), "p_x": ys[points // 2].tolist()}
+
+    @staticmethod
+    def step_from_noise(level: float, accuracy: float = 1e-3, floor: float = 1e-5,
+                        ceiling: float = 1e-2) -> float:
+        """Central-difference step for P_e with noise ``level``: noise adds about
+        level / h to each entry of A_z, so h = level / accuracy keeps that below
+        ``accuracy``; at least ``floor`` (below it the section interpolation's round-off
+        and the engines' solver tolerances show: measured 1e-9 steps agree with 1e-7 to
+        1e-3 relative only), at most ``ceiling`` = 0.01, the paper's perturbation: beyond
+        it P_e is not linear (PyBullet: a quadratic fit over ±0.01 leaves 1.5e-3,
+        over ±0.001 3e-8)."""
+        if not np.isfinite(level) or level < 0:
+            raise InvalidInput(f"noise level must be finite and >= 0, got {level}")
+        return float(min(max(level / accuracy, floor), ceiling))
+
+    def jacobian(self, x=None, delta=1e-4) -> tuple[np.ndarray, np.ndarray]:
+        """(A, P_e(x)) with A = ∂P_e/∂x at x by central differences (step ``delta``, one
+        number or three)."""
+        x = self.x_star if x is None else _as_x(x)
+        d = np.broadcast_to(np.asarray(delta, float), (3,))
+        A = np.zeros((3, 3))
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = d[k]
+            A[:, k] = (self(x + e) - self(x - e)) / (2 * d[k])
+        return A, self(x)
+
+    def linearize(self, x=None, delta=1e-4) -> PoincareResult:
+        """A_z at x (default x*) by central differences, as a `PoincareResult` (``x_star``
+        is x, ``residual`` is P_e(x) − x)."""
+        x = self.x_star if x is None else _as_x(x)
+        A, p = self.jacobian(x, delta)
+        return PoincareResult(self.m1.copy(), x.copy(), A, np.linalg.eigvals(A), p - x)
+
+    def fixed_point(self, x0=None, J0=None, tol: float = 1e-6, max_iter: int = 8,
+                    p0=None) -> dict[str, Any]:
+        """Broyden on F(x) = P_e(x) − x from x0 (default the ideal x*) with the initial
+        Jacobian J0 of F (default A_z(ideal) − I, the model's). Stops when |F| <= ``tol``
+        (max entry; set it at or above P_e's noise) or after ``max_iter`` map evaluations.
+        ``p0``: P_e(x0) if already known. Returns x, |F|, the shift from x*, the iterates."""
+        x = self.x_star.copy() if x0 is None else _as_x(x0)
+        if J0 is None:
+            J0 = self.ideal.linearize().A - np.eye(3)
+        J = np.array(J0, float)
+        F = (self(x) if p0 is None else _as_x(p0)) - x
+        hist = [{"x": x.tolist(), "residual": float(np.abs(F).max())}]
+        n = 0
+        while np.abs(F).max() > tol and n < max_iter:
+            dx = -np.linalg.solve(J, F)
+            x1 = x + dx
+            F1 = self(x1) - x1
+            n += 1
+            dF = F1 - F
+            J = J + np.outer(dF - J @ dx, dx) / float(dx @ dx)  # Broyden's good update
+            x, F = x1, F1
+            hist.append({"x": x.tolist(), "residual": float(np.abs(F).max())})
+        return {"x": x.tolist(), "residual": float(np.abs(F).max()),
+                "converged": bool(np.abs(F).max() <= tol), "evaluations": n + (p0 is None),
+                "shift": (x - self.x_star).tolist(), "iterates": hist}
+
+    def analyse(self, noise_points: int = 5, noise_radius: float = 1e-4,
+                accuracy: float = 1e-3, fixed_point_iter: int = 6,
+                seed: int = 0) -> dict[str, Any]:
+        """Noise at x*, the fixed point, A_z at it by central differences at two steps
+        (h from the noise and 2h), and the ideal map's A_z beside it."""
+        t_all = time.perf_counter()
+        ideal = self.ideal.linearize()
+        nz = self.noise(self.x_star, radius=noise_radius, points=noise_points, seed=seed)
+        h = self.step_from_noise(nz["level"], accuracy)
+        p0 = np.array(nz["p_x"])
+        tol = max(10.0 * nz["level"], 1e-7)
+        fp = self.fixed_point(self.x_star, ideal.A - np.eye(3), tol=tol,
+                              max_iter=fixed_point_iter, p0=p0)
+        xe = np.array(fp["x"])
+        t0 = time.perf_counter()
+        r1 = self.linearize(xe, h)
+        wall_az = time.perf_counter() - t0
+        r2 = self.linearize(xe, 2 * h)
+        diff = float(np.abs(r1.A - r2.A).max())
+        return {
+            **self.settings(),
+            "noise": nz, "step": h, "step2": 2 * h, "fixed_point": fp,
+            "engine": _result_dict(r1), "engine_step2": _result_dict(r2),
+            "A_step_difference": diff,
+            "A_step_difference_relative": diff / float(np.abs(r1.A).max()),
+            "ideal": _result_dict(ideal),
+            "az_wall_time": wall_az, "wall_time": time.perf_counter() - t_all,
+            "evaluations": self.evaluations,
+        }
+
+    # ------------------------------------------------------------------ least squares
+    def fit_from_walk(self, x_fixed=None, perturbation=PAPER_DIRECTION, steps: int = 20,
+                      x_start=None) -> dict[str, Any]:
+        """A_z fitted by least squares to the section errors of a ``steps``-step walk from
+        x_fixed + perturbation: δx_{k+1} = A δx_k, δx = x − x_fixed (default the ideal x*;
+        pass the engine's fixed point). Also the affine fit x_{k+1} = A x_k + b, which
+        needs no fixed point (its own is (I − A)⁻¹ b). Falls are reported, and the pairs
+        before the fall are used."""
+        xf = self.x_star if x_fixed is None else _as_x(x_fixed)
+        x0 = xf + np.asarray(perturbation, float) if x_start is None else _as_x(x_start)
+        r = self.run(x0, steps)
+        X = np.vstack([x0, r.xs])
+        out: dict[str, Any] = {"x_fixed": xf.tolist(), "x_start": x0.tolist(),
+                               "sections": r.sections, "run": r.to_dict(),
+                               "completed": r.sections >= steps}
+        if len(X) < 5:
+            out["error"] = f"too few sections to fit ({len(X) - 1} pairs): {r.where()}"
+            return out
+        D0, D1 = X[:-1] - xf, X[1:] - xf
+        At, res, rank, sv = np.linalg.lstsq(D0, D1, rcond=None)
+        A = At.T
+        Xa = np.hstack([X[:-1], np.ones((len(X) - 1, 1))])
+        Ct, *_ = np.linalg.lstsq(Xa, X[1:], rcond=None)
+        Aa, b = Ct[:3].T, Ct[3]
+        try:
+            xa = np.linalg.solve(np.eye(3) - Aa, b)
+        except np.linalg.LinAlgError:
+            xa = np.full(3, np.nan)
+        pred = D0 @ A.T
+        out.update({
+            "A": A.tolist(), "eigenvalues": _eig(A), "spectral_radius": _rho(A),
+            "fit_rms": float(np.sqrt(np.mean((D1 - pred) ** 2))),
+            "condition": float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
+            "affine_A": Aa.tolist(), "affine_eigenvalues": _eig(Aa),
+            "affine_spectral_radius": _rho(Aa), "affine_fixed_point": xa.tolist(),
+            "errors": D0.tolist() + [D1[-1].tolist()],
+        })
+        return out
+
+    # ------------------------------------------------------------------ basin
+    def walks(self, x, steps: int = 20) -> SectionRun:
+        """Run ``steps`` steps from x (the basin's test: did it reach all ``steps`` sections)."""
+        return self.run(x, steps)
+
+    def basin(self, direction=PAPER_DIRECTION, x_fixed=None, steps: int = 20,
+              start: float = 1.0, rtol: float = 0.1, max_scale: float = 64.0,
+              progress=None) -> dict[str, Any]:
+        """The largest scale s for which x_fixed + s · direction walks ``steps`` steps
+        (reaches ``steps`` sections), by doubling/halving from ``start`` then bisection to
+        relative width ``rtol``. Assumes the set of scales that walk is an interval from 0
+        (every run is recorded, so a non-monotone case shows). Scale 0 is tried first: a
+        map that does not walk from its own fixed point has basin 0."""
+        d = _as_x(direction)
+        xf = self.x_star if x_fixed is None else _as_x(x_fixed)
+        runs: list[dict[str, Any]] = []
+
+        def ok(s: float) -> bool:
+            r = self.walks(xf + s * d, steps)
+            good = r.sections >= steps
+            runs.append({"scale": s, "walks": good, "sections": r.sections,
+                         "reason": r.reason, "detail": r.detail, "sim_time": r.sim_time,
+                         "wall_time": r.wall_time})
+            if progress is not None:
+                progress(runs[-1])
+            return good
+
+        out: dict[str, Any] = {"direction": d.tolist(), "x_fixed": xf.tolist(),
+                               "steps": steps, "runs": runs}
+        if not ok(0.0):
+            out.update(scale=0.0, lower=0.0, upper=0.0, bracketed=True)
+            return out
+        lo, hi = 0.0, None
+        s = start
+        if ok(s):
+            lo = s
+            while hi is None:
+                s *= 2
+                if s > max_scale:
+                    break
+                if ok(s):
+                    lo = s
+                else:
+                    hi = s
+        else:
+            hi = s
+            while True:
+                s /= 2
+                if s < start / 64:
+                    break
+                if ok(s):
+                    lo = s
+                    break
+                hi = s
+        if hi is not None:
+            while hi - lo > rtol * max(hi, 1e-12) and lo > 0:
+                mid = 0.5 * (lo + hi)
+                if ok(mid):
+                    lo = mid
+                else:
+                    hi = mid
+        out.update(scale=lo, lower=lo, upper=hi, bracketed=hi is not None)
+        return out
+
+
+def _eig(A) -> list[list[float]]:
+    e = np.linalg.eigvals(np.asarray(A, float))
+    e = e[np.argsort(-np.abs(e))]
+    return [[float(v.real), float(v.imag)] for v in e]
+
+
+def _rho(A) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(np.asarray(A, float)))))
+
+
+def _result_dict(r: PoincareResult) -> dict[str, Any]:
+    return {"x": r.x_star.tolist(), "A": r.A.tolist(), "eigenvalues": _eig(r.A),
+            "spectral_radius": r.spectral_radius, "stable": r.stable,
+            "transient_gain": r.transient_gain(), "residual": r.residual.tolist()}
+
+
+def ideal_basin_prediction(A, direction=PAPER_DIRECTION, limit: float = 0.0278,
+                           steps: int = 20) -> dict[str, Any]:
+    """The ideal map's linear prediction beside a measured basin: the section errors
+    s A^k d of the linearised map (k = 0..steps), and the scale s at which their largest
+    q2 entry reaches ``limit`` (rad; default the 0.0278 rad first-section q2 error from
+    which every engine walked the default M1, README), inf if it never grows."""
+    A = np.asarray(A, float)
+    d = _as_x(direction)
+    v, peak = d.copy(), abs(d[0])
+    peaks = [abs(d[0])]
+    for _ in range(steps):
+        v = A @ v
+        peaks.append(abs(v[0]))
+        peak = max(peak, abs(v[0]))
+    return {"peak_q2_per_scale": float(peak), "q2_limit": limit,
+            "scale": float(limit / peak) if peak > 0 else float("inf"),
+            "decays": bool(_rho(A) < 1.0), "q2_per_step": [float(p) for p in peaks]}
