@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -367,63 +368,280 @@ class EnginePoincareMap:
         return self.run(x, steps)
 
     def basin(self, direction=PAPER_DIRECTION, x_fixed=None, steps: int = 20,
-              start: float = 1.0, rtol: float = 0.1, max_scale: float = 64.0,
+              start: float = 1.0, rtol: float = 0.1, max_scale: float = 16.0,
               progress=None) -> dict[str, Any]:
-        """The largest scale s for which x_fixed + s · direction walks ``steps`` steps
-        (reaches ``steps`` sections), by doubling/halving from ``start`` then bisection to
-        relative width ``rtol``. Assumes the set of scales that walk is an interval from 0
-        (every run is recorded, so a non-monotone case shows). Scale 0 is tried first: a
-        map that does not walk from its own fixed point has basin 0."""
+        """The largest scale s for which x_fixed + s · direction walks ``steps`` steps on
+        the engine (reaches ``steps`` sections), by `bisect_scale`; every run is recorded
+        with how it ended (fell, diverged, and when)."""
         d = _as_x(direction)
         xf = self.x_star if x_fixed is None else _as_x(x_fixed)
-        runs: list[dict[str, Any]] = []
 
-        def ok(s: float) -> bool:
+        def ok(s: float) -> tuple[bool, dict[str, Any]]:
             r = self.walks(xf + s * d, steps)
-            good = r.sections >= steps
-            runs.append({"scale": s, "walks": good, "sections": r.sections,
-                         "reason": r.reason, "detail": r.detail, "sim_time": r.sim_time,
-                         "wall_time": r.wall_time})
-            if progress is not None:
-                progress(runs[-1])
-            return good
+            return r.sections >= steps, {"sections": r.sections, "reason": r.reason,
+                                         "detail": r.detail, "sim_time": r.sim_time,
+                                         "wall_time": r.wall_time}
 
-        out: dict[str, Any] = {"direction": d.tolist(), "x_fixed": xf.tolist(),
-                               "steps": steps, "runs": runs}
-        if not ok(0.0):
-            out.update(scale=0.0, lower=0.0, upper=0.0, bracketed=True)
-            return out
-        lo, hi = 0.0, None
-        s = start
-        if ok(s):
-            lo = s
-            while hi is None:
-                s *= 2
-                if s > max_scale:
-                    break
-                if ok(s):
-                    lo = s
-                else:
-                    hi = s
-        else:
-            hi = s
-            while True:
-                s /= 2
-                if s < start / 64:
-                    break
-                if ok(s):
-                    lo = s
-                    break
-                hi = s
-        if hi is not None:
-            while hi - lo > rtol * max(hi, 1e-12) and lo > 0:
-                mid = 0.5 * (lo + hi)
-                if ok(mid):
-                    lo = mid
-                else:
-                    hi = mid
-        out.update(scale=lo, lower=lo, upper=hi, bracketed=hi is not None)
+        out = bisect_scale(ok, start, rtol, max_scale, progress)
+        out.update(direction=d.tolist(), x_fixed=xf.tolist(), steps=steps)
         return out
+
+
+def bisect_scale(ok, start: float = 1.0, rtol: float = 0.1, max_scale: float = 16.0,
+                 progress=None) -> dict[str, Any]:
+    """Largest s in [0, max_scale] with ok(s) true, assuming the scales that pass form an
+    interval from 0: ok(0) first (false: the basin is 0), then doubling or halving from
+    ``start`` to bracket the edge, then bisection to relative width ``rtol``. ``ok(s)``
+    returns (passed, info); every call is in ``runs`` (a non-monotone case shows there)."""
+    runs: list[dict[str, Any]] = []
+
+    def test(s: float) -> bool:
+        good, info = ok(s)
+        runs.append({"scale": s, "walks": bool(good), **info})
+        if progress is not None:
+            progress(runs[-1])
+        return bool(good)
+
+    out: dict[str, Any] = {"runs": runs}
+    if not test(0.0):
+        out.update(scale=0.0, lower=0.0, upper=0.0, bracketed=True)
+        return out
+    lo, hi = 0.0, None
+    s = start
+    if test(s):
+        lo = s
+        while hi is None and 2 * s <= max_scale:
+            s *= 2
+            if test(s):
+                lo = s
+            else:
+                hi = s
+    else:
+        hi = s
+        while s / 2 >= start / 64:
+            s /= 2
+            if test(s):
+                lo = s
+                break
+            hi = s
+    if hi is not None and lo > 0:
+        while hi - lo > rtol * hi:
+            mid = 0.5 * (lo + hi)
+            if test(mid):
+                lo = mid
+            else:
+                hi = mid
+    out.update(scale=lo, lower=lo, upper=hi, bracketed=hi is not None)
+    return out
+
+
+def ideal_basin(pmap: RestrictedPoincareMap, direction=PAPER_DIRECTION, steps: int = 20,
+                mu: float = 0.7, start: float = 1.0, rtol: float = 0.1,
+                max_scale: float = 16.0) -> dict[str, Any]:
+    """What the ideal model predicts for the basin along ``direction``: the largest scale
+    from which the ideal map (`RestrictedPoincareMap`) goes ``steps`` steps with the law's
+    ground force inside the friction cone with a positive normal force at every step
+    (`contact_demands`; the ideal map itself never falls, it only stops when its flow
+    diverges or finds no impact)."""
+    d = _as_x(direction)
+
+    def ok(s: float) -> tuple[bool, dict[str, Any]]:
+        x = pmap.x_star + s * d
+        for k in range(steps):
+            try:
+                c = pmap.contact_demands(x, mu)
+            except SimulationFailed as e:
+                return False, {"sections": k, "reason": "error", "detail": str(e)}
+            if not (c["min_normal_force"] > 0 and c["within_friction"]):
+                return False, {"sections": k, "reason": "contact",
+                               "detail": f"step {k + 1}: least normal force "
+                                         f"{c['min_normal_force']:.1f} N, |Ft|/Fn "
+                                         f"{c['max_friction_ratio']:.3g} (mu {mu})"}
+            x = np.array(c["x_next"])
+            if not np.all(np.abs(x - pmap.x_star) < 10.0):
+                return False, {"sections": k + 1, "reason": "diverged",
+                               "detail": f"x = {x.tolist()}"}
+        return True, {"sections": steps, "reason": "steps", "detail": ""}
+
+    out = bisect_scale(ok, start, rtol, max_scale)
+    out.update(direction=d.tolist(), steps=steps, mu=mu)
+    return out
+
+
+def random_directions(n: int, seed: int = 0, norm: float | None = None) -> np.ndarray:
+    """``n`` random directions in x (seeded), each of the paper direction's length
+    (|0.01 (1, 1, 1)| = 0.0173) unless ``norm`` is given."""
+    if n < 0:
+        raise InvalidInput(f"the number of directions must be >= 0, got {n}")
+    rng = np.random.default_rng(seed)
+    D = rng.normal(size=(n, 3))
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    return D * (float(np.linalg.norm(PAPER_DIRECTION)) if norm is None else norm)
+
+
+# ---------------------------------------------------------------------- scans (Fig. 5)
+#: central-difference step of the scans' engine A_z, from P_e's measured noise at the
+#: default M1 (`EnginePoincareMap.noise`, ±1e-4 about x*, quadratic fit): pinocchio and
+#: pybullet leave 1e-10, so 1e-4 is far above the noise and inside the linear range
+#: (±1e-3 leaves 3e-8 on pybullet); dart leaves 4e-4 to 1e-3 at any radius from 1e-4 to
+#: 1e-2, so only the largest step the linear range allows, 0.01, keeps the noise's share
+#: of A_z's entries near 0.05. Any other backend: 1e-3.
+SCAN_STEPS = {"pinocchio": 1e-4, "pybullet": 1e-4, "dart": 1e-2}
+
+#: version of `scan_point`'s record: a scan file of another version is not resumed
+SCAN_VERSION = 1
+
+
+def scan_point(backend: str, m1, step: float | None = None, gait_path: str | None = None
+               ) -> dict[str, Any]:
+    """One point of Fig. 5: ρ(A_z) for ``m1`` on the ideal map (``backend`` "ideal") or
+    an engine (A_z by central differences about the ideal x*, step ``step`` or
+    `SCAN_STEPS`; P_e(x*) and the one-Newton-step fixed point estimate beside it). A run
+    that falls is recorded as such, with where (``fell``, ``where``)."""
+    from ..controllers.wang2012 import parse_m1
+    from .reference_gait import ReferenceGait
+
+    gait = ReferenceGait.load(gait_path) if gait_path else ReferenceGait.load()
+    m = parse_m1(m1)
+    rec: dict[str, Any] = {"backend": backend, "m1": m.tolist()}
+    t0 = time.perf_counter()
+    if backend == "ideal":
+        try:
+            r = RestrictedPoincareMap(gait, m1=m).linearize()
+            rec.update(_result_dict(r), fell=False)
+        except SimulationFailed as e:
+            rec.update(fell=False, error=str(e))
+        rec["wall_time"] = time.perf_counter() - t0
+        return rec
+    h = float(step if step is not None else SCAN_STEPS.get(backend, 1e-3))
+    rec["step"] = h
+    try:
+        with EnginePoincareMap(backend, m1=m, gait=gait) as em:
+            r = em.linearize(em.x_star, h)
+            F = r.residual
+            try:
+                xe = em.x_star - np.linalg.solve(r.A - np.eye(3), F)
+            except np.linalg.LinAlgError:
+                xe = np.full(3, np.nan)
+            rec.update(_result_dict(r), fell=False, newton_fixed_point=xe.tolist(),
+                       newton_shift=(xe - em.x_star).tolist())
+    except EngineRunFailed as e:
+        rec.update(fell=True, where=e.run.where(), x_from=e.run.x0.tolist(),
+                   reason=e.run.reason, fall_time=e.run.sim_time)
+    rec["wall_time"] = time.perf_counter() - t0
+    return rec
+
+
+def scan_key(rec: dict[str, Any]) -> tuple:
+    return (rec["backend"], tuple(np.round(np.asarray(rec["m1"], float), 10)),
+            None if rec.get("step") is None else round(float(rec["step"]), 12))
+
+
+def _scan_job(args):  # pragma: no cover - runs in worker processes
+    return scan_point(*args)
+
+
+def gait_digest(gait_path: str | None) -> str:
+    """SHA-256 of the gait file (the shipped one for None)."""
+    import hashlib
+
+    from .reference_gait import default_path
+
+    p = Path(gait_path) if gait_path else default_path()
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+def scan(points, out=None, jobs: int = 1, gait_path: str | None = None,
+         steps: dict[str, float] | None = None, progress=None) -> list[dict[str, Any]]:
+    """Fig. 5's points: ``points`` is a list of (backend, m1). Each record is written to
+    ``out`` (JSON lines, `records.RecordFile`) as it finishes and a rerun replays the
+    stored ones; ``jobs`` processes run the points (OMP_NUM_THREADS=1 in each).
+    ``steps``: per-backend central-difference steps (default `SCAN_STEPS`). Returns the
+    records in the order of ``points``."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from multiprocessing import get_context
+
+    from ..controllers.wang2012 import parse_m1
+    from .records import RecordFile
+
+    st = {**SCAN_STEPS, **(steps or {})}
+    todo = []
+    for b, m in points:
+        m = parse_m1(m)
+        h = None if b == "ideal" else float(st.get(b, 1e-3))
+        todo.append((b, m, h))
+    log = RecordFile(out, {"kind": "engine-poincare-scan", "version": SCAN_VERSION,
+                           "gait_sha256": gait_digest(gait_path)}, scan_key,
+                     "Poincaré scan")
+    stored = log.open()
+    keys = [scan_key({"backend": b, "m1": m, "step": h}) for b, m, h in todo]
+    missing = [(b, m.tolist(), h, gait_path) for (b, m, h), k in zip(todo, keys, strict=True)
+               if k not in stored]
+    n_done = len(todo) - len(missing)
+    if progress is not None:
+        progress(n_done, len(todo), None)
+    if jobs > 1 and len(missing) > 1:
+        os.environ["OMP_NUM_THREADS"] = "1"  # inherited by the workers
+        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as ex:
+            futs = [ex.submit(_scan_job, a) for a in missing]
+            try:
+                for f in as_completed(futs):
+                    rec = f.result()
+                    log.append(rec)
+                    n_done += 1
+                    if progress is not None:
+                        progress(n_done, len(todo), rec)
+            except BaseException:
+                for f in futs:
+                    f.cancel()
+                raise
+    else:
+        for a in missing:
+            rec = scan_point(*a)
+            log.append(rec)
+            n_done += 1
+            if progress is not None:
+                progress(n_done, len(todo), rec)
+    return [log.stored[k] for k in keys]
+
+
+def plot_scan(records: list[dict[str, Any]], rows=(6, 7), path=None):
+    """Fig. 5 on every engine: max|λ(A_z)| against M1(row,1) (the other entries as in the
+    records) per backend; an engine point whose run fell is drawn as an x at the ideal
+    map's ρ for that M1 (or at the top of the axis), not dropped."""
+    from ._figures import pyplot, save
+
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(rows), figsize=(6 * len(rows), 4.2), squeeze=False)
+    backends = list(dict.fromkeys(r["backend"] for r in records))
+    colors = dict(zip(backends, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 4,
+                      strict=False))
+    for ax, row in zip(axes[0], rows, strict=True):
+        sel = [r for r in records
+               if all(v == 0 for i, v in enumerate(r["m1"]) if i != row - 1)]
+        ideal = {round(r["m1"][row - 1], 10): r.get("spectral_radius")
+                 for r in sel if r["backend"] == "ideal"}
+        top = max([r.get("spectral_radius") or 0 for r in sel] + [2.0])
+        for b in backends:
+            rs = sorted((r for r in sel if r["backend"] == b), key=lambda r: r["m1"][row - 1])
+            ok = [r for r in rs if not r.get("fell") and r.get("spectral_radius") is not None]
+            ax.semilogy([r["m1"][row - 1] for r in ok], [r["spectral_radius"] for r in ok],
+                        "o-", color=colors[b], label=b, ms=4)
+            bad = [r for r in rs if r.get("fell")]
+            if bad:
+                ax.semilogy([r["m1"][row - 1] for r in bad],
+                            [ideal.get(round(r["m1"][row - 1], 10)) or top for r in bad],
+                            "x", color=colors[b], ms=10, mew=2, label=f"{b}: run falls")
+        ax.axhline(1.0, color="k", lw=0.8, ls="--")
+        ax.set_xlabel(f"M1({row},1) (other entries 0)")
+        ax.set_ylabel("max |λ(A_z)|")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Fig. 5 per engine: spectral radius of the restricted Poincaré map")
+    if path is not None:
+        return save(fig, Path(path), 110)
+    return fig
 
 
 def _eig(A) -> list[list[float]]:
