@@ -677,3 +677,128 @@ def ideal_basin_prediction(A, direction=PAPER_DIRECTION, limit: float = 0.0278,
     return {"peak_q2_per_scale": float(peak), "q2_limit": limit,
             "scale": float(limit / peak) if peak > 0 else float("inf"),
             "decays": bool(_rho(A) < 1.0), "q2_per_step": [float(p) for p in peaks]}
+# ---------------------------------------------------------------------- basin tables
+#: version of `basin_scan`'s records
+BASIN_VERSION = 1
+
+
+def _basin_job(args):  # pragma: no cover - runs in worker processes
+    kind, backend, m1, d, x_fixed, steps = args
+    d = np.asarray(d, float)
+    t0 = time.perf_counter()
+    if kind == "ideal":
+        from .reference_gait import ReferenceGait
+
+        pm = RestrictedPoincareMap(ReferenceGait.load(), m1=np.asarray(m1, float))
+        r = ideal_basin(pm, d, steps)
+    else:
+        with EnginePoincareMap(backend, m1=np.asarray(m1, float)) as em:
+            r = em.basin(d, x_fixed, steps)
+    return {"kind": kind, "direction": d.tolist(), **r, "wall_time": time.perf_counter() - t0}
+
+
+def basin_scan(backend: str, m1="default", n_directions: int = 0, seed: int = 0,
+               steps: int = 20, origin: str = "engine", with_ideal: bool = True,
+               jobs: int = 1, out=None, progress=None) -> dict[str, Any]:
+    """The basin on ``backend`` along the paper's direction and ``n_directions`` random
+    ones (`random_directions`, seeded), about the engine's fixed point (``origin``
+    "engine", Broyden from x*) or the ideal x*; beside each, the ideal model's basin
+    (`ideal_basin`) and the linearised ideal map's growth (`ideal_basin_prediction`).
+    Each finished direction goes to ``out`` (JSON lines) and a rerun resumes."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from multiprocessing import get_context
+
+    from ..controllers.wang2012 import parse_m1
+    from .records import RecordFile
+
+    if origin not in ("engine", "ideal"):
+        raise InvalidInput(f"origin must be 'engine' or 'ideal', got {origin!r}")
+    m = parse_m1(m1)
+    D = np.vstack([PAPER_DIRECTION, random_directions(n_directions, seed)])
+
+    def key(r):
+        if r.get("kind") == "fixed_point":
+            return ("fixed_point",)
+        return (r["kind"], tuple(np.round(r["direction"], 12)))
+
+    log = RecordFile(out, {"kind": "engine-basin", "version": BASIN_VERSION,
+                           "backend": backend, "m1": m.tolist(), "steps": steps,
+                           "origin": origin, "gait_sha256": gait_digest(None)}, key,
+                     "basin")
+    stored = log.open()
+    with EnginePoincareMap(backend, m1=m) as em:
+        x_star = em.x_star.copy()
+        if origin == "engine" and ("fixed_point",) not in stored:
+            fp = em.fixed_point(tol=1e-6, max_iter=6)
+            log.append({"kind": "fixed_point", **fp})
+        A_ideal = em.ideal.linearize().A
+    xf = np.array(stored[("fixed_point",)]["x"]) if origin == "engine" else x_star
+    tasks = []
+    for d in D:
+        kinds = ["engine"] + (["ideal"] if with_ideal else [])
+        for k in kinds:
+            kk = (k, tuple(np.round(d, 12)))
+            if kk not in stored:
+                tasks.append((k, backend, m.tolist(), d.tolist(),
+                              xf.tolist() if k == "engine" else None, steps))
+
+    def merged(d) -> dict[str, Any]:
+        kd = tuple(np.round(d, 12))
+        return {"direction": d.tolist(), "engine": stored.get(("engine", kd)),
+                "ideal": stored.get(("ideal", kd)),
+                "linear": ideal_basin_prediction(A_ideal, d, steps=steps)}
+
+    def done(rec) -> None:
+        log.append(rec)
+        d = np.asarray(rec["direction"])
+        r = merged(d)
+        if progress is not None and r["engine"] is not None and \
+                (not with_ideal or r["ideal"] is not None):
+            progress(r)
+
+    if jobs > 1 and len(tasks) > 1:
+        os.environ["OMP_NUM_THREADS"] = "1"
+        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as ex:
+            futs = [ex.submit(_basin_job, t) for t in tasks]
+            try:
+                for f in as_completed(futs):
+                    done(f.result())
+            except BaseException:
+                for f in futs:
+                    f.cancel()
+                raise
+    else:
+        for t in tasks:
+            done(_basin_job(t))
+    return {"backend": backend, "m1": m.tolist(), "steps": steps, "origin": origin,
+            "x_star": x_star.tolist(), "x_fixed": xf.tolist(),
+            "fixed_point": stored.get(("fixed_point",)),
+            "ideal_A": A_ideal.tolist(), "directions": [merged(d) for d in D]}
+
+
+def plot_basin(res: dict[str, Any], path=None):
+    """The basin table as a figure: per direction, the engine's largest walking scale (bar,
+    with the first failing scale as a tick) beside the ideal model's."""
+    from ._figures import pyplot, save
+
+    plt = pyplot()
+    rows = res["directions"]
+    fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(rows) + 2), 4))
+    idx = np.arange(len(rows))
+    eng = [r["engine"]["scale"] for r in rows]
+    ax.bar(idx - 0.2, eng, 0.4, label=f"{res['backend']}: walks {res['steps']} steps")
+    up = [r["engine"]["upper"] for r in rows]
+    ax.plot([i - 0.2 for i, u in zip(idx, up, strict=True) if u is not None],
+            [u for u in up if u is not None], "v", color="C3", label="first scale that falls")
+    if any(r.get("ideal") for r in rows):
+        ax.bar(idx + 0.2, [r["ideal"]["scale"] if r.get("ideal") else 0 for r in rows], 0.4,
+               label="ideal model (contact inside the cone)", color="C2")
+    ax.set_xticks(idx, ["paper"] + [f"random {i}" for i in range(1, len(rows))])
+    ax.set_ylabel("scale of the direction (paper's = 0.01 on each of q2, q̇2, θ̇)")
+    ax.set_title(f"basin along directions in x, M1 {np.round(res['m1'], 3).tolist()}",
+                 fontsize=8)
+    ax.legend(fontsize=8)
+    if path is not None:
+        return save(fig, Path(path), 110)
+    return fig
