@@ -1,5 +1,6 @@
-"""Build of the compiled kernels — Lemke's pivoting loop (backends/_lemke_kernel.pyx) and the
-row assembly of `wang2012` (controllers/_wang2012_kernel.pyx); all other metadata and the
+"""Build of the compiled kernels — Lemke's pivoting loop (backends/_lemke_kernel.pyx), the
+Pinocchio backend's rigid-ground step around it (backends/_pin_step_kernel.pyx) and the row
+assembly of `wang2012` (controllers/_wang2012_kernel.pyx); all other metadata and the
 package layout are in pyproject.toml.
 
 The extensions are optional: where they cannot be compiled (no C compiler) the install still
@@ -21,12 +22,17 @@ kernel = Extension(
     ["backends/_lemke_kernel.pyx"],
     extra_compile_args=args,
 )
+step = Extension(
+    "stridelab.backends._pin_step_kernel",
+    ["backends/_pin_step_kernel.pyx"],
+    extra_compile_args=args,
+)
 rows = Extension(
     "stridelab.controllers._wang2012_kernel",
     ["controllers/_wang2012_kernel.pyx"],
     extra_compile_args=args,
 )
-extensions = cythonize([kernel, rows], language_level=3)
+extensions = cythonize([kernel, step, rows], language_level=3)
 for ext in extensions:  # cythonize's copies drop `optional`
     ext.optional = True
 setup(ext_modules=extensions)

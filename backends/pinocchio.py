@@ -58,9 +58,25 @@ from ..core.plant import (
 from ..core.robot import SIDES, RobotParams
 from ..core.state import RobotState
 from ._pin_cone import CONE_SOLVERS, PinConeSolver
-from ._pin_contact import N_CORNERS, N_PER_FOOT, SoleCorners
-from .lcp import ContactProblem, friction_directions, solve_pyramid
+from ._pin_contact import N_CORNERS, N_PER_FOOT, RigidStepNumpy, SoleCorners
+from .lcp import (
+    ContactProblem,
+    friction_directions,
+    lemke,
+    solve_pyramid,
+)
 from .soft_ground import SoftGround, SoftParams
+
+try:  # the compiled twin of RigidStepNumpy (backends/_pin_step_kernel.pyx)
+    from ._pin_step_kernel import API as _STEP_API
+    from ._pin_step_kernel import RigidStep as _RigidStepCompiled
+except ImportError:  # not built: the numpy step is used
+    _STEP_API, _RigidStepCompiled = None, None
+if _STEP_API != 1:  # not built, or a stale build
+    _RigidStepCompiled = None
+_RigidStep = RigidStepNumpy if _RigidStepCompiled is None else _RigidStepCompiled
+#: which implementation of the rigid-ground step runs: "compiled" or "numpy"
+RIGID_STEP = "numpy" if _RigidStepCompiled is None else "compiled"
 
 _NORMAL = np.array([0.0, 0.0, 1.0])
 _NORMAL.setflags(write=False)
@@ -185,6 +201,24 @@ class PinocchioPlant(Plant):
                                                              for _ in range(N_PER_FOOT)],
                                        self._mu, float(o["cone_tolerance"]), int(iters))
         self._tau = np.zeros(self._model.nv)
+        self._tau_idx = 6 + self._pin_index
+        #: the lean step of the default configuration (rigid ground, Lemke), compiled when
+        #: backends/_pin_step_kernel.pyx is built (`RIGID_STEP` says which)
+        self._rigid = None
+        if self._soft is None and self._cone is None:
+            self._rigid = _RigidStep(self._model.nv, self._D, self._mu,
+                                     float(o["contact_threshold"]),
+                                     float(o["penetration_correction"]))
+            rs = self._rigid
+            rs.local = np.ascontiguousarray(self._corners.local, float)
+            rs.tau_idx = np.ascontiguousarray(self._tau_idx, dtype=np.intp)
+            off = np.empty((2, 3))
+            for i, (ff, sf) in enumerate(zip(self._corners.foot_frames,
+                                             self._corners.sole_frames, strict=True)):
+                F, S = self._model.frames[ff], self._model.frames[sf]
+                assert F.parentJoint == S.parentJoint  # the sole centre is fixed on the foot
+                off[i] = (F.placement.inverse() * S.placement).translation
+            rs.sole_offset = off
         self._closed = False
         self.last_solve: dict[str, Any] = {}
         self.reset(RobotState.standing(robot))
@@ -216,6 +250,9 @@ class PinocchioPlant(Plant):
     # ------------------------------------------------------------------ stepping
     def step(self, torques: np.ndarray) -> None:
         self._check_open()
+        if self._rigid is not None:
+            self._step_rigid(torques)
+            return
         tau_j = check_torques(torques)
         dt = self.settings.dt
         m, d = self._model, self._data
@@ -267,6 +304,51 @@ class PinocchioPlant(Plant):
                 self.last_solve = {"contacts": 0}
         self._q = pin.integrate(m, q, v_new * dt)
         self._finish(v_new, P, forces, centres)
+
+    def _step_rigid(self, torques) -> None:
+        """The rigid-ground Lemke step (the default): `_pin_contact.RigidStepNumpy` or its
+        compiled twin does everything around Pinocchio's dynamics and Lemke (whose pivoting
+        runs only when the previous step's basis does not solve this step's LCP)."""
+        tau_j = torques
+        if not (type(tau_j) is np.ndarray and tau_j.dtype == np.float64
+                and tau_j.shape == (14,)):
+            tau_j = check_torques(torques)
+        m, d, rs = self._model, self._data, self._rigid
+        q, v = self._q, self._v
+        dt = self.settings.dt
+        pin.computeAllTerms(m, d, q, v)
+        pin.updateFramePlacements(m, d)
+        fr, fl = self._corners.foot_frames
+        Mr, Ml = d.oMf[fr], d.oMf[fl]
+        k = rs.prepare(d.M, d.nle, tau_j, v, dt,
+                       pin.getFrameJacobian(m, d, fr, pin.LOCAL_WORLD_ALIGNED),
+                       pin.getFrameJacobian(m, d, fl, pin.LOCAL_WORLD_ALIGNED),
+                       Mr.rotation, Mr.translation, Ml.rotation, Ml.translation)
+        if k < 0:
+            check_torques(tau_j)  # raises: not finite
+        forces = np.zeros((N_CORNERS, 3))
+        if k == 0:
+            v_new = v_pos = rs.v_free
+            self._basis[:] = False
+            self._prev_impulse[:] = 0.0
+            self._had_contact[:] = False
+            self.last_solve = {"contacts": 0}
+        else:
+            o = self.options
+            guess = rs.guess(self._basis, self._had_contact) if o["warm_start"] else None
+            tol = o["lcp_tolerance"]
+            got = rs.solve_warm(guess, tol)
+            if got is None:
+                res = lemke(rs.A, rs.c, basis_guess=guess, tol=tol, max_pivots=o["lcp_max_pivots"])
+                z, basis, pivots, warm = res.z, res.basis, res.pivots, res.warm
+            else:
+                (z, basis, warm), pivots = got, 0
+            imp, v_new, v_pos = rs.finish(z)
+            rs.store(self._basis, self._had_contact, basis)
+            self.last_solve = {"contacts": k, "pivots": pivots, "warm": warm}
+            forces[rs.idx] = imp / dt
+        self._q = pin.integrate(m, q, v_pos * dt)
+        self._finish(v_new, rs.P, forces, rs.centres)
 
     def _finish(self, v_new, P, forces, centres) -> None:
         self._v = v_new
