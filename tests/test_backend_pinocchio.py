@@ -388,3 +388,77 @@ def test_snapshot_restore_is_bit_for_bit(solver, ground):
         assert p.time == t
         b = run(p, noise[50:])
     np.testing.assert_array_equal(a, b)
+
+
+# ---------------------------------------------------------------------- the lean rigid step
+def _walk_states(monkeypatch, impl=None, general=False, steps=1):
+    """States of a ``steps``-step `wang2012` walk on the rigid ground, with the rigid step
+    implementation ``impl`` (a class), or with the general step of the soft/cone paths."""
+    import stridelab.backends.pinocchio as bp
+    from stridelab.analysis.walking import walk
+
+    if impl is not None:
+        monkeypatch.setattr(bp, "_RigidStep", impl)
+    if general:
+        orig = bp.PinocchioPlant.__init__
+
+        def init(self, *a, **k):
+            orig(self, *a, **k)
+            self._rigid = None
+
+        monkeypatch.setattr(bp.PinocchioPlant, "__init__", init)
+    r = walk("pinocchio", "wang2012", steps)
+    assert r.metrics["steps_completed"] == steps
+    return r.sim.trajectory.states
+
+
+def test_rigid_step_compiled_and_numpy_give_the_same_trajectory(monkeypatch):
+    """The compiled step (backends/_pin_step_kernel.pyx) and its numpy twin make the same
+    BLAS/LAPACK calls and the same element-wise operations: one step of walking (~1500
+    ticks, impacts included) is the same to the last bit."""
+    import os
+
+    import stridelab.backends.pinocchio as bp
+    from stridelab.backends._pin_contact import RigidStepNumpy
+
+    if bp._RigidStepCompiled is None:
+        if os.environ.get("STRIDELAB_ALLOW_NUMPY_LEMKE") == "1":
+            pytest.skip("compiled step not built (allowed by STRIDELAB_ALLOW_NUMPY_LEMKE)")
+        pytest.fail("backends/_pin_step_kernel.pyx is not built (pip install -e .)")
+    with monkeypatch.context() as mp:
+        a = _walk_states(mp, bp._RigidStepCompiled)
+    with monkeypatch.context() as mp:
+        b = _walk_states(mp, RigidStepNumpy)
+    assert a.shape == b.shape
+    assert np.array_equal(a, b)
+
+
+def test_rigid_step_agrees_with_the_general_step(monkeypatch):
+    """The lean step (Cholesky solves, pivoted-Cholesky projection) against the general step
+    the soft and cone paths use (explicit M⁻¹, least-squares projection) on the same walk:
+    the arithmetic differs, so the states agree to round-off amplified by the closed loop
+    (measured 2e-11 over 2 steps); 1e-8 bounds it with room, far below any figure of a walk
+    (mm, mrad)."""
+    a = _walk_states(monkeypatch)
+    with monkeypatch.context() as mp:
+        b = _walk_states(mp, general=True)
+    n = min(len(a), len(b))
+    assert abs(len(a) - len(b)) <= 1
+    assert np.max(np.abs(a[:n] - b[:n])) < 1e-8
+
+
+def test_psd_solve_on_a_rank_deficient_delassus_block():
+    """Four coplanar corners of one sole: G_nn has rank 3; a consistent right-hand side is
+    solved exactly (the displacement is that of the least-squares solve)."""
+    from stridelab.backends._pin_contact import psd_solve
+
+    rng = np.random.default_rng(1)
+    J = rng.normal(size=(3, 20))
+    C = np.array([[1.0, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, -1]])  # 4th = 1st + 2nd − 3rd
+    Jn = C @ J
+    G = Jn @ Jn.T
+    b = Jn @ rng.normal(size=20)
+    y = psd_solve(G, b)
+    ls = np.linalg.lstsq(G, b, rcond=1e-12)[0]
+    assert np.max(np.abs(G @ y - b)) < 1e-12 * np.abs(b).max() * 10
+    assert np.allclose(Jn.T @ y, Jn.T @ ls, rtol=0, atol=1e-10)
