@@ -153,21 +153,48 @@ class EnginePoincareMap:
                 "theta_star": self.theta_star, "x_star": self.x_star.tolist()}
 
     # ------------------------------------------------------------------ the map
-    def initial_state(self, x) -> RobotState:
+    def initial_state(self, x, lead: float = 0.0) -> RobotState:
         """The floating state at the section for x: the ideal map's state on Z ∩ S_θ in
-        right stance, stance sole flat at the origin, lowered by the walk-default sink."""
+        right stance, stance sole flat at the origin, lowered by the walk-default sink.
+        ``lead`` (s, below one tick): the state the ideal model reaches that long after
+        the section (one RK4 step of the law with the sole fixed, which the engine's
+        single support follows to its integration error), so that the engine's tick grid
+        meets the next touchdown at another phase (see `run`'s ``phase``)."""
         q, dq = self.ideal.state_on_section(_as_x(x))
+        if lead > 0:
+            q, dq = self._ideal_flow(q, dq, lead)
         c = StanceCoordinates("right", q, dq, pin.SE3.Identity(), np.zeros(6))
         s = self.chain.to_state(c)
         return s.replace(base_pos=s.base_pos - np.array([0.0, 0.0, self.sink]))
 
-    def run(self, x, steps: int = 1) -> SectionRun:
+    def _ideal_flow(self, q, dq, tau: float) -> tuple[np.ndarray, np.ndarray]:
+        """One RK4 step of length ``tau`` of the ideal single-support closed loop
+        (q̈ = −A⁻¹B of the law, `Wang2012Controller.accelerations`)."""
+        acc = self.ideal.ctrl.accelerations
+
+        def f(y):
+            return np.concatenate([y[14:], acc(y[:14], y[14:])[0]])
+
+        y = np.concatenate([q, dq])
+        k1 = f(y)
+        k2 = f(y + 0.5 * tau * k1)
+        k3 = f(y + 0.5 * tau * k2)
+        k4 = f(y + tau * k3)
+        y = y + tau / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return y[:14], y[14:]
+
+    def run(self, x, steps: int = 1, phase: float = 0.0) -> SectionRun:
         """Run the engine from x until the section of the ``steps``-th step after it (or a
-        fall); the returned ``xs`` has one row per section reached."""
+        fall); the returned ``xs`` has one row per section reached. ``phase`` in [0, 1):
+        the run starts ``phase`` · dt after the section on the ideal flow (`initial_state`),
+        which moves the engine's tick grid against the touchdown by that fraction of a
+        tick."""
         x = _as_x(x)
         if steps < 1:
             raise InvalidInput(f"steps must be >= 1, got {steps}")
-        s0 = self.initial_state(x)
+        if not 0.0 <= phase < 1.0:
+            raise InvalidInput(f"phase must be in [0, 1), got {phase}")
+        s0 = self.initial_state(x, phase * self.dt)
         ctrl = make_controller("wang2012", self.robot, reference=self.gait,
                                m1=self.m1.tolist(), gains=self.gains)
         T = self.gait.duration
@@ -192,132 +219,179 @@ class EnginePoincareMap:
         return SectionRun(x, xs, sim.reason, sim.detail, sim.fell, sim.sim_time, wall,
                           sim.steps_completed, np.array([c["time"] for c in cross]))
 
-    def steps(self, x, n: int) -> np.ndarray:
+    def steps(self, x, n: int, phase: float = 0.0) -> np.ndarray:
         """The n-step map: the section states x_1..x_n (n × 3); raises `EngineRunFailed`
         (with the run: where and why) if the engine falls before the n-th section."""
-        r = self.run(x, n)
+        r = self.run(x, n, phase)
         if r.sections < n:
             raise EngineRunFailed(f"{self.backend}: from x = {r.x0.tolist()} the run reached "
                                   f"{r.sections} of {n} sections: {r.where()}", r)
         return r.xs
 
-    def __call__(self, x) -> np.ndarray:
-        """One step of P_e."""
-        return self.steps(x, 1)[0]
+    def __call__(self, x, phases: int = 1) -> np.ndarray:
+        """One step of P_e; with ``phases`` = K > 1 the mean over K runs started at tick
+        phases 0, 1/K, ..(K−1)/K (`run`), which averages out the touchdown's tick (see
+        `phase_noise`)."""
+        if phases < 1:
+            raise InvalidInput(f"phases must be >= 1, got {phases}")
+        if phases == 1:
+            return self.steps(x, 1)[0]
+        return np.mean([self.steps(x, 1, j / phases)[0] for j in range(phases)], axis=0)
 
     # ------------------------------------------------------------------ noise, A_z
-    def noise(self, x=None, radius: float = 1e-4, points: int = 5,
-              seed: int = 0) -> dict[str, Any]:
-        """P_e's noise at x (default x*) at the scale ``radius``: P_e at ``points`` offsets
-        t d, t evenly in [−radius, radius] along a random unit direction d (seeded), less
-        the least-squares quadratic in t through them. What is left is not the map's
-        smooth part but what the engine's contact events add (a touchdown one tick
-        earlier, a contact point dropped for a tick): ``sigma`` (3) is its RMS per output
-        with points − 3 degrees of freedom, ``level`` their max. Offsets of 1e-9 see none
-        of it on any engine (the map is piecewise smooth), offsets of 1e-4 do on DART
-        (measured: residuals 4e-4 there, 1e-10 on PyBullet)."""
+    def phase_noise(self, x=None, phases: int = 8) -> dict[str, Any]:
+        """P_e's noise at x (default x*): P_e from the same x started at ``phases`` tick
+        phases j/phases (`run`). An engine steps at a fixed dt, so the touchdown lands on
+        a tick up to one dt after the sole reaches the ground, and how far depends on x:
+        P_e is piecewise smooth with a jump each time the touchdown moves to the next tick
+        (a sawtooth in x; on pinocchio at 0.5 ms its period in θ̇ is 1.5e-3 rad/s and its
+        peak-to-peak 6e-3 rad/s in q̇2, measured). Shifting the start by a fraction of a
+        tick walks through one period of it at fixed x. Returns the per-output standard
+        deviation over the phases (``sigma``, the plain map's noise), the mean (the
+        phase-averaged map at x, ``mean``) and, for each K dividing ``phases``, the spread
+        of the K-phase means over the phases/K interleaved sets (``sigma_of_mean``: the
+        noise left in the K-phase map `__call__(x, K)`)."""
         x = self.x_star if x is None else _as_x(x)
-        if points < 4 or points % 2 == 0:
+        if phases < 2:
+            raise InvalidInput(f"phase noise needs >= 2 phases, got {phases}")
+        ys = np.array([self.steps(x, 1, j / phases)[0] for j in range(phases)])
+        sig_k = {}
+        for K in range(1, phases):
+            s = phases // K
+            if phases % K == 0 and s >= 2:
+                means = np.array([ys[j::s].mean(axis=0) for j in range(s)])
+                sig_k[K] = means.std(axis=0, ddof=1).tolist()
+        sigma = ys.std(axis=0, ddof=1)
+        return {"x": x.tolist(), "phases": phases, "sigma": sigma.tolist(),
+                "level": float(sigma.max()), "peak_to_peak": np.ptp(ys, axis=0).tolist(),
+                "mean": ys.mean(axis=0).tolist(), "outputs": ys.tolist(),
+                "sigma_of_mean": sig_k}
+
+    def noise(self, x=None, radius: float = 1e-4, points: int = 5, seed: int = 0,
+              phases: int = 1) -> dict[str, Any]:
+        """P_e's noise at x (default x*) at the scale ``radius``: P_e (``phases``-averaged)
+        at ``points`` offsets t d, t evenly in [−radius, radius] along a random unit
+        direction d (seeded), less the least-squares quadratic in t. ``sigma`` (3) is the
+        RMS left per output (points − 3 degrees of freedom), ``level`` its max. Offsets
+        within one touchdown tick (1e-9 to 1e-5 about x* on pinocchio and pybullet) see
+        the smooth piece only; over ±5e-3 the sawtooth of `phase_noise` shows (RMS 2e-3
+        in q̇2 on pinocchio, measured)."""
+        x = self.x_star if x is None else _as_x(x)
+        if points < 5 or points % 2 == 0:
             raise InvalidInput(f"noise needs an odd number of points >= 5, got {points}")
         rng = np.random.default_rng(seed)
         d = rng.normal(size=3)
         d /= np.linalg.norm(d)
         ts = np.linspace(-radius, radius, points)
-        ys = np.array([self(x + t * d) for t in ts])
+        ys = np.array([self(x + t * d, phases) for t in ts])
         V = np.vander(ts / radius, 3)
         c, *_ = np.linalg.lstsq(V, ys, rcond=None)
         res = ys - V @ c
         sigma = np.sqrt((res ** 2).sum(axis=0) / (points - 3))
         return {"x": x.tolist(), "radius": radius, "points": points, "direction": d.tolist(),
-                "sigma": sigma.tolist(), "level": float(sigma.max()),
+                "phases": phases, "sigma": sigma.tolist(), "level": float(sigma.max()),
                 "max_residual": float(np.abs(res).max()),
                 "slope": (c[1] / radius).tolist(), "offsets": ts.tolist(),
                 "outputs": ys.tolist(), "p_x": ys[points // 2].tolist()}
 
     @staticmethod
-    def step_from_noise(level: float, accuracy: float = 1e-3, floor: float = 1e-5,
+    def step_from_noise(level: float, accuracy: float = 0.02, floor: float = 1e-5,
                         ceiling: float = 1e-2) -> float:
-        """Central-difference step for P_e with noise ``level``: noise adds about
+        """Central-difference step for a map with noise ``level``: noise adds about
         level / h to each entry of A_z, so h = level / accuracy keeps that below
         ``accuracy``; at least ``floor`` (below it the section interpolation's round-off
         and the engines' solver tolerances show: measured 1e-9 steps agree with 1e-7 to
         1e-3 relative only), at most ``ceiling`` = 0.01, the paper's perturbation: beyond
-        it P_e is not linear (PyBullet: a quadratic fit over ±0.01 leaves 1.5e-3,
-        over ±0.001 3e-8)."""
+        it P_e is not linear (PyBullet: a quadratic fit over ±0.01 leaves 1.5e-3, and the
+        ideal map's A_z moves by 0.02-0.1 between steps of 0.01 and 0.02)."""
         if not np.isfinite(level) or level < 0:
             raise InvalidInput(f"noise level must be finite and >= 0, got {level}")
         return float(min(max(level / accuracy, floor), ceiling))
 
-    def jacobian(self, x=None, delta=1e-4) -> tuple[np.ndarray, np.ndarray]:
-        """(A, P_e(x)) with A = ∂P_e/∂x at x by central differences (step ``delta``, one
-        number or three)."""
+    def linearize(self, x=None, delta=1e-2, phases: int = 1, p_x=None) -> PoincareResult:
+        """A_z at x (default x*) by central differences, as a `PoincareResult` (``x_star``
+        is x, ``residual`` is P_e(x) − x; ``p_x``: P_e(x) if known)."""
         x = self.x_star if x is None else _as_x(x)
         d = np.broadcast_to(np.asarray(delta, float), (3,))
         A = np.zeros((3, 3))
         for k in range(3):
             e = np.zeros(3)
             e[k] = d[k]
-            A[:, k] = (self(x + e) - self(x - e)) / (2 * d[k])
-        return A, self(x)
-
-    def linearize(self, x=None, delta=1e-4) -> PoincareResult:
-        """A_z at x (default x*) by central differences, as a `PoincareResult` (``x_star``
-        is x, ``residual`` is P_e(x) − x)."""
-        x = self.x_star if x is None else _as_x(x)
-        A, p = self.jacobian(x, delta)
+            A[:, k] = (self(x + e, phases) - self(x - e, phases)) / (2 * d[k])
+        p = self(x, phases) if p_x is None else _as_x(p_x)
         return PoincareResult(self.m1.copy(), x.copy(), A, np.linalg.eigvals(A), p - x)
 
     def fixed_point(self, x0=None, J0=None, tol: float = 1e-6, max_iter: int = 8,
-                    p0=None) -> dict[str, Any]:
-        """Broyden on F(x) = P_e(x) − x from x0 (default the ideal x*) with the initial
-        Jacobian J0 of F (default A_z(ideal) − I, the model's). Stops when |F| <= ``tol``
-        (max entry; set it at or above P_e's noise) or after ``max_iter`` map evaluations.
-        ``p0``: P_e(x0) if already known. Returns x, |F|, the shift from x*, the iterates."""
+                    p0=None, phases: int = 1) -> dict[str, Any]:
+        """Broyden on F(x) = P_e(x) − x (the ``phases``-averaged map) from x0 (default the
+        ideal x*) with the initial Jacobian J0 of F (default A_z(ideal) − I, the model's).
+        Stops when |F| <= ``tol`` (max entry; set it at P_e's noise: below it the iterates
+        only follow the noise) or after ``max_iter`` updates. ``p0``: the map at x0 if
+        known. Returns x (the iterate of least |F|), |F|, its shift from x*, the iterates."""
         x = self.x_star.copy() if x0 is None else _as_x(x0)
         if J0 is None:
             J0 = self.ideal.linearize().A - np.eye(3)
         J = np.array(J0, float)
-        F = (self(x) if p0 is None else _as_x(p0)) - x
-        hist = [{"x": x.tolist(), "residual": float(np.abs(F).max())}]
+        F = (self(x, phases) if p0 is None else _as_x(p0)) - x
+        hist = [{"x": x.tolist(), "residual": float(np.abs(F).max()), "F": F.tolist()}]
+        best = (float(np.abs(F).max()), x.copy())
         n = 0
         while np.abs(F).max() > tol and n < max_iter:
             dx = -np.linalg.solve(J, F)
             x1 = x + dx
-            F1 = self(x1) - x1
+            F1 = self(x1, phases) - x1
             n += 1
             dF = F1 - F
             J = J + np.outer(dF - J @ dx, dx) / float(dx @ dx)  # Broyden's good update
             x, F = x1, F1
-            hist.append({"x": x.tolist(), "residual": float(np.abs(F).max())})
-        return {"x": x.tolist(), "residual": float(np.abs(F).max()),
-                "converged": bool(np.abs(F).max() <= tol), "evaluations": n + (p0 is None),
-                "shift": (x - self.x_star).tolist(), "iterates": hist}
+            hist.append({"x": x.tolist(), "residual": float(np.abs(F).max()),
+                         "F": F.tolist()})
+            if float(np.abs(F).max()) < best[0]:
+                best = (float(np.abs(F).max()), x.copy())
+        xb = best[1]
+        return {"x": xb.tolist(), "residual": best[0], "converged": bool(best[0] <= tol),
+                "tol": tol, "phases": phases, "updates": n,
+                "shift": (xb - self.x_star).tolist(), "iterates": hist}
 
-    def analyse(self, noise_points: int = 5, noise_radius: float = 1e-4,
-                accuracy: float = 1e-3, fixed_point_iter: int = 6,
-                seed: int = 0) -> dict[str, Any]:
-        """Noise at x*, the fixed point, A_z at it by central differences at two steps
-        (h from the noise and 2h), and the ideal map's A_z beside it."""
+    def analyse(self, phases: int = 4, noise_phases: int = 8, accuracy: float = 0.02,
+                fixed_point_iter: int = 3) -> dict[str, Any]:
+        """The engine's map beside the ideal one, at P_e's measured noise:
+
+        1. `phase_noise` at x* (``noise_phases`` runs): the plain map's noise and that of
+           the ``phases``-averaged map used below (``sigma_of_mean``);
+        2. the fixed point: Broyden on the averaged map from x* (J0 from the ideal A_z),
+           stopped at 2x its noise;
+        3. A_z there by central differences of the averaged map at the step h chosen from
+           its noise (`step_from_noise`) and at h/2: the two must agree to within what
+           the noise allows, about noise/h (``A_step_difference`` and
+           ``A_noise_bound``);
+        4. the ideal map's A_z at x*."""
         t_all = time.perf_counter()
         ideal = self.ideal.linearize()
-        nz = self.noise(self.x_star, radius=noise_radius, points=noise_points, seed=seed)
-        h = self.step_from_noise(nz["level"], accuracy)
-        p0 = np.array(nz["p_x"])
-        tol = max(10.0 * nz["level"], 1e-7)
-        fp = self.fixed_point(self.x_star, ideal.A - np.eye(3), tol=tol,
-                              max_iter=fixed_point_iter, p0=p0)
+        nz = self.phase_noise(self.x_star, noise_phases)
+        sk = nz["sigma_of_mean"].get(phases)
+        level = float(max(sk)) if sk is not None else nz["level"] / np.sqrt(phases)
+        h = self.step_from_noise(level, accuracy)
+        p0 = (np.mean(np.array(nz["outputs"])[::noise_phases // phases], axis=0)
+              if noise_phases % phases == 0 else None)
+        fp = self.fixed_point(self.x_star, ideal.A - np.eye(3), tol=max(2.0 * level, 1e-7),
+                              max_iter=fixed_point_iter, p0=p0, phases=phases)
         xe = np.array(fp["x"])
+        p_xe = np.array(fp["x"]) + _residual_at(fp, xe)
         t0 = time.perf_counter()
-        r1 = self.linearize(xe, h)
+        r1 = self.linearize(xe, h, phases, p_x=p_xe)
         wall_az = time.perf_counter() - t0
-        r2 = self.linearize(xe, 2 * h)
+        r2 = self.linearize(xe, h / 2, phases, p_x=p_xe)
         diff = float(np.abs(r1.A - r2.A).max())
         return {
             **self.settings(),
-            "noise": nz, "step": h, "step2": 2 * h, "fixed_point": fp,
-            "engine": _result_dict(r1), "engine_step2": _result_dict(r2),
+            "phases": phases, "noise": nz, "noise_level": level, "step": h, "step2": h / 2,
+            "fixed_point": fp, "engine": _result_dict(r1), "engine_step2": _result_dict(r2),
             "A_step_difference": diff,
-            "A_step_difference_relative": diff / float(np.abs(r1.A).max()),
+            # each entry of A(h) carries noise of std level √2 / (2h), A(h/2) twice that:
+            # their difference has std √5 times A(h)'s
+            "A_noise": level * np.sqrt(2) / (2 * h),
+            "A_step_difference_expected": np.sqrt(5) * level * np.sqrt(2) / (2 * h),
             "ideal": _result_dict(ideal),
             "az_wall_time": wall_az, "wall_time": time.perf_counter() - t_all,
             "evaluations": self.evaluations,
@@ -480,13 +554,15 @@ def random_directions(n: int, seed: int = 0, norm: float | None = None) -> np.nd
 
 
 # ---------------------------------------------------------------------- scans (Fig. 5)
-#: central-difference step of the scans' engine A_z, from P_e's measured noise at the
-#: default M1 (`EnginePoincareMap.noise`, ±1e-4 about x*, quadratic fit): pinocchio and
-#: pybullet leave 1e-10, so 1e-4 is far above the noise and inside the linear range
-#: (±1e-3 leaves 3e-8 on pybullet); dart leaves 4e-4 to 1e-3 at any radius from 1e-4 to
-#: 1e-2, so only the largest step the linear range allows, 0.01, keeps the noise's share
-#: of A_z's entries near 0.05. Any other backend: 1e-3.
-SCAN_STEPS = {"pinocchio": 1e-4, "pybullet": 1e-4, "dart": 1e-2}
+#: central-difference step and tick phases of the scans' engine A_z. P_e's noise is the
+#: touchdown's tick (`EnginePoincareMap.phase_noise`; at the default M1 about x*, 8 phases:
+#: std 2e-3 in q̇2 on pinocchio, PyBullet and DART alike in order of magnitude), so the
+#: step is the largest the linear range allows, 0.01, and each point is the mean of 2
+#: phases (the noise of the 2-phase mean is about half the plain map's, measured); an
+#: entry of A_z then carries noise of about 0.07 — enough for Fig. 5's decades, not
+#: for telling ρ = 0.95 from 1.05 (`poincare-engine` does that with 4 phases).
+SCAN_STEP = 1e-2
+SCAN_PHASES = 2
 
 #: version of `scan_point`'s record: a scan file of another version is not resumed
 SCAN_VERSION = 1
@@ -496,7 +572,8 @@ def scan_point(backend: str, m1, step: float | None = None, gait_path: str | Non
                ) -> dict[str, Any]:
     """One point of Fig. 5: ρ(A_z) for ``m1`` on the ideal map (``backend`` "ideal") or
     an engine (A_z by central differences about the ideal x*, step ``step`` or
-    `SCAN_STEPS`; P_e(x*) and the one-Newton-step fixed point estimate beside it). A run
+    `SCAN_STEP`, of the `SCAN_PHASES`-averaged map; P_e(x*) and the one-Newton-step fixed
+    point estimate beside it). A run
     that falls is recorded as such, with where (``fell``, ``where``)."""
     from ..controllers.wang2012 import parse_m1
     from .reference_gait import ReferenceGait
@@ -513,11 +590,11 @@ def scan_point(backend: str, m1, step: float | None = None, gait_path: str | Non
             rec.update(fell=False, error=str(e))
         rec["wall_time"] = time.perf_counter() - t0
         return rec
-    h = float(step if step is not None else SCAN_STEPS.get(backend, 1e-3))
-    rec["step"] = h
+    h = float(step if step is not None else SCAN_STEP)
+    rec.update(step=h, phases=SCAN_PHASES)
     try:
         with EnginePoincareMap(backend, m1=m, gait=gait) as em:
-            r = em.linearize(em.x_star, h)
+            r = em.linearize(em.x_star, h, SCAN_PHASES)
             F = r.residual
             try:
                 xe = em.x_star - np.linalg.solve(r.A - np.eye(3), F)
@@ -556,7 +633,7 @@ def scan(points, out=None, jobs: int = 1, gait_path: str | None = None,
     """Fig. 5's points: ``points`` is a list of (backend, m1). Each record is written to
     ``out`` (JSON lines, `records.RecordFile`) as it finishes and a rerun replays the
     stored ones; ``jobs`` processes run the points (OMP_NUM_THREADS=1 in each).
-    ``steps``: per-backend central-difference steps (default `SCAN_STEPS`). Returns the
+    ``steps``: per-backend central-difference steps (default `SCAN_STEP`). Returns the
     records in the order of ``points``."""
     import os
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -565,14 +642,15 @@ def scan(points, out=None, jobs: int = 1, gait_path: str | None = None,
     from ..controllers.wang2012 import parse_m1
     from .records import RecordFile
 
-    st = {**SCAN_STEPS, **(steps or {})}
+    st = dict(steps or {})
     todo = []
     for b, m in points:
         m = parse_m1(m)
-        h = None if b == "ideal" else float(st.get(b, 1e-3))
+        h = None if b == "ideal" else float(st.get(b, SCAN_STEP))
         todo.append((b, m, h))
     log = RecordFile(out, {"kind": "engine-poincare-scan", "version": SCAN_VERSION,
-                           "gait_sha256": gait_digest(gait_path)}, scan_key,
+                           "phases": SCAN_PHASES, "gait_sha256": gait_digest(gait_path)},
+                     scan_key,
                      "Poincaré scan")
     stored = log.open()
     keys = [scan_key({"backend": b, "m1": m, "step": h}) for b, m, h in todo]
@@ -642,6 +720,15 @@ def plot_scan(records: list[dict[str, Any]], rows=(6, 7), path=None):
     if path is not None:
         return save(fig, Path(path), 110)
     return fig
+
+
+def _residual_at(fp: dict[str, Any], x: np.ndarray) -> np.ndarray:
+    """F(x) = P(x) − x of the Broyden iterate at x, from its history (the last evaluation
+    there)."""
+    for it in reversed(fp["iterates"]):
+        if np.array_equal(np.asarray(it["x"]), x):
+            return np.asarray(it["F"], float)
+    raise KeyError("x is not an iterate")
 
 
 def _eig(A) -> list[list[float]]:

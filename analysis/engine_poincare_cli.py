@@ -57,12 +57,14 @@ def _json_default(o):
 @click.option("--ground", default="rigid", show_default=True, help="rigid or soft")
 @click.option("--fit-steps", type=int, default=20, show_default=True,
               help="steps of the perturbed walk A_z is fitted to (0: no fit)")
-@click.option("--noise-radius", type=float, default=1e-4, show_default=True,
-              help="offsets at which P_e's noise is measured")
+@click.option("--phases", type=int, default=4, show_default=True,
+              help="tick phases each map evaluation averages (1: the plain map)")
+@click.option("--noise-phases", type=int, default=8, show_default=True,
+              help="tick phases at which P_e's noise is measured")
 @click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def poincare_engine(backend, m1, dt, sink, option, ground, fit_steps, noise_radius, gait_file,
-                    as_json) -> None:
+def poincare_engine(backend, m1, dt, sink, option, ground, fit_steps, phases, noise_phases,
+                    gait_file, as_json) -> None:
     """The engine's Poincaré map beside the ideal one: P_e's noise, the fixed point
     (Broyden from the ideal x*), A_z by central differences at two steps, A_z fitted to a
     perturbed walk, eigenvalues, spectral radius and transient gain."""
@@ -76,7 +78,7 @@ def poincare_engine(backend, m1, dt, sink, option, ground, fit_steps, noise_radi
             click.echo(f"{backend}: dt {em.dt:g} s, sink {em.sink:g} m, options "
                        f"{em.options or '{}'}; measuring (about 20 engine steps)...", err=True)
         try:
-            rec = em.analyse(noise_radius=noise_radius)
+            rec = em.analyse(phases=phases, noise_phases=noise_phases)
         except Exception as e:
             from .engine_poincare import EngineRunFailed
 
@@ -107,13 +109,15 @@ def _print_engine(rec: dict) -> None:
     nz = rec["noise"]
     con = Console(width=150)
     con.print(f"[bold]{rec['backend']}[/], M1 = {np.round(rec['m1'], 4).tolist()}")
-    con.print(f"noise of P_e (±{nz['radius']:g} about x*, quadratic fit): "
-              f"{np.array2string(np.array(nz['sigma']), precision=2)} -> step {rec['step']:g} "
-              f"and {rec['step2']:g}; A_z differs by {rec['A_step_difference']:.3g} "
-              f"({100 * rec['A_step_difference_relative']:.2g} % of its largest entry)")
+    con.print(f"noise of P_e at x* (std over {nz['phases']} tick phases): "
+              f"{np.array2string(np.array(nz['sigma']), precision=2)}; of the "
+              f"{rec['phases']}-phase mean used below: {rec['noise_level']:.2g}")
+    con.print(f"central differences at step {rec['step']:g} and {rec['step2']:g}: entries "
+              f"differ by up to {rec['A_step_difference']:.3g} (noise alone: about "
+              f"{rec['A_step_difference_expected']:.2g}; each entry ± {rec['A_noise']:.2g})")
     con.print(f"fixed point: x* + {np.array2string(np.array(fp['shift']), precision=5)} "
-              f"(|P_e(x) − x| = {fp['residual']:.2g}, {fp['evaluations']} map evaluations, "
-              f"{'converged' if fp['converged'] else 'NOT converged'})")
+              f"(|P_e(x) − x| = {fp['residual']:.2g} after {fp['updates']} Broyden updates, "
+              f"{'at' if fp['converged'] else 'NOT at'} the noise, tol {fp['tol']:.2g})")
     t = Table(title="A_z eigenvalues")
     for c in ("map", "eigenvalues", "ρ", "transient gain"):
         t.add_column(c)
@@ -157,7 +161,7 @@ def _parse_scan(items: tuple[str, ...]) -> list[tuple[int, np.ndarray]]:
 @click.option("--backends", default="ideal,pinocchio,pybullet,dart", show_default=True,
               help="comma-separated; 'ideal' is the ideal model's map")
 @click.option("--step", "steps", multiple=True,
-              help="central-difference step per backend BACKEND=H [SCAN_STEPS]")
+              help="central-difference step per backend BACKEND=H [0.01, SCAN_STEP]")
 @click.option("--jobs", type=int, default=2, show_default=True, help="worker processes")
 @click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
