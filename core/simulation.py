@@ -9,8 +9,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
-from .contact_geometry import combined_wrench, zmp_from_wrench
 from .controller import Controller, StepEvent
 from .errors import InvalidParameter, SimulationFailed, StridelabError
 from .models import FloatingModel
@@ -107,10 +107,20 @@ def simulate(
     settings: LoopSettings | None = None,
     progress: Callable[[float], None] | None = None,
     meta: dict[str, Any] | None = None,
+    profile: dict[str, float] | None = None,
 ) -> SimulationResult:
     """Run ``controller`` on ``plant`` from ``initial`` for ``duration`` seconds (or until
     ``max_steps`` touchdowns, a fall or divergence). Nothing computed is lost: the
     trajectory up to the failure is returned with the reason and the state where it happened.
+
+    Per tick the loop records only what cannot be recomputed (`Recorder`: state, torques,
+    ground wrenches, contact flags and sole centres, stance, step, the controller's
+    diagnostics); the ZMP and the sole corners are derived from them after the run. Its own
+    kinematics is one forward pass of the stance foot, for the stance-lift check.
+
+    ``profile``: a dict that receives the time (s, summed over the ticks) of each phase of the
+    tick — "state", "contacts", "checks", "body", "controller", "record", "step" — and
+    "ticks"; for benchmarks (a few perf_counter calls per tick when given, none otherwise).
     """
     if not duration > 0:
         raise InvalidParameter("duration", duration, "must be positive (s)")
@@ -123,37 +133,53 @@ def simulate(
     has_body = "body_contacts" in plant.capabilities
     min_points = (ls.touchdown_min_points_soft if plant.settings.ground.kind == "soft"
                   else ls.touchdown_min_points)
-    sole_corners = robot.sole_corners_in_foot()
+    lift = _StanceLift(model) if ls.max_stance_lift is not None else None
+    fall_z = ls.fall_height * robot.leg_length
     plant.reset(initial)
     controller.reset(initial, stance)
-    rec = Recorder()
     n_ticks = int(round(duration / plant.dt))
+    rec = Recorder(n_ticks)
     step_index = 0
     airborne_since: float | None = None
     loaded_since: float | None = None
     reason, detail = "duration", f"ran {duration:g} s"
     state = initial
-    t0 = _time.perf_counter()
+    clock = _time.perf_counter
+    prof = profile
+    if prof is not None:
+        for key in _PHASES:
+            prof.setdefault(key, 0.0)
+        prof.setdefault("ticks", 0)
+    t0 = clock()
     try:
         for k in range(n_ticks):
+            if prof is not None:
+                c0 = clock()
             t = plant.time
             state = plant.state()
+            if prof is not None:
+                c1 = clock()
+                prof["state"] += c1 - c0
+                prof["ticks"] += 1
             vec = state.as_vector()
             if not np.all(np.isfinite(vec)) or np.max(np.abs(vec)) > ls.max_abs_state:
                 reason, detail = "diverged", f"state not finite or beyond {ls.max_abs_state:g}"
                 break
+            if prof is not None:
+                c1 = clock()
             contacts = plant.foot_contacts()
+            if prof is not None:
+                c2 = clock()
+                prof["contacts"] += c2 - c1
             # ------------------------------------------------ events from the last step
-            if state.base_pos[2] < ls.fall_height * robot.leg_length:
+            if state.base_pos[2] < fall_z:
                 reason = "fell"
                 detail = f"torso at z={state.base_pos[2]:.3f} m below fall height"
                 break
-            model.update(state)
             # (not while a landing waits to become the stance foot: the outgoing sole may
             # then leave the ground as it should)
-            if controller.walks and ls.max_stance_lift is not None and loaded_since is None:
-                M = model.data.oMf[model.foot_frame[controller.stance]]
-                z = M.rotation[2] @ sole_corners.T + M.translation[2]
+            if controller.walks and lift is not None and loaded_since is None:
+                z = lift.heights(state, controller.stance)
                 if z.max() > ls.max_stance_lift:
                     reason = "fell"
                     j = int(np.argmax(z))
@@ -162,7 +188,11 @@ def simulate(
                               f"{1e3 * ls.max_stance_lift:g} mm)")
                     break
             if has_body:
+                if prof is not None:
+                    c3 = clock()
                 touching = plant.body_contacts()
+                if prof is not None:
+                    prof["body"] += clock() - c3
                 if touching:
                     reason = "fell"
                     detail = f"non-sole contact with the ground: {', '.join(sorted(touching))}"
@@ -193,6 +223,9 @@ def simulate(
                         if max_steps is not None and step_index >= max_steps:
                             reason, detail = "steps", f"completed {step_index} steps"
                             break
+            if prof is not None:
+                c3 = clock()
+                prof["checks"] += c3 - c2
             tau = controller.torques(state, contacts, t)
             if not np.all(np.isfinite(tau)):
                 reason, detail = "diverged", "controller returned non-finite torques"
@@ -201,9 +234,17 @@ def simulate(
             if done:
                 reason, detail = "done", done
                 break
-            rec.add(controller.diagnostics(),
-                    **_row(model, state, contacts, tau, t, controller.stance, step_index))
+            if prof is not None:
+                c4 = clock()
+                prof["controller"] += c4 - c3
+            rec.add(t, vec, tau, contacts, SIDES.index(controller.stance), step_index,
+                    controller.diagnostics())
+            if prof is not None:
+                c5 = clock()
+                prof["record"] += c5 - c4
             plant.step(tau)
+            if prof is not None:
+                prof["step"] += clock() - c5
             if progress is not None and k % 200 == 0:
                 progress(t)
         else:
@@ -228,8 +269,34 @@ def simulate(
         "detail": detail,
         **(meta or {}),
     }
-    traj = rec.freeze(info)
+    traj = rec.freeze(info, model)
     return SimulationResult(traj, fell, reason, detail, state, plant.time, wall, step_index)
+
+
+#: the phases `simulate(profile=...)` times
+_PHASES = ("state", "contacts", "checks", "body", "controller", "record", "step")
+
+
+class _StanceLift:
+    """Heights of the stance sole's corners P1..P4 from one forward-kinematics pass of the
+    joint placements (positions only) and the stance foot's frame placement: the numbers
+    of `FloatingModel.update` + ``oMf``, at a fraction of its cost."""
+
+    def __init__(self, model: FloatingModel) -> None:
+        self.model, self.m, self.d = model, model.model, model.data
+        self.sc = model.robot.sole_corners_in_foot()
+        self.qj = np.empty(len(model.pin_index))
+        self.q = np.empty(self.m.nq)
+
+    def heights(self, state: RobotState, side: Side) -> np.ndarray:
+        q = self.q
+        q[:3] = state.base_pos
+        q[3:7] = state.base_quat
+        self.qj[self.model.pin_index] = state.q
+        q[7:] = self.qj
+        pin.forwardKinematics(self.m, self.d, q)
+        M = pin.updateFramePlacement(self.m, self.d, self.model.foot_frame[side])
+        return M.rotation[2] @ self.sc.T + M.translation[2]
 
 
 def _finished(controller: Controller) -> str | None:
@@ -239,36 +306,3 @@ def _finished(controller: Controller) -> str | None:
     if callable(f):
         f = f()
     return f if isinstance(f, str) and f else None
-
-
-def _row(model: FloatingModel, state: RobotState, contacts, tau, t, stance: Side, step: int):
-    """One tick's record; ``model`` has been updated to ``state``."""
-    corners = np.empty((2, 4, 3))
-    wrenches = np.empty((2, 6))
-    origins = []
-    flags = np.zeros(2, bool)
-    sc = model.robot.sole_corners_in_foot()
-    for i, side in enumerate(SIDES):
-        M = model.data.oMf[model.foot_frame[side]]
-        corners[i] = (M.rotation @ sc.T).T + M.translation
-        c = contacts[side]
-        wrenches[i] = c.wrench
-        origins.append(c.origin)
-        flags[i] = c.in_contact
-    st = SIDES.index(stance)
-    zmp = np.full(3, np.nan)
-    if flags.any():
-        total = combined_wrench(wrenches, origins, origins[st])
-        if total[2] > 1e-6:
-            zmp = zmp_from_wrench(total, origins[st])
-    return {
-        "time": t,
-        "states": state.as_vector(),
-        "torques": np.asarray(tau, float),
-        "wrenches": wrenches,
-        "in_contact": flags,
-        "zmp": zmp,
-        "sole_corners": corners,
-        "stance": st,
-        "step_index": step,
-    }

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InvalidInput
-from .robot import SIDES
+from .robot import N_JOINTS, SIDES
 from .state import RobotState
 
 _ARRAYS = (
@@ -30,7 +30,7 @@ _ARRAYS = (
 class Trajectory:
     """Per-tick records of a run (N ticks).
 
-    time (N,) s; states (N, 40) `RobotState.as_vector`; torques (N, 14) applied after the
+    time (N,) s; states (N, 41) `RobotState.as_vector`; torques (N, 14) applied after the
     state was read; wrenches (N, 2, 6) ground wrench [F, M] at each sole centre, world,
     [right, left]; in_contact (N, 2) bool; zmp (N, 3) ZMP of the total ground wrench on the
     stance sole plane (NaN when unloaded); sole_corners (N, 2, 4, 3) world P1..P4 of each sole;
@@ -103,48 +103,127 @@ def _jsonable(o: Any) -> Any:
 
 
 class Recorder:
-    """Appends ticks into growing lists, then freezes them into a `Trajectory`."""
+    """The per-tick record of a run: only what cannot be recomputed afterwards (time, state,
+    torques, ground wrenches, contact flags, sole centres, stance, step, the controller's
+    diagnostics), into arrays preallocated for ``n`` ticks; `freeze` derives the ZMP and the
+    sole corners, vectorised, and makes the `Trajectory`."""
 
-    def __init__(self) -> None:
-        self._rows: dict[str, list] = {k: [] for k in _ARRAYS}
+    def __init__(self, n: int = 0) -> None:
+        self._n = 0
+        self._cap = 0
+        self._raw: dict[str, np.ndarray] = {}
+        self._grow(max(int(n), 1))
         self._extras: dict[str, list] = {}
         self.events: list[dict[str, Any]] = []
 
-    def add(self, extras: dict[str, Any] | None = None, **row: Any) -> None:
-        for k in _ARRAYS:
-            self._rows[k].append(row[k])
-        n = len(self._rows["time"]) - 1
-        for k, v in (extras or {}).items():
-            col = self._extras.setdefault(k, [])
-            if len(col) < n:  # a key that appeared late: pad earlier ticks with NaN
-                col.extend([np.full(np.shape(v), np.nan)] * (n - len(col)))
-            col.append(np.asarray(v, float))
+    _SHAPES = {
+        "time": ((), float),
+        "states": ((13 + 2 * N_JOINTS,), float),
+        "torques": ((14,), float),
+        "wrenches": ((2, 6), float),
+        "in_contact": ((2,), bool),
+        "origins": ((2, 3), float),
+        "stance": ((), np.int8),
+        "step_index": ((), np.int32),
+    }
+
+    def _grow(self, cap: int) -> None:
+        for k, (shape, dtype) in self._SHAPES.items():
+            a = np.empty((cap, *shape), dtype)
+            if k in self._raw:
+                a[: self._n] = self._raw[k][: self._n]
+            self._raw[k] = a
+        self._cap = cap
+
+    def add(self, t: float, state_vector: np.ndarray, torques, contacts, stance: int,
+            step: int, extras: dict[str, Any] | None = None) -> None:
+        """One tick: ``contacts`` is the plant's `FootContacts` (right, left)."""
+        n = self._n
+        if n == self._cap:
+            self._grow(2 * self._cap)
+        r = self._raw
+        r["time"][n] = t
+        r["states"][n] = state_vector
+        r["torques"][n] = torques
+        cr, cl = contacts[SIDES[0]], contacts[SIDES[1]]
+        r["wrenches"][n, 0] = cr.wrench
+        r["wrenches"][n, 1] = cl.wrench
+        r["in_contact"][n, 0] = cr.in_contact
+        r["in_contact"][n, 1] = cl.in_contact
+        r["origins"][n, 0] = cr.origin
+        r["origins"][n, 1] = cl.origin
+        r["stance"][n] = stance
+        r["step_index"][n] = step
+        self._n = n + 1
+        if extras:
+            for k, v in extras.items():
+                col = self._extras.setdefault(k, [])
+                if len(col) < n:  # a key that appeared late: pad earlier ticks with NaN
+                    col.extend([np.full(np.shape(v), np.nan)] * (n - len(col)))
+                col.append(np.asarray(v, float))
 
     def __len__(self) -> int:
-        return len(self._rows["time"])
+        return self._n
 
-    def freeze(self, meta: dict[str, Any]) -> Trajectory:
-        shapes = {
-            "time": (0,),
-            "states": (0, 40),
-            "torques": (0, 14),
-            "wrenches": (0, 2, 6),
-            "in_contact": (0, 2),
-            "zmp": (0, 3),
-            "sole_corners": (0, 2, 4, 3),
-            "stance": (0,),
-            "step_index": (0,),
-        }
-        arrays = {
-            k: (np.array(v) if v else np.zeros(shapes[k])) for k, v in self._rows.items()
-        }
-        arrays["in_contact"] = arrays["in_contact"].astype(bool)
-        arrays["stance"] = arrays["stance"].astype(np.int8)
-        arrays["step_index"] = arrays["step_index"].astype(np.int32)
-        n = len(self._rows["time"])
+    def freeze(self, meta: dict[str, Any], model=None) -> Trajectory:
+        """The `Trajectory`; ``model`` (a `FloatingModel` of the robot) gives the sole
+        corners (zeros without it)."""
+        n = self._n
+        a = {k: v[:n].copy() for k, v in self._raw.items()}
+        origins = a.pop("origins")
+        a["zmp"] = zmp_of_ticks(a["wrenches"], origins, a["in_contact"], a["stance"])
+        a["sole_corners"] = (sole_corners_of_states(model, a["states"]) if model is not None
+                             else np.zeros((n, 2, 4, 3)))
         extras = {}
         for k, col in self._extras.items():
             if len(col) < n:
                 col = col + [np.full(np.shape(col[0]), np.nan)] * (n - len(col))
             extras[k] = np.array(col)
-        return Trajectory(**arrays, events=list(self.events), meta=meta, extras=extras)
+        return Trajectory(**a, events=list(self.events), meta=meta, extras=extras)
+
+
+def zmp_of_ticks(wrenches: np.ndarray, origins: np.ndarray, in_contact: np.ndarray,
+                 stance: np.ndarray, min_fz: float = 1e-6) -> np.ndarray:
+    """ZMP (N, 3) of the total ground wrench on the stance sole plane per tick, NaN where no
+    foot is in contact or the normal force is not above ``min_fz``: per tick the numbers of
+    `core.contact_geometry.combined_wrench` about the stance sole centre and `zmp_from_wrench`,
+    for all ticks at once (the same operations, element for element)."""
+    n = len(wrenches)
+    p = origins[np.arange(n), stance.astype(np.intp)] if n else np.zeros((0, 3))
+    total = np.zeros((n, 6))
+    for i in range(2):
+        w = wrenches[:, i].copy()
+        w[:, 3:] = w[:, 3:] + np.cross(origins[:, i] - p, w[:, :3])
+        total += w
+    zmp = np.full((n, 3), np.nan)
+    ok = in_contact.any(axis=1) & (total[:, 2] > min_fz)
+    f, m, o = total[ok, 2], total[ok, 3:], p[ok]
+    zmp[ok, 0] = o[:, 0] - m[:, 1] / f
+    zmp[ok, 1] = o[:, 1] + m[:, 0] / f
+    zmp[ok, 2] = o[:, 2]
+    return zmp
+
+
+def sole_corners_of_states(model, states: np.ndarray) -> np.ndarray:
+    """World P1..P4 of each sole (N, 2, 4, 3) for `RobotState.as_vector` rows ``states``:
+    one forward-kinematics pass (positions) per tick and the foot frames' placements."""
+    import pinocchio as pin
+
+    n = len(states)
+    out = np.empty((n, 2, 4, 3))
+    m, d = model.model, model.data
+    sc = model.robot.sole_corners_in_foot()
+    frames = [model.foot_frame[s] for s in SIDES]
+    q = np.empty(m.nq)
+    qj = np.empty(len(model.pin_index))
+    pidx = model.pin_index
+    for k in range(n):
+        x = states[k]
+        q[:7] = x[:7]
+        qj[pidx] = x[13 : 13 + N_JOINTS]
+        q[7:] = qj
+        pin.forwardKinematics(m, d, q)
+        for i, f in enumerate(frames):
+            M = pin.updateFramePlacement(m, d, f)
+            out[k, i] = (M.rotation @ sc.T).T + M.translation
+    return out

@@ -53,3 +53,50 @@ def test_no_finished_runs_the_duration():
     res = simulate(_plant(robot), _stand(robot), sl.RobotState.standing(robot), "right",
                    duration=0.02)
     assert res.reason == "duration" and len(res.trajectory) == 20
+
+
+def test_derived_fields_are_the_per_tick_formulas_bit_for_bit():
+    """The loop records raw arrays and derives ZMP and sole corners after the run: they
+    must be the numbers of the per-tick formulas (`combined_wrench` about the stance sole
+    centre + `zmp_from_wrench`; forward kinematics + foot frame placement) exactly."""
+    import numpy as np
+
+    import stridelab.backends.pinocchio as bp
+    from stridelab.analysis.walking import walk
+    from stridelab.core.contact_geometry import combined_wrench, zmp_from_wrench
+    from stridelab.core.models import FloatingModel
+    from stridelab.core.robot import SIDES
+
+    seen = []  # the sole centres the plant reported at each tick
+
+    orig = bp.PinocchioPlant.foot_contacts
+
+    def foot_contacts(self):
+        c = orig(self)
+        seen.append((self.time, [c[s].origin.copy() for s in SIDES]))
+        return c
+
+    bp.PinocchioPlant.foot_contacts = foot_contacts
+    try:
+        tr = walk("pinocchio", "wang2012", 1).sim.trajectory
+    finally:
+        bp.PinocchioPlant.foot_contacts = orig
+    origins = {t: o for t, o in seen}
+    fm = FloatingModel(sl.RobotParams())
+    sc = fm.robot.sole_corners_in_foot()
+    n_zmp = 0
+    for i in range(0, len(tr), 7):
+        o = origins[tr.time[i]]
+        st = int(tr.stance[i])
+        zmp = np.full(3, np.nan)
+        if tr.in_contact[i].any():
+            total = combined_wrench(tr.wrenches[i], o, o[st])
+            if total[2] > 1e-6:
+                zmp = zmp_from_wrench(total, o[st])
+                n_zmp += 1
+        assert np.array_equal(zmp, tr.zmp[i], equal_nan=True)
+        fm.update(tr.state(i))
+        for j, side in enumerate(SIDES):
+            M = fm.data.oMf[fm.foot_frame[side]]
+            assert np.array_equal((M.rotation @ sc.T).T + M.translation, tr.sole_corners[i, j])
+    assert n_zmp > 100
