@@ -245,8 +245,11 @@ def walk(backend, controller, steps, ground, stiffness, damping, m1, eps, eps_ya
         res.sim.trajectory.save(out)
     if plot_dir:
         from .analysis.plots import plot_walk
+        from .analysis.steering_plots import plot_feet
 
         metrics["plots"] = [str(p) for p in plot_walk(res.sim.trajectory, plot_dir, robot)]
+        metrics["plots"].append(str(plot_feet(metrics, Path(plot_dir) / "feet_at_impacts.png",
+                                              f"{controller} on {backend}: feet at impacts")))
     if as_json:
         click.echo(json.dumps(metrics, default=float))
     else:
@@ -285,7 +288,7 @@ def _print_walk(m: dict) -> None:
     for k in ("backend", "controller", "ground", "ground_params", "dt", "sink", "m1",
               "steps_completed", "fell", "reason", "detail", "max_zmp_error",
               "max_zmp_error_settled", "max_stance_corner_height", "mean_speed", "gait_speed",
-              "realtime_factor"):
+              "lateral_offset", "realtime_factor"):
         if k in m and m[k] is not None:
             v = m[k]
             t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
@@ -357,13 +360,23 @@ def validate(backends_, checks, examples, seed, as_json) -> None:
 @click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="append results here as JSON lines (a scan resumes from it)")
+@click.option("--yaw", is_flag=True,
+              help="the extended map of §7 with the heading: A_e, F, the DLQR gain K and the "
+                   "closed-loop eigenvalues (default M1 unless --m1)")
+@click.option("--r", "r", type=float, default=5.0, show_default=True,
+              help="--yaw: DLQR weight of δβ'δβ")
 @click.option("--json", "as_json", is_flag=True, help="print JSON")
-def poincare(m1, scan, gait_file, out, as_json) -> None:
+def poincare(m1, scan, gait_file, out, yaw, r, as_json) -> None:
     """Restricted Poincaré map of the HZD on the ideal model: A_z, eigenvalues, stability."""
     from .analysis.poincare import RestrictedPoincareMap
     from .analysis.reference_gait import ReferenceGait
 
     gait = ReferenceGait.load(gait_file) if gait_file else ReferenceGait.load()
+    if yaw:
+        if scan:
+            _bad("--yaw and --scan do not go together")
+        _poincare_yaw(gait, "default" if m1 is None else _parse_m1(m1), r, as_json)
+        return
     base = _parse_m1(m1)
     base = np.zeros(10) if base is None else base
     runs: list[np.ndarray] = []
@@ -412,6 +425,43 @@ def poincare(m1, scan, gait_file, out, as_json) -> None:
             click.echo(f"M1 {nz or '{}'}: {msg}")
     if as_json:
         click.echo(json.dumps(results[0] if len(results) == 1 and not scan else results))
+
+
+def _poincare_yaw(gait, m1, r: float, as_json: bool) -> None:
+    from .analysis.steering import PAPER_CLOSED_LOOP, default_design
+
+    if not (np.isfinite(r) and r > 0):
+        _bad(f"--r must be a positive number, got {r}")
+    d = default_design(gait, m1=m1)
+    K = d.gain(r)
+    ev = d.closed_loop_eigenvalues(r)
+    pf = d.paper_form(r)
+
+    def cplx(v):
+        return [[complex(e).real, complex(e).imag] for e in v]
+
+    rec = {"x_star": d.x_star.tolist(), "A_e": d.A_e.tolist(), "F": d.F.tolist(),
+           "A_m": d.A_m.tolist(), "K": K.tolist(), "r": r,
+           "open_loop_eigenvalues": cplx(np.linalg.eigvals(d.A_e)),
+           "closed_loop_eigenvalues": cplx(ev),
+           "paper_form_eigenvalues": cplx(pf["eigenvalues"]),
+           "paper_form_mirrored_loop_eigenvalues": cplx(pf["mirrored_loop_eigenvalues"]),
+           "paper_closed_loop_eigenvalues": list(PAPER_CLOSED_LOOP)}
+    if as_json:
+        click.echo(json.dumps(rec))
+        return
+    with np.printoptions(precision=4, suppress=True, linewidth=130):
+        click.echo(f"x_e* = [q2, dq2, dtheta, q0] = {d.x_star}")
+        click.echo(f"A_e (world heading, one right-stance step; eq. 42):\n{d.A_e}")
+        click.echo(f"F = dP/dbeta:\n{d.F}")
+        click.echo(f"K (DLQR, r = {r:g}, on the mirrored per-step map D A_e, D F):\n{K}")
+        click.echo("open-loop |eig(A_e)|: " + " ".join(
+            f"{abs(e):.4f}" for e in np.linalg.eigvals(d.A_e)))
+        click.echo("closed-loop eig(A_m - F_m K): " + " ".join(f"{complex(e):.4f}" for e in ev))
+        click.echo("paper's form, eig(A_e - F K_p): " + " ".join(
+            f"{complex(e):.4f}" for e in pf["eigenvalues"]))
+        click.echo("the paper's eq. (48), for its robot and gait: " + " ".join(
+            f"{e:g}" for e in PAPER_CLOSED_LOOP))
 
 
 @main.command("m1-search")

@@ -45,11 +45,11 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
 class GaitParams:
     """Design parameters of one step of the symmetric periodic gait (SI units).
 
-    Defaults: a 0.45 m step at 0.6 m/s (DESIGN.md: the paper's figures suggest 0.4-0.5 m at
+    Defaults: a 0.45 m step at 0.6 m/s (docs/design.md: the paper's figures suggest 0.4-0.5 m at
     0.5-0.8 m/s); the landing sole 0.19 m to the side (the hip width: legs parallel); friction
     mu = 0.7 (`PlantSettings` default) used up to 80 %; ZMP 1 cm inside the sole; 2 cm of
     swing clearance mid-step and the swing sole at most 6 cm high (the axis of the paper's
-    Fig. 7). The others keep the gait humanlike and leave the controllers room (DESIGN.md's
+    Fig. 7). The others keep the gait humanlike and leave the controllers room (docs/design.md's
     pitfalls: without them the optimiser twists the body about the stance foot and locks the
     knee): torso roll/pitch/yaw within 0.1 rad, hip and ankle yaw within 0.2 rad, knees bent at
     least 0.15 rad, swing sole tilted at most 0.3 rad, every joint 0.05 rad inside its limits,

@@ -1,7 +1,7 @@
 """SLSQP on the gait program: scaled variables, cached values and Jacobians, best feasible
 iterate kept.
 
-DESIGN.md's measured recipe. The program has 70 variables, ~1200 sampled inequalities and 6
+docs/design.md's measured recipe. The program has 70 variables, ~1200 sampled inequalities and 6
 equalities; its functions are one sweep of RNEA and kinematics over the samples (< 1 ms), so
 forward-difference Jacobians (70 sweeps) are affordable. Values and Jacobians are cached
 separately by the exact bytes of the iterate: SLSQP asks for the cost, the constraints and

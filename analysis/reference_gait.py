@@ -5,13 +5,12 @@ right stance as 14 degree-6 polynomials in s = t/T (paper coordinates q1..q14, s
 the identity), with the design parameters, the robot it was designed for, the design's
 variables and its metrics. Everything else is derived on load:
 
-* θ(s) = q3(s) + q4(s)/2 (eq. 8, `core.stance.THETA_WEIGHTS`) is a polynomial too; the step
-  runs from ``theta_i = θ(0)`` to ``theta_f = θ(1)``. **In this repository's coordinates θ
-  decreases during forward walking** (q_j are physical joint angles about y pointing left:
-  a positive stance-ankle pitch leans the shin backwards), so ``theta_f < theta_i``;
-  ``direction`` is the sign of θ_f - θ_i and `phase` maps θ to the increasing s in [0, 1].
-  Nothing here assumes a sign: were `THETA_WEIGHTS` negated in core, the same file would
-  load with θ increasing and ``direction = +1``.
+* θ(s) = cᵀ q(s) with c = `core.stance.THETA_WEIGHTS`, θ = −(q3 + q4/2) on our joint axes
+  (eq. 8 with the paper's axes; see `core.stance`), is a polynomial too; the step runs from
+  ``theta_i = θ(0)`` to ``theta_f = θ(1)`` and θ increases during forward walking
+  (``theta_f > theta_i``, ``direction = +1``: the shipped gait has θ_i = −0.287,
+  θ_f = 0.272). ``direction`` is the sign of θ_f − θ_i and `phase` maps θ to the increasing s
+  in [0, 1]; nothing here assumes the sign.
 * h_d(θ) = q(s(θ)) with s(θ) the inverse of the monotonic θ(s) (table lookup, then Newton on
   the polynomial to round-off), dh = q'(s)/θ'(s), ddh = (q''(s) - dh θ''(s)) / θ'(s)²: exact
   derivatives of the time polynomials, so eq. (9) holds to round-off along the step.

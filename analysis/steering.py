@@ -52,6 +52,8 @@ DESIGN_VERSION = 1
 #: the design shipped for the shipped gait, default M1 and default gains
 DESIGN_PATH = Path(__file__).parent / "data" / "steering_design.json"
 D_MIRROR = np.diag([1.0, 1.0, 1.0, -1.0])
+#: eq. (48): the paper's closed-loop eigenvalues, r = 5, for its robot and gait
+PAPER_CLOSED_LOOP = (-0.3154, 0.1214, -0.0016, 0.0074)
 
 
 class ExtendedPoincareMap:

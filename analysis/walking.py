@@ -148,6 +148,12 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
     from ..core.registry import host
 
     cls = host().controller(controller)
+    if not getattr(cls, "walks", False):
+        walking = [n for n in host().names("controller")
+                   if getattr(host().controller(n), "walks", False)]
+        raise InvalidInput(f"controller {controller!r} does not walk (it never exchanges the "
+                           f"legs: its `walks` is False); walking controllers: "
+                           f"{', '.join(walking)}")
     if isinstance(cls, type) and issubclass(cls, Wang2012Controller):  # the laws with an M1
         m1 = parse_m1(m1).tolist()  # "default" is WALKING_M1, None is M1 = 0
         params["m1"] = m1
@@ -249,7 +255,32 @@ def walk_metrics(sim: SimulationResult, chain: StanceChain, gait) -> dict[str, A
     else:
         out["mean_speed"] = None
     out["gait_speed"] = gait.speed
+    out.update(impact_headings(tr, chain.floating))
     return out
+
+
+def impact_headings(tr, model) -> dict[str, Any]:
+    """The feet at the start and at each touchdown (§7.1, Fig. 18): per impact the sole
+    centres and directions q_l, q_r (degrees), the midpoints, and the heading q0 (eq. 39,
+    degrees, continuous through ±180°); ``lateral_offset`` is the last midpoint's y less
+    the first's."""
+    from ..core.heading import feet, mean_angle
+
+    times = [0.0] + [e["time"] for e in tr.events if e["kind"] == "touchdown"]
+    rows, q0 = [], []
+    for t in times:
+        i = min(int(np.searchsorted(tr.time, t - 1e-12)), len(tr) - 1)
+        f = feet(model, tr.state(i))
+        (pl, ql), (pr, qr) = f["left"], f["right"]
+        a = mean_angle(ql, qr)
+        q0.append(a if not q0 else q0[-1] + float(np.angle(np.exp(1j * (a - q0[-1])))))
+        rows.append({"time": float(tr.time[i]), "left": pl[:2].tolist(),
+                     "right": pr[:2].tolist(), "q_l_deg": float(np.degrees(ql)),
+                     "q_r_deg": float(np.degrees(qr))})
+    mids = [(0.5 * (np.array(r["left"]) + np.array(r["right"]))).tolist() for r in rows]
+    return {"feet": rows, "midpoints": mids,
+            "impact_heading_deg": [float(np.degrees(v)) for v in q0],
+            "lateral_offset": float(mids[-1][1] - mids[0][1])}
 
 
 def poincare_crossings(tr, chain: StanceChain, th_star: float) -> list[dict[str, Any]]:

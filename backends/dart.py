@@ -6,7 +6,7 @@ torso frame in world. Its velocities, in dartpy 6.20, are ``[ω, v]`` in *world*
 velocity read back equal them, and the translation integrates by ``v dt``; older DART used
 the torso's own frame, ``[ω_body, v_body]``). The backend probes which one its dartpy uses
 when it builds the robot and maps either exactly: `RobotState` carries a quaternion and
-world-frame velocities (DESIGN.md). Joints are mapped by DOF name, never by position (DART
+world-frame velocities (docs/design.md). Joints are mapped by DOF name, never by position (DART
 orders the URDF's joints its own way: left leg first).
 
 Model. Every DOF is FORCE-actuated with no damping, spring or Coulomb friction, and position,

@@ -30,7 +30,7 @@ from .errors import InvalidInput, InvalidParameter, reject_unknown_fields
 Side = Literal["right", "left"]
 SIDES: tuple[Side, Side] = ("right", "left")
 
-#: Mechanical joints of one leg, pelvis to foot (DESIGN.md), with their axis in the parent.
+#: Mechanical joints of one leg, pelvis to foot (docs/design.md), with their axis in the parent.
 LEG_JOINTS: tuple[tuple[str, str], ...] = (
     ("hip_yaw", "z"),
     ("hip_roll", "x"),

@@ -3,7 +3,7 @@
 The chain is rooted at the stance sole (a free-flyer root so the ground wrench appears as the
 root rows of the dynamics; fixing the root gives the paper's single-support model). Its joints
 are the stance leg's in reverse order with negated axes, so each q_j is the physical joint
-angle and its torque keeps its meaning (DESIGN.md, "Measured pitfalls"):
+angle and its torque keeps its meaning (docs/design.md, "Measured pitfalls"):
 
     q1..q3  stance ankle yaw, roll, pitch     q8..q10  swing hip yaw, roll, pitch
     q4      stance knee                       q11      swing knee

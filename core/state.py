@@ -1,4 +1,4 @@
-"""The floating state of the robot, shared by every backend (DESIGN.md, Conventions)."""
+"""The floating state of the robot, shared by every backend (docs/design.md, Conventions)."""
 
 from __future__ import annotations
 

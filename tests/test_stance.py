@@ -133,7 +133,7 @@ def test_mirror_is_an_involution_and_keeps_height():
 
 def test_e_matrix_is_the_relabelling():
     """E q of a right-stance configuration equals the left-stance coordinates of the same
-    robot (positions, not only angles: DESIGN.md's pitfall)."""
+    robot (positions, not only angles: docs/design.md's pitfall)."""
     rng = np.random.default_rng(4)
     q = rng.uniform(LO, HI)[np.arange(14)] * 0.3
     c = StanceCoordinates("right", q, np.zeros(14), pin.SE3.Identity(), np.zeros(6))
