@@ -6,6 +6,7 @@ backend's contact model is the soles' corners, as in the paper's simulator."""
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 from ..core.models import FloatingModel
 from ..core.robot import SIDES
@@ -26,20 +27,43 @@ def _torso_corners() -> np.ndarray:
 _CORNERS = _torso_corners()
 
 
+class BodyCheck:
+    """`touching_links` with the joint ids looked up once and a positions-only forward
+    kinematics pass (the joint placements it reads do not depend on velocities)."""
+
+    def __init__(self, fm: FloatingModel) -> None:
+        self.fm, self.model = fm, fm.model
+        self.data = fm.model.createData()
+        self.ids = tuple((side, tuple(fm.model.getJointId(f"{side}_{j}")
+                                      for j in ("hip_pitch", "knee", "ankle_pitch")))
+                         for side in SIDES)
+        self.q = np.empty(fm.model.nq)
+        self.qj = np.empty(len(fm.pin_index))
+
+    def __call__(self, state: RobotState) -> frozenset[str]:
+        out = set()
+        R, p = state.rotation, state.base_pos
+        if np.min(_CORNERS @ R.T[:, 2] + p[2]) < 0.0:
+            out.add("torso")
+        q = self.q
+        q[:3] = p
+        q[3:7] = state.base_quat
+        self.qj[self.fm.pin_index] = state.q
+        q[7:] = self.qj
+        pin.forwardKinematics(self.model, self.data, q)
+        oMi = self.data.oMi
+        for side, (hip, knee, ankle) in self.ids:
+            zh = oMi[hip].translation[2]
+            zk = oMi[knee].translation[2]
+            za = oMi[ankle].translation[2]
+            if min(zh, zk) < _LEG_RADIUS:
+                out.add(f"{side}_thigh")
+            if min(zk, za) < _LEG_RADIUS:
+                out.add(f"{side}_shin")
+        return frozenset(out)
+
+
 def touching_links(fm: FloatingModel, state: RobotState) -> frozenset[str]:
     """Links below the ground plane z = 0 (torso box corner, or a leg segment within its
     radius of the plane)."""
-    fm.update(state)
-    d, m = fm.data, fm.model
-    out = set()
-    R, p = state.rotation, state.base_pos
-    if np.min(_CORNERS @ R.T[:, 2] + p[2]) < 0.0:
-        out.add("torso")
-    for side in SIDES:
-        zs = [d.oMi[m.getJointId(f"{side}_{j}")].translation[2]
-              for j in ("hip_pitch", "knee", "ankle_pitch")]
-        if min(zs[0], zs[1]) < _LEG_RADIUS:
-            out.add(f"{side}_thigh")
-        if min(zs[1], zs[2]) < _LEG_RADIUS:
-            out.add(f"{side}_shin")
-    return frozenset(out)
+    return BodyCheck(fm)(state)

@@ -10,7 +10,6 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from ..core.errors import SolverFailure
 from ..core.models import FloatingModel
 from ..core.robot import SIDES
 
@@ -112,8 +111,9 @@ class RigidStepNumpy:
         self.tau = np.zeros(nv)
 
     def prepare(self, M, nle, tau_j, v, dt, Jr, Jl, Rr, tr, Rl, tl) -> int:
-        """Everything up to the LCP; returns the number k of active corners, or -1 if the
-        joint torques ``tau_j`` (14, canonical order) are not all finite."""
+        """Everything up to the LCP; returns the number k of active corners, -1 if the joint
+        torques ``tau_j`` (14, canonical order) are not all finite, -2 if M is not positive
+        definite."""
         from scipy.linalg.blas import dgemv, dsyrk, dtrsm
         from scipy.linalg.lapack import dpotrf, dpotrs
 
@@ -122,8 +122,8 @@ class RigidStepNumpy:
         tau = self.tau
         tau[self.tau_idx] = tau_j
         U, info = dpotrf(M, lower=0, clean=0)
-        if info != 0:
-            raise SolverFailure(f"mass matrix not positive definite (dpotrf info {info})")
+        if info != 0:  # M not positive definite (a state gone non-finite): not this step
+            return -2
         self._U = U
         x, _ = dpotrs(U, tau - nle, lower=0)
         self.v_free = v + dt * x

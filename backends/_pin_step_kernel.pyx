@@ -22,8 +22,6 @@ import numpy as np
 from scipy.linalg import cython_blas as _cython_blas
 from scipy.linalg import cython_lapack as _cython_lapack
 
-from ..core.errors import SolverFailure
-
 ctypedef void (*dgemv_t)(char *trans, int *m, int *n, double *alpha, double *a, int *lda,
                          double *x, int *incx, double *beta, double *y,
                          int *incy) noexcept nogil
@@ -97,8 +95,9 @@ cdef class RigidStep:
         self.r = np.empty((NC, 3))
 
     def prepare(self, M, nle, tau_j, v, double dt, Jr, Jl, Rr, tr, Rl, tl):
-        """Everything up to the LCP; returns the number k of active corners, or -1 if the
-        joint torques ``tau_j`` (14, canonical order) are not all finite."""
+        """Everything up to the LCP; returns the number k of active corners, -1 if the joint
+        torques ``tau_j`` (14, canonical order) are not all finite, -2 if M is not positive
+        definite."""
         cdef Py_ssize_t nv = self.nv, i, j, a, f, s, t, k, K, N, mm = self.m, l
         cdef const double[::1, :] Mv = M
         cdef const double[:] nlev = nle, tjv = tau_j, vv = v
@@ -123,8 +122,8 @@ cdef class RigidStep:
             for i in range(nv):
                 Uv[i, j] = Mv[i, j]
         _dpotrf(&up, &n, &Uv[0, 0], &n, &info)
-        if info != 0:
-            raise SolverFailure(f"mass matrix not positive definite (dpotrf info {info})")
+        if info != 0:  # M not positive definite (a state gone non-finite): not this step
+            return -2
         self._U = U
         x = np.empty(nv)
         cdef double[::1] xv = x

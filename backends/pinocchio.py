@@ -219,6 +219,7 @@ class PinocchioPlant(Plant):
                 assert F.parentJoint == S.parentJoint  # the sole centre is fixed on the foot
                 off[i] = (F.placement.inverse() * S.placement).translation
             rs.sole_offset = off
+        self._body = None  # `_pin_body.BodyCheck`, made on first use
         self._closed = False
         self.last_solve: dict[str, Any] = {}
         self.reset(RobotState.standing(robot))
@@ -240,7 +241,7 @@ class PinocchioPlant(Plant):
 
     def state(self) -> RobotState:
         if self._state_cache is None:
-            self._state_cache = self._fm.from_pinocchio(self._q, self._v)
+            self._state_cache = _state_of(self._q, self._v, self._pin_index)
         return self._state_cache
 
     @property
@@ -253,7 +254,10 @@ class PinocchioPlant(Plant):
         if self._rigid is not None:
             self._step_rigid(torques)
             return
-        tau_j = check_torques(torques)
+        self._step_general(check_torques(torques))
+
+    def _step_general(self, tau_j: np.ndarray) -> None:
+        """The step of the soft ground and the cone solvers (explicit M⁻¹)."""
         dt = self.settings.dt
         m, d = self._model, self._data
         q, v = self._q, self._v
@@ -324,8 +328,11 @@ class PinocchioPlant(Plant):
                        pin.getFrameJacobian(m, d, fr, pin.LOCAL_WORLD_ALIGNED),
                        pin.getFrameJacobian(m, d, fl, pin.LOCAL_WORLD_ALIGNED),
                        Mr.rotation, Mr.translation, Ml.rotation, Ml.translation)
-        if k < 0:
+        if k == -1:
             check_torques(tau_j)  # raises: not finite
+        if k == -2:  # M not positive definite (the state is going non-finite): the general
+            self._step_general(tau_j)  # step carries on as before, the loop sees divergence
+            return
         forces = np.zeros((N_CORNERS, 3))
         if k == 0:
             v_new = v_pos = rs.v_free
@@ -438,12 +445,21 @@ class PinocchioPlant(Plant):
                 out[side] = FootContact(side, False, np.zeros(6), o, ())
         else:
             P, forces, centres = self._report
+            loaded = forces[:, 2] > 0.0
             for i, side in enumerate(SIDES):
-                pts = []
-                for j in range(N_PER_FOOT * i, N_PER_FOOT * (i + 1)):
-                    if forces[j, 2] > 0.0:
-                        pts.append(ContactPoint(P[j].copy(), _NORMAL, forces[j].copy()))
-                out[side] = FootContact.from_points(side, centres[i].copy(), tuple(pts))
+                o = centres[i].copy()
+                sel = N_PER_FOOT * i + np.flatnonzero(loaded[N_PER_FOOT * i:N_PER_FOOT * (i + 1)])
+                w = np.zeros(6)
+                if sel.size:
+                    # `FootContact.from_points`'s sums, the same operations on the same numbers
+                    r = P[sel] - o
+                    f = forces[sel]
+                    w[:3] = f.sum(axis=0)
+                    w[3] = float((r[:, 1] * f[:, 2] - r[:, 2] * f[:, 1]).sum())
+                    w[4] = float((r[:, 2] * f[:, 0] - r[:, 0] * f[:, 2]).sum())
+                    w[5] = float((r[:, 0] * f[:, 1] - r[:, 1] * f[:, 0]).sum())
+                pts = tuple(ContactPoint(P[j].copy(), _NORMAL, forces[j].copy()) for j in sel)
+                out[side] = FootContact(side, sel.size > 0, w, o, pts)
         self._contacts_cache = out
         return out
 
@@ -462,9 +478,11 @@ class PinocchioPlant(Plant):
         """Torso box corners, thighs and shins (segments between joint centres, radius of
         their visual cylinders) touching the ground plane."""
         self._check_open()
-        from ._pin_body import touching_links
+        if self._body is None:
+            from ._pin_body import BodyCheck
 
-        return touching_links(self._fm, self.state())
+            self._body = BodyCheck(self._fm)
+        return self._body(self.state())
 
     # ------------------------------------------------------------------ snapshot
     def snapshot(self) -> Any:
@@ -514,6 +532,24 @@ class PinocchioPlant(Plant):
             from ..core.errors import SimulationFailed
 
             raise SimulationFailed("the pinocchio plant is closed")
+
+
+_STATE_FIELDS = ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "q", "dq")
+
+
+def _state_of(q: np.ndarray, v: np.ndarray, pin_index: np.ndarray) -> RobotState:
+    """`FloatingModel.from_pinocchio` (the same operations, so the same numbers) without
+    `RobotState`'s validation: the plant's own state is finite-shaped by construction and
+    its quaternion is normalised here (the unvalidated fast path for states an engine
+    builds; the validation stays at every public entry)."""
+    quat = q[3:7] / np.linalg.norm(q[3:7])
+    R = pin.Quaternion(quat[3], quat[0], quat[1], quat[2]).toRotationMatrix()
+    st = object.__new__(RobotState)
+    for name, a in zip(_STATE_FIELDS, (q[:3].copy(), quat, R @ v[:3], R @ v[3:6],
+                                       q[7:][pin_index], v[6:][pin_index]), strict=True):
+        a.setflags(write=False)
+        object.__setattr__(st, name, a)
+    return st
 
 
 @hookimpl

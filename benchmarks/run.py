@@ -3,7 +3,8 @@
 Usage: ``python -m benchmarks.run [-k SUBSTRING] [--repeat N]`` from the repository root.
 
 Each ``benchmarks/bench_*.py`` module defines ``cases()`` yielding ``(label, fn, number)``:
-``fn()`` is timed ``number`` times per repeat and the per-call time is reported. Set-up
+``fn()`` is timed ``number`` times per repeat and the per-call time is reported
+(``number = 0``: a report, run once untimed, that prints its own figures). Set-up
 happens in ``cases()`` and is not timed. A module whose engine is missing reports the error
 and the others still run.
 """
@@ -49,6 +50,12 @@ def main(argv: list[str] | None = None) -> int:
             continue
         for label, fn, number in cases:
             if args.k not in label:
+                continue
+            if number == 0:  # a report: runs once and prints its own figures
+                print(label)
+                sys.stdout.flush()
+                fn()
+                sys.stdout.flush()
                 continue
             fn()  # warm-up (JIT, caches)
             times = []
