@@ -28,37 +28,58 @@ _CORNERS = _torso_corners()
 
 
 class BodyCheck:
-    """`touching_links` with the joint ids looked up once and a positions-only forward
-    kinematics pass (the joint placements it reads do not depend on velocities)."""
+    """`touching_links` with the joint ids looked up once, a positions-only forward
+    kinematics pass, and exact shortcuts: a joint centre is at most ``reach`` (the summed
+    lengths of the joint offsets from the base) from the base origin, so with the base
+    higher than ``reach + radius`` (plus 1e-9 m for round-off) it cannot be near the ground
+    and is not read; the torso box likewise (its corners are at most ``|c|`` from the
+    base). The answers are those of the full check."""
+
+    MARGIN = 1e-9
 
     def __init__(self, fm: FloatingModel) -> None:
         self.fm, self.model = fm, fm.model
-        self.data = fm.model.createData()
-        self.ids = tuple((side, tuple(fm.model.getJointId(f"{side}_{j}")
+        m = fm.model
+        self.data = m.createData()
+        reach = np.zeros(m.njoints)
+        for jid in range(2, m.njoints):  # 1: the free flyer, at the base origin
+            reach[jid] = reach[m.parents[jid]] + np.linalg.norm(m.jointPlacements[jid].translation)
+        self.ids = tuple((side, tuple(m.getJointId(f"{side}_{j}")
                                       for j in ("hip_pitch", "knee", "ankle_pitch")))
                          for side in SIDES)
-        self.q = np.empty(fm.model.nq)
+        self.reach = reach
+        self.torso_reach = float(np.linalg.norm(_CORNERS, axis=1).max())
+        self.q = np.empty(m.nq)
         self.qj = np.empty(len(fm.pin_index))
 
     def __call__(self, state: RobotState) -> frozenset[str]:
         out = set()
-        R, p = state.rotation, state.base_pos
-        if np.min(_CORNERS @ R.T[:, 2] + p[2]) < 0.0:
-            out.add("torso")
-        q = self.q
-        q[:3] = p
-        q[3:7] = state.base_quat
-        self.qj[self.fm.pin_index] = state.q
-        q[7:] = self.qj
-        pin.forwardKinematics(self.model, self.data, q)
-        oMi = self.data.oMi
+        p = state.base_pos
+        pz = float(p[2])
+        if pz - self.torso_reach <= self.MARGIN:
+            R = state.rotation
+            if np.min(_CORNERS @ R.T[:, 2] + p[2]) < 0.0:
+                out.add("torso")
+        low = pz - self.reach  # a lower bound of every joint centre's height
+        far = _LEG_RADIUS + self.MARGIN
+        oMi = None
         for side, (hip, knee, ankle) in self.ids:
-            zh = oMi[hip].translation[2]
-            zk = oMi[knee].translation[2]
-            za = oMi[ankle].translation[2]
-            if min(zh, zk) < _LEG_RADIUS:
+            near = [low[j] < far for j in (hip, knee, ankle)]
+            if not (near[0] or near[1] or near[2]):
+                continue
+            if oMi is None:
+                q = self.q
+                q[:3] = p
+                q[3:7] = state.base_quat
+                self.qj[self.fm.pin_index] = state.q
+                q[7:] = self.qj
+                pin.forwardKinematics(self.model, self.data, q)
+                oMi = self.data.oMi
+            z = [oMi[j].translation[2] if n else np.inf
+                 for j, n in zip((hip, knee, ankle), near, strict=True)]
+            if min(z[0], z[1]) < _LEG_RADIUS:
                 out.add(f"{side}_thigh")
-            if min(zk, za) < _LEG_RADIUS:
+            if min(z[1], z[2]) < _LEG_RADIUS:
                 out.add(f"{side}_shin")
         return frozenset(out)
 

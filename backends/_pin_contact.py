@@ -310,3 +310,20 @@ def psd_solve(A, b, rtol: float = 1e-10):
     for i in range(rank):
         out[piv[i]] = y[i]
     return out
+
+
+def foot_wrenches_numpy(P, forces, centres):
+    """The wrench (2, 6) of each sole's loaded corners (f_z > 0) about its centre, by
+    `FootContact.from_points`'s operations, and the loaded mask (8,)."""
+    loaded = forces[:, 2] > 0.0
+    W = np.zeros((2, 6))
+    for i in range(2):
+        sel = N_PER_FOOT * i + np.flatnonzero(loaded[N_PER_FOOT * i : N_PER_FOOT * (i + 1)])
+        if sel.size:
+            r = P[sel] - centres[i]
+            f = forces[sel]
+            W[i, :3] = f.sum(axis=0)
+            W[i, 3] = float((r[:, 1] * f[:, 2] - r[:, 2] * f[:, 1]).sum())
+            W[i, 4] = float((r[:, 2] * f[:, 0] - r[:, 0] * f[:, 2]).sum())
+            W[i, 5] = float((r[:, 0] * f[:, 1] - r[:, 1] * f[:, 0]).sum())
+    return W, loaded

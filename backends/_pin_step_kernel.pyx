@@ -58,7 +58,7 @@ _dpotrs = <dpotrs_t>_capsule(_cython_lapack, "dpotrs")
 
 # the interface backends/pinocchio.py expects; bump it with any change of RigidStep, so that a
 # stale build (the .pyx changed, not rebuilt) is not used
-API = 1
+API = 2
 
 cdef enum:
     NC = 8  # corners, right sole then left
@@ -493,3 +493,42 @@ cdef void _psd_solve(double *a, double *b, double *out, Py_ssize_t n,
         out[i] = 0.0
     for i in range(rank):
         out[piv[i]] = y[i]
+
+
+def foot_wrenches(P, forces, centres):
+    """`backends._pin_contact.foot_wrenches_numpy`: the wrench of each sole's loaded corners
+    (f_z > 0) about its centre, with `FootContact.from_points`'s sums (sequential, as numpy
+    sums these few terms), and the loaded mask."""
+    cdef const double[:, :] Pv = P, Fv = forces, Cv = centres
+    W = np.zeros((2, 6))
+    loaded = np.zeros(NC, dtype=bool)
+    cdef double[:, ::1] w = W
+    cdef unsigned char[::1] ld = loaded.view(np.uint8)
+    cdef Py_ssize_t f, j, i, a
+    cdef double rx, ry, rz, fx, fy, fz, mx, my, mz
+    cdef bint first
+    for f in range(2):
+        first = True
+        for j in range(NF):
+            i = NF * f + j
+            if not (Fv[i, 2] > 0.0):
+                continue
+            ld[i] = 1
+            rx = Pv[i, 0] - Cv[f, 0]
+            ry = Pv[i, 1] - Cv[f, 1]
+            rz = Pv[i, 2] - Cv[f, 2]
+            fx, fy, fz = Fv[i, 0], Fv[i, 1], Fv[i, 2]
+            mx = ry * fz - rz * fy
+            my = rz * fx - rx * fz
+            mz = rx * fy - ry * fx
+            if first:
+                w[f, 0], w[f, 1], w[f, 2], w[f, 3], w[f, 4], w[f, 5] = fx, fy, fz, mx, my, mz
+                first = False
+            else:
+                w[f, 0] = w[f, 0] + fx
+                w[f, 1] = w[f, 1] + fy
+                w[f, 2] = w[f, 2] + fz
+                w[f, 3] = w[f, 3] + mx
+                w[f, 4] = w[f, 4] + my
+                w[f, 5] = w[f, 5] + mz
+    return W, loaded

@@ -58,7 +58,13 @@ from ..core.plant import (
 from ..core.robot import SIDES, RobotParams
 from ..core.state import RobotState
 from ._pin_cone import CONE_SOLVERS, PinConeSolver
-from ._pin_contact import N_CORNERS, N_PER_FOOT, RigidStepNumpy, SoleCorners
+from ._pin_contact import (
+    N_CORNERS,
+    N_PER_FOOT,
+    RigidStepNumpy,
+    SoleCorners,
+    foot_wrenches_numpy,
+)
 from .lcp import (
     ContactProblem,
     friction_directions,
@@ -67,14 +73,17 @@ from .lcp import (
 )
 from .soft_ground import SoftGround, SoftParams
 
-try:  # the compiled twin of RigidStepNumpy (backends/_pin_step_kernel.pyx)
+try:  # the compiled twins of RigidStepNumpy, foot_wrenches_numpy (_pin_step_kernel.pyx)
     from ._pin_step_kernel import API as _STEP_API
     from ._pin_step_kernel import RigidStep as _RigidStepCompiled
+    from ._pin_step_kernel import foot_wrenches as _foot_wrenches_compiled
 except ImportError:  # not built: the numpy step is used
-    _STEP_API, _RigidStepCompiled = None, None
-if _STEP_API != 1:  # not built, or a stale build
-    _RigidStepCompiled = None
+    _STEP_API, _RigidStepCompiled, _foot_wrenches_compiled = None, None, None
+if _STEP_API != 2:  # not built, or a stale build
+    _RigidStepCompiled = _foot_wrenches_compiled = None
 _RigidStep = RigidStepNumpy if _RigidStepCompiled is None else _RigidStepCompiled
+_foot_wrenches = (foot_wrenches_numpy if _foot_wrenches_compiled is None
+                  else _foot_wrenches_compiled)
 #: which implementation of the rigid-ground step runs: "compiled" or "numpy"
 RIGID_STEP = "numpy" if _RigidStepCompiled is None else "compiled"
 
@@ -445,21 +454,11 @@ class PinocchioPlant(Plant):
                 out[side] = FootContact(side, False, np.zeros(6), o, ())
         else:
             P, forces, centres = self._report
-            loaded = forces[:, 2] > 0.0
+            W, loaded = _foot_wrenches(P, forces, centres)
             for i, side in enumerate(SIDES):
-                o = centres[i].copy()
-                sel = N_PER_FOOT * i + np.flatnonzero(loaded[N_PER_FOOT * i:N_PER_FOOT * (i + 1)])
-                w = np.zeros(6)
-                if sel.size:
-                    # `FootContact.from_points`'s sums, the same operations on the same numbers
-                    r = P[sel] - o
-                    f = forces[sel]
-                    w[:3] = f.sum(axis=0)
-                    w[3] = float((r[:, 1] * f[:, 2] - r[:, 2] * f[:, 1]).sum())
-                    w[4] = float((r[:, 2] * f[:, 0] - r[:, 0] * f[:, 2]).sum())
-                    w[5] = float((r[:, 0] * f[:, 1] - r[:, 1] * f[:, 0]).sum())
-                pts = tuple(ContactPoint(P[j].copy(), _NORMAL, forces[j].copy()) for j in sel)
-                out[side] = FootContact(side, sel.size > 0, w, o, pts)
+                pts = tuple(ContactPoint(P[j].copy(), _NORMAL, forces[j].copy())
+                            for j in range(N_PER_FOOT * i, N_PER_FOOT * (i + 1)) if loaded[j])
+                out[side] = FootContact(side, len(pts) > 0, W[i], centres[i].copy(), pts)
         self._contacts_cache = out
         return out
 

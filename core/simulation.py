@@ -162,7 +162,7 @@ def simulate(
                 prof["state"] += c1 - c0
                 prof["ticks"] += 1
             vec = state.as_vector()
-            if not np.all(np.isfinite(vec)) or np.max(np.abs(vec)) > ls.max_abs_state:
+            if not np.abs(vec).max() <= ls.max_abs_state:  # NaN fails too
                 reason, detail = "diverged", f"state not finite or beyond {ls.max_abs_state:g}"
                 break
             if prof is not None:

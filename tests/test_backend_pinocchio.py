@@ -462,3 +462,60 @@ def test_psd_solve_on_a_rank_deficient_delassus_block():
     ls = np.linalg.lstsq(G, b, rcond=1e-12)[0]
     assert np.max(np.abs(G @ y - b)) < 1e-12 * np.abs(b).max() * 10
     assert np.allclose(Jn.T @ y, Jn.T @ ls, rtol=0, atol=1e-10)
+
+
+def test_foot_wrenches_compiled_numpy_and_from_points_agree_bit_for_bit():
+    """The sole wrenches of foot_contacts (compiled, numpy twin) are the numbers of
+    `FootContact.from_points` on the same corners, exactly, on loads of every pattern."""
+    import stridelab.backends.pinocchio as bp
+    from stridelab.backends._pin_contact import foot_wrenches_numpy
+    from stridelab.core.plant import ContactPoint, FootContact
+
+    rng = np.random.default_rng(3)
+    impls = [foot_wrenches_numpy]
+    if bp._foot_wrenches_compiled is not None:
+        impls.append(bp._foot_wrenches_compiled)
+    for _ in range(300):
+        P = rng.normal(size=(8, 3)) * 0.1
+        F = rng.normal(size=(8, 3)) * 10.0 ** rng.integers(-3, 3, size=(8, 1))
+        C = rng.normal(size=(2, 3)) * 0.1
+        got = [f(P, F, C) for f in impls]
+        for i, side in enumerate(SIDES):
+            pts = tuple(ContactPoint(P[j], np.array([0.0, 0, 1]), F[j])
+                        for j in range(4 * i, 4 * i + 4) if F[j, 2] > 0)
+            ref = FootContact.from_points(side, C[i], pts).wrench
+            for W, loaded in got:
+                assert np.array_equal(W[i], ref)
+                assert np.array_equal(loaded[4 * i:4 * i + 4], F[4 * i:4 * i + 4, 2] > 0)
+
+
+def test_body_check_shortcuts_give_the_full_answer():
+    """`_pin_body.BodyCheck` skips joints that cannot be near the ground (reach bound): on
+    random poses at heights from below the ground to above standing it answers what the
+    full check (FK of every joint, every torso corner) answers."""
+    from stridelab.backends._pin_body import _CORNERS, _LEG_RADIUS, BodyCheck
+
+    robot = RobotParams()
+    fm = FloatingModel(robot)
+    check = BodyCheck(fm)
+    rng = np.random.default_rng(0)
+    lo, hi = robot.joint_limits()
+    hits = 0
+    for _ in range(2000):
+        quat = rng.normal(size=4)
+        s = RobotState(np.array([0.0, 0.0, rng.uniform(-0.1, 1.2)]), quat / np.linalg.norm(quat),
+                       np.zeros(3), np.zeros(3), rng.uniform(lo, hi), np.zeros(N_JOINTS))
+        fm.update(s)
+        full = set()
+        if np.min(_CORNERS @ s.rotation.T[:, 2] + s.base_pos[2]) < 0.0:
+            full.add("torso")
+        for side in SIDES:
+            zs = [fm.data.oMi[fm.model.getJointId(f"{side}_{j}")].translation[2]
+                  for j in ("hip_pitch", "knee", "ankle_pitch")]
+            if min(zs[0], zs[1]) < _LEG_RADIUS:
+                full.add(f"{side}_thigh")
+            if min(zs[1], zs[2]) < _LEG_RADIUS:
+                full.add(f"{side}_shin")
+        assert check(s) == frozenset(full)
+        hits += bool(full)
+    assert 200 < hits < 1800
