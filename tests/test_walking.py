@@ -247,6 +247,7 @@ def _check_twenty_steps(backend, run, gait):
     return np.abs(m["q2_error_at_sections"])
 
 
+@pytest.mark.slow  # the default suite walks 20 steps on every engine from the perturbation
 def test_wang2012_walks_twenty_steps_with_stabilising_m1(long_walk, gait):
     backend, run = long_walk
     q2 = _check_twenty_steps(backend, run, gait)
