@@ -378,21 +378,45 @@ class EnginePoincareMap:
                               max_iter=fixed_point_iter, p0=p0, phases=phases)
         xe = np.array(fp["x"])
         p_xe = np.array(fp["x"]) + _residual_at(fp, xe)
-        t0 = time.perf_counter()
-        r1 = self.linearize(xe, h, phases, p_x=p_xe)
-        wall_az = time.perf_counter() - t0
-        r2 = self.linearize(xe, h / 2, phases, p_x=p_xe)
+        # a step whose run falls is recorded and halved (pybullet diverged after the
+        # impact from x_e − 0.01 in q2 at the default M1, measured)
+        failed = []
+        while True:
+            t0 = time.perf_counter()
+            try:
+                r1 = self.linearize(xe, h, phases, p_x=p_xe)
+                wall_az = time.perf_counter() - t0
+                r2 = self.linearize(xe, h / 2, phases, p_x=p_xe)
+                break
+            except EngineRunFailed as e:
+                failed.append({"step": h, "x": e.run.x0.tolist(), "where": e.run.where()})
+                h /= 2
+                if h < 1e-4:
+                    raise
         diff = float(np.abs(r1.A - r2.A).max())
+        # one Newton step with the measured A_z: where the fixed point is when the Broyden
+        # residual is already at the noise (the shift is then below what one map
+        # evaluation resolves, but A_z averages 6 of them)
+        try:
+            x_newton = xe - np.linalg.solve(r1.A - np.eye(3), r1.residual)
+        except np.linalg.LinAlgError:
+            x_newton = np.full(3, np.nan)
         return {
             **self.settings(),
             "phases": phases, "noise": nz, "noise_level": level, "step": h, "step2": h / 2,
-            "fixed_point": fp, "engine": _result_dict(r1), "engine_step2": _result_dict(r2),
+            "failed_steps": failed,
+            "fixed_point": fp, "newton_fixed_point": x_newton.tolist(),
+            "newton_shift": (x_newton - self.x_star).tolist(),
+            "engine": _result_dict(r1), "engine_step2": _result_dict(r2),
             "A_step_difference": diff,
             # each entry of A(h) carries noise of std level √2 / (2h), A(h/2) twice that:
             # their difference has std √5 times A(h)'s
             "A_noise": level * np.sqrt(2) / (2 * h),
             "A_step_difference_expected": np.sqrt(5) * level * np.sqrt(2) / (2 * h),
             "ideal": _result_dict(ideal),
+            # the ideal map at the engine's step: the model is not linear over ±0.01 (its
+            # halving defect is 24 % at the paper's perturbation, 2 % at a fifth of it)
+            "ideal_same_step": _result_dict(self.ideal.linearize(np.full(3, h))),
             "az_wall_time": wall_az, "wall_time": time.perf_counter() - t_all,
             "evaluations": self.evaluations,
         }
@@ -817,7 +841,9 @@ def basin_scan(backend: str, m1="default", n_directions: int = 0, seed: int = 0,
     with EnginePoincareMap(backend, m1=m) as em:
         x_star = em.x_star.copy()
         if origin == "engine" and ("fixed_point",) not in stored:
-            fp = em.fixed_point(tol=1e-6, max_iter=6)
+            # on the 2-phase map, to its noise (2e-3 rad/s in θ̇ on pinocchio and
+            # pybullet, measured by `phase_noise`): below it Broyden follows the noise
+            fp = em.fixed_point(tol=2e-3, max_iter=3, phases=2)
             log.append({"kind": "fixed_point", **fp})
         A_ideal = em.ideal.linearize().A
     xf = np.array(stored[("fixed_point",)]["x"]) if origin == "engine" else x_star
