@@ -397,16 +397,21 @@ class EnginePoincareMap:
         # one Newton step with the measured A_z: where the fixed point is when the Broyden
         # residual is already at the noise (the shift is then below what one map
         # evaluation resolves, but A_z averages 6 of them)
+        # its standard deviation from the noise of P_e(x_e) alone: (I − A)⁻¹ diag(σ_K²) (I − A)⁻ᵀ
+        sig = np.asarray(sk if sk is not None else np.full(3, level), float)
         try:
-            x_newton = xe - np.linalg.solve(r1.A - np.eye(3), r1.residual)
+            Minv = np.linalg.inv(np.eye(3) - r1.A)
+            x_newton = xe + Minv @ r1.residual
+            shift_std = np.sqrt(np.diag(Minv @ np.diag(sig ** 2) @ Minv.T))
         except np.linalg.LinAlgError:
-            x_newton = np.full(3, np.nan)
+            x_newton = shift_std = np.full(3, np.nan)
         return {
             **self.settings(),
             "phases": phases, "noise": nz, "noise_level": level, "step": h, "step2": h / 2,
             "failed_steps": failed,
             "fixed_point": fp, "newton_fixed_point": x_newton.tolist(),
             "newton_shift": (x_newton - self.x_star).tolist(),
+            "newton_shift_std": shift_std.tolist(),
             "engine": _result_dict(r1), "engine_step2": _result_dict(r2),
             "A_step_difference": diff,
             # each entry of A(h) carries noise of std level √2 / (2h), A(h/2) twice that:

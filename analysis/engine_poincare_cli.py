@@ -39,6 +39,10 @@ def _ring(x: float) -> str:
     return f"{x:.4g}"
 
 
+def _vec(v) -> str:
+    return "[" + ", ".join(f"{float(a):.2g}" for a in v) + "]"
+
+
 def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
@@ -110,22 +114,27 @@ def _print_engine(rec: dict) -> None:
     con = Console(width=150)
     con.print(f"[bold]{rec['backend']}[/], M1 = {np.round(rec['m1'], 4).tolist()}")
     con.print(f"noise of P_e at x* (std over {nz['phases']} tick phases): "
-              f"{np.array2string(np.array(nz['sigma']), precision=2)}; of the "
+              f"{_vec(nz['sigma'])}; of the "
               f"{rec['phases']}-phase mean used below: {rec['noise_level']:.2g}")
     con.print(f"central differences at step {rec['step']:g} and {rec['step2']:g}: entries "
               f"differ by up to {rec['A_step_difference']:.3g} (noise alone: about "
               f"{rec['A_step_difference_expected']:.2g}; each entry ± {rec['A_noise']:.2g})")
-    con.print(f"fixed point: x* + {np.array2string(np.array(fp['shift']), precision=5)} "
+    con.print(f"fixed point: x* + {_vec(fp['shift'])} "
               f"(|P_e(x) − x| = {fp['residual']:.2g} after {fp['updates']} Broyden updates, "
-              f"{'at' if fp['converged'] else 'NOT at'} the noise, tol {fp['tol']:.2g})")
+              f"{'at' if fp['converged'] else 'NOT at'} the noise, tol {fp['tol']:.2g}); "
+              f"one Newton step with the A_z below: x* + {_vec(rec['newton_shift'])} ± "
+              f"{_vec(rec.get('newton_shift_std', [np.nan] * 3))} (the noise of P_e(x))")
     t = Table(title="A_z eigenvalues")
     for c in ("map", "eigenvalues", "ρ", "transient gain"):
         t.add_column(c)
-    rows = [("ideal model", rec["ideal"]), (f"engine, step {rec['step']:g}", rec["engine"]),
+    rows = [("ideal model", rec["ideal"])]
+    if "ideal_same_step" in rec:
+        rows.append((f"ideal model, step {rec['step']:g}", rec["ideal_same_step"]))
+    rows += [(f"engine, step {rec['step']:g}", rec["engine"]),
             (f"engine, step {rec['step2']:g}", rec["engine_step2"])]
     for name, r in rows:
         t.add_row(name, _fmt_eigs(r["eigenvalues"]), _ring(r["spectral_radius"]),
-                  _ring(r["transient_gain"]))
+                  _ring(r["transient_gain"]) if r["stable"] else "- (ρ >= 1)")
     f = rec.get("fit")
     if f and "A" in f:
         t.add_row(f"engine, least squares over {f['sections']} sections",
