@@ -44,11 +44,11 @@ def _load_robot(params: str | None):
     return RobotParams() if params is None else RobotParams.load_toml(params)
 
 
-def _parse_options(items: tuple[str, ...]) -> dict[str, Any]:
+def _parse_options(items: tuple[str, ...], flag: str = "--option") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for it in items:
         if "=" not in it:
-            _bad(f"--option needs KEY=VALUE, got {it!r}")
+            _bad(f"{flag} needs KEY=VALUE, got {it!r}")
         k, v = it.split("=", 1)
         try:
             out[k] = json.loads(v)
@@ -86,6 +86,10 @@ def controllers() -> None:
         f = h.controller(name)
         doc = (f.__doc__ or "").strip().splitlines()
         click.echo(f"{name:16s} {doc[0] if doc else ''}")
+        declared = getattr(f, "default_params", None)
+        if declared:
+            click.echo(f"{'':16s} parameters (--param KEY=VALUE): "
+                       + ", ".join(f"{k}={v!r}" for k, v in declared.items()))
 
 
 @main.command()
@@ -108,10 +112,13 @@ def urdf(params: str | None, out: str | None) -> None:
 @click.option("--ground", default="rigid", show_default=True, help="ground model")
 @click.option("--params", type=str, default=None, help="robot-parameter TOML file")
 @click.option("--option", "options", multiple=True, help="backend option KEY=VALUE")
+@click.option("--param", "param_items", multiple=True,
+              help="controller parameter KEY=VALUE (JSON values), as the controller declares")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="save the trajectory (.npz)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def simulate(backend, controller, duration, dt, ground, params, options, out, as_json) -> None:
+def simulate(backend, controller, duration, dt, ground, params, options, param_items, out,
+             as_json) -> None:
     """Run a controller on a backend and print the summary."""
     from .core.plant import PlantSettings
     from .core.registry import make_controller, make_ground, make_plant
@@ -122,7 +129,7 @@ def simulate(backend, controller, duration, dt, ground, params, options, out, as
         _bad(f"--duration must be positive, got {duration}")
     robot = _load_robot(params)
     settings = PlantSettings(dt=dt, ground=make_ground(ground))
-    ctrl = make_controller(controller, robot)
+    ctrl = make_controller(controller, robot, **_parse_options(param_items, "--param"))
     plant = make_plant(backend, robot, settings, **_parse_options(options))
     with plant:
         initial = RobotState.standing(robot)
@@ -177,6 +184,9 @@ def simulate(backend, controller, duration, dt, ground, params, options, out, as
 @click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
 @click.option("--option", "options", multiple=True,
               help="backend option KEY=VALUE (merged over the backend's walk options)")
+@click.option("--param", "param_items", multiple=True,
+              help="controller parameter KEY=VALUE (JSON values), as the controller declares "
+                   "them (`stridelab controllers` lists them)")
 @click.option("--seed", type=int, default=None, help="unused by deterministic engines; recorded")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="save the trajectory (.npz)")
@@ -184,7 +194,7 @@ def simulate(backend, controller, duration, dt, ground, params, options, out, as
               help="write the paper's figures (PNG) here")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def walk(backend, controller, steps, ground, stiffness, damping, m1, eps, eps_yaw, sink, perturb,
-         dt, params, gait_file, options, seed, out, plot_dir, as_json) -> None:
+         dt, params, gait_file, options, param_items, seed, out, plot_dir, as_json) -> None:
     """Walk the robot with a walking controller and report the paper's figures."""
     from .analysis.walking import parse_perturbation
     from .analysis.walking import walk as run_walk
@@ -195,24 +205,24 @@ def walk(backend, controller, steps, ground, stiffness, damping, m1, eps, eps_ya
         from .analysis.reference_gait import ReferenceGait
 
         gait = ReferenceGait.load(gait_file)
-    if m1 is None and controller == "wang2012":
+    from .core.registry import host
+
+    declared = getattr(host().controller(controller), "default_params", None) or {}
+    takes_m1 = "m1" in declared
+    if m1 is None and takes_m1:
         from .controllers.wang2012 import parse_m1
 
         m1v = parse_m1("default")
     else:
         m1v = _parse_m1(m1)
-    params_ = {}
-    if controller == "wang2012":
-        from .controllers.wang2012 import Wang2012Gains
-
-        try:
-            params_["gains"] = Wang2012Gains(eps=eps, eps_yaw=eps_yaw or None)
-        except StridelabError as e:
-            raise InvalidInput(str(e)) from None
-    elif m1v is not None:
-        _bad(f"--m1 applies to wang2012 only, not {controller!r}")
-    else:
-        m1v = None
+    if m1v is not None and not takes_m1:
+        _bad(f"--m1 applies to controllers with an M1 (wang2012, wang2012-steer), not "
+             f"{controller!r}")
+    params_ = _parse_options(param_items, "--param")
+    # the law's time scales, for the controllers that declare them
+    for k, v in (("eps", eps), ("eps_yaw", eps_yaw)):
+        if k in declared and k not in params_:
+            params_[k] = v
     if sink is not None and not sink >= 0:
         _bad(f"--sink must be >= 0, got {sink}")
     if dt is not None and not dt > 0:
@@ -239,8 +249,8 @@ def walk(backend, controller, steps, ground, stiffness, damping, m1, eps, eps_ya
     metrics.update({"backend": backend, "controller": controller, "ground": ground,
                     "ground_params": soft_params or None,
                     "m1": None if m1v is None else m1v.tolist(), "seed": seed,
-                    "eps": eps if controller == "wang2012" else None,
-                    "eps_yaw": eps_yaw if controller == "wang2012" else None})
+                    "eps": params_.get("eps"), "eps_yaw": params_.get("eps_yaw"),
+                    "params": {k: v for k, v in params_.items() if k not in ("eps", "eps_yaw")}})
     if out:
         res.sim.trajectory.save(out)
     if plot_dir:

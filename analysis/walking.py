@@ -143,7 +143,11 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
     dt, sink, options = walk_settings(backend, dt, sink, options)
     gait = gait or ReferenceGait.load()
     params = dict(controller_params or {})
-    params["reference"] = gait
+    from ..core.registry import host as _host
+
+    declared = getattr(_host().controller(controller), "default_params", None)
+    if declared is None or "reference" in declared:
+        params["reference"] = gait
     from ..controllers.wang2012 import Wang2012Controller, parse_m1
     from ..core.registry import host
 

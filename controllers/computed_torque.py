@@ -31,6 +31,10 @@ class ComputedTorqueController(PathController):
     name = "computed-torque"
     walks = True
 
+    default_params = {"reference": None, "kp": 1.0 / 0.03**2, "kd": 2.0 / 0.03,
+                      "correct_impacts": True, "transition": "rest", "rest_speed": 0.02,
+                      "rest_window": 0.01}
+
     def __init__(self, robot: RobotParams, reference: ReferencePath | None = None,
                  kp: float = 1.0 / 0.03**2, kd: float = 2.0 / 0.03,
                  correct_impacts: bool = True,

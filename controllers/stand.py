@@ -39,6 +39,9 @@ class StandController(Controller):
     name = "stand"
     walks = False
 
+    default_params = {"posture": None, "omega": 60.0, "weight_share": None,
+                      "load_threshold": None}
+
     def __init__(self, robot: RobotParams, posture=None, omega: float = 60.0,
                  weight_share: float | None = None, load_threshold: float | None = None) -> None:
         super().__init__(robot)

@@ -211,6 +211,8 @@ class SteeringController(Wang2012Controller):
     """
 
     name = "wang2012-steer"
+    default_params = {**Wang2012Controller.default_params, "gain": None, "task": None,
+                      "qsat": 9.0, "x_star": None}
 
     def __init__(self, robot: RobotParams, gain=None, task: SteeringTask | None = None,
                  qsat: float = 9.0, x_star=None, **kw) -> None:

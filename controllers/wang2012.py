@@ -152,19 +152,33 @@ class Wang2012Controller(PathController):
     """The paper's walking law. ``reference`` gives h_d(θ) and ZMP_d(θ) (default: the shipped
     `analysis.reference_gait.ReferenceGait`); ``m1`` the 10 entries of M1 (paper indexing;
     ``"default"`` is `WALKING_M1`; None is M1 = 0, unstable for the shipped gait);
-    ``gains`` a `Wang2012Gains` (default: the walking gains of `stridelab walk`).
+    ``gains`` a `Wang2012Gains` (default: the walking gains of `stridelab walk`); ``eps``,
+    ``eps_yaw`` replace its ε and ε_yaw (0 for ``eps_yaw``: the paper's single ε).
 
     ``transition``, ``rest_speed``, ``rest_window``: when the impact corrections are fixed
     (`controllers.reference.PathController`)."""
 
     name = "wang2012"
     walks = True
+    default_params = {"reference": None, "m1": None, "gains": None, "eps": None,
+                      "eps_yaw": None, "correct_impacts": True, "transition": "rest",
+                      "rest_speed": 0.02, "rest_window": 0.01}
 
     def __init__(self, robot: RobotParams, reference: ReferencePath | None = None, m1=None,
                  gains: Wang2012Gains | None = None, correct_impacts: bool = True,
                  transition: str = "rest", rest_speed: float = 0.02,
-                 rest_window: float = 0.01) -> None:
+                 rest_window: float = 0.01, eps: float | None = None,
+                 eps_yaw: float | None = None) -> None:
         super().__init__(robot, transition, rest_speed, rest_window)
+        if eps is not None or eps_yaw is not None:  # ε, ε_yaw over ``gains`` (default gains)
+            base = gains or Wang2012Gains()
+            try:
+                gains = Wang2012Gains(base.K1, base.K2, base.Kd, base.Kp,
+                                      base.eps if eps is None else float(eps),
+                                      base.eps_yaw if eps_yaw is None else
+                                      (float(eps_yaw) or None))
+            except (TypeError, ValueError):
+                raise InvalidParameter("eps/eps_yaw", (eps, eps_yaw), "must be numbers") from None
         if reference is None:
             from ..analysis.reference_gait import ReferenceGait
 

@@ -36,6 +36,12 @@ class Controller(abc.ABC):
     name: ClassVar[str] = "abstract"
     #: whether touchdown of the swing foot exchanges the legs
     walks: ClassVar[bool] = False
+    #: The parameters the controller takes, with their defaults, as `Plant.default_options`
+    #: declares an engine's: `core.registry.make_controller` (and so ``--param KEY=VALUE``
+    #: on the command line, and `analysis.walking.walk`'s ``controller_params``) rejects any
+    #: other name with the list of valid ones. None: not declared, the factory's own
+    #: signature decides.
+    default_params: ClassVar[dict[str, Any] | None] = None
 
     def __init__(self, robot: RobotParams) -> None:
         self.robot = robot

@@ -238,6 +238,12 @@ def make_controller(name: str, robot=None, **params: Any):
     from .robot import RobotParams
 
     factory = host().controller(name)
+    declared = getattr(factory, "default_params", None)
+    if declared is not None:
+        bad = sorted(set(params) - set(declared))
+        if bad:
+            raise InvalidInput(f"unknown parameter(s) {', '.join(bad)} for controller "
+                               f"{name!r}; valid: {', '.join(sorted(declared)) or '(none)'}")
     return factory(RobotParams() if robot is None else robot, **params)
 
 
