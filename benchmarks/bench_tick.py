@@ -2,7 +2,9 @@
 against the number of active sole corners with `pin.constraintDynamics` as the reference.
 
 Each report runs once (``number = 0``: `benchmarks.run` prints it, untimed) and prints its
-figures; ratios are what to compare across machines, with the absolute figures beside them.
+figures, all CPU time (`time.process_time`: the machine is shared, and wall time counts the
+others' work); ratios are what to compare across machines, with the absolute figures
+beside them.
 
 Per engine (its walk defaults: dt, options) a `wang2012` walk of ``STEPS`` steps from the
 gait's start is run twice: once with ``simulate(profile=...)`` for the phases, once without
@@ -10,7 +12,8 @@ for the whole tick and the real-time factor. Phases (µs per tick):
 
 - engine step: ``plant.step``; state read: ``plant.state()``; foot_contacts;
 - controller: ``torques`` (+ the ``finished`` check) inside the loop;
-- recording: the raw per-tick record (`core.trajectory.Recorder.add` + diagnostics);
+- recording: the raw per-tick record (`core.trajectory.Recorder.add`) and the controller's
+  ``diagnostics()`` (in brackets: the diagnostics alone);
 - fall checks: the finite/height checks, the stance-lift kinematics, body contacts and the
   touchdown logic (body contacts alone in brackets);
 - raw engine: ``step`` + ``state()`` with constant torques (the walk's first) for 0.2 s from
@@ -38,6 +41,10 @@ STEPS = 3
 RAW_TIME = 0.2
 
 
+#: every figure is CPU time (the machine is shared: wall time counts the others' work)
+_cpu = time.process_time
+
+
 def _us(s: float) -> str:
     return f"{1e6 * s:8.1f}"
 
@@ -51,17 +58,19 @@ def tick_table(backend: str, dt: float | None = None, steps: int = STEPS):
         simulate(plant, ctrl, s0, "right", dur, max_steps=steps, profile=prof)
         plant2, ctrl2, _, _ = rig(backend, dt)
         with plant2:
+            c0 = _cpu()
             res = simulate(plant2, ctrl2, s0, "right", dur, max_steps=steps)
+            cpu_run = _cpu() - c0
             # raw engine: constant torques from the same start
             tr = res.trajectory
             tau0 = tr.torques[0].copy()
             plant2.reset(s0)
             n_raw = int(round(RAW_TIME / plant2.dt))
-            t0 = time.perf_counter()
+            t0 = _cpu()
             for _ in range(n_raw):
                 plant2.step(tau0)
                 plant2.state()
-            raw = (time.perf_counter() - t0) / n_raw
+            raw = (_cpu() - t0) / n_raw
     # controller alone, on the recorded states, contacts rebuilt from the record
     touch = {e["time"]: e for e in tr.events if e["kind"] == "touchdown"}
     ctrl2.reset(s0, "right")
@@ -75,31 +84,33 @@ def tick_table(backend: str, dt: float | None = None, steps: int = STEPS):
         if t in touch:
             e = touch[t]
             ctrl2.on_touchdown(StepEvent(t, e["step"], e["new_stance"], states[i], {}))
-        c0 = time.perf_counter()
+        c0 = _cpu()
         ctrl2.torques(states[i], contacts[i], t)
-        t_ctrl += time.perf_counter() - c0
+        t_ctrl += _cpu() - c0
     ctrl_alone = t_ctrl / len(tr)
     n = prof["ticks"]
-    ph = {k: prof[k] / n for k in ("step", "state", "contacts", "controller", "record",
-                                   "checks", "body")}
-    whole = res.wall_time / len(tr)
-    rtf = res.realtime_factor
+    ph = {k: prof[k] / n for k in ("step", "state", "contacts", "controller", "diagnostics",
+                                   "record", "checks", "body")}
+    whole = cpu_run / len(tr)
+    rtf = res.sim_time / cpu_run
+    rtf_wall = res.realtime_factor
     ratio = whole / (raw + ctrl_alone)
     dt_used = plant2.dt
     print(f"    tick table, {backend} (dt {1e3 * dt_used:g} ms, {res.steps_completed} steps, "
           f"{len(tr)} ticks), µs per tick:")
     rows = [("engine step", ph["step"]), ("state read", ph["state"]),
             ("foot_contacts", ph["contacts"]), ("controller torques", ph["controller"]),
-            ("recording", ph["record"]),
+            (f"recording (+ controller diagnostics {1e6 * ph['diagnostics']:.1f})",
+             ph["record"] + ph["diagnostics"]),
             (f"fall checks (body contacts {1e6 * ph['body']:.1f})", ph["checks"]),
             ("whole tick", whole), ("raw engine (step + state, constant torques)", raw),
             ("controller alone", ctrl_alone)]
     for label, v in rows:
         print(f"      {label:46s} {_us(v)}")
     print(f"      {'loop / (raw engine + controller)':46s} {ratio:8.2f}")
-    print(f"      {'real-time factor':46s} {rtf:8.2f}")
+    print(f"      {'real-time factor (CPU time; wall time)':46s} {rtf:8.2f} ({rtf_wall:.2f})")
     return {"whole": whole, "raw": raw, "controller": ctrl_alone, "ratio": ratio, "rtf": rtf,
-            **ph}
+            "rtf_wall": rtf_wall, **ph}
 
 
 def constraint_dynamics_case():
@@ -129,13 +140,44 @@ def constraint_dynamics_case():
     return lambda: pin.constraintDynamics(m, d, q, v, tau, cms, cds, prox)
 
 
-def _median_call(fn, n: int) -> float:
+def _median_call(fn, n: int, block: int = 20) -> float:
+    """Median over ``n // block`` blocks of ``block`` calls, CPU time per call."""
     ts = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
+    for _ in range(max(n // block, 1)):
+        t0 = _cpu()
+        for _ in range(block):
+            fn()
+        ts.append((_cpu() - t0) / block)
     return float(np.median(ts))
+
+
+def _tilted(plant) -> dict[int, dict]:
+    """Snapshots of ``plant`` with 1 and 2 active corners: the standing robot rotated by
+    0.02 rad about a corner / the outer edge of its right sole."""
+    from stridelab.core.models import FloatingModel
+    from stridelab.core.state import RobotState
+
+    robot = plant.robot
+    fm = FloatingModel(robot)
+    st = RobotState.standing(robot)
+    c = fm.sole_corners(st, "right")
+    allc = np.vstack([c, fm.sole_corners(st, "left")])
+    out = {}
+    # outer = smaller y for the right sole if it is on the right (y < 0)
+    ys = np.sign(allc[:, 1].mean() - c[:, 1].mean())  # +1: the other corners are at larger y
+    edge = c[np.isclose(c[:, 1], c[:, 1].min() if ys > 0 else c[:, 1].max())]
+    pivot = edge[np.argmin(edge[:, 0])]
+    for k, w in ((1, np.array([0.02 * ys, -0.02, 0.0])), (2, np.array([0.02 * ys, 0.0, 0.0]))):
+        Rt = pin.exp3(w)
+        pos = pivot + Rt @ (st.base_pos - pivot)
+        quat = pin.Quaternion(Rt @ st.rotation).coeffs()
+        plant.reset(st.replace(base_pos=pos, base_quat=quat))
+        plant.step(np.zeros(14))
+        snap = plant.snapshot()
+        plant.step(np.zeros(14))
+        if plant.last_solve.get("contacts") == k:
+            out[k] = snap
+    return out
 
 
 def step_vs_corners():
@@ -151,6 +193,11 @@ def step_vs_corners():
         plant.restore(s)
         plant.step(tau)
         groups.setdefault(plant.last_solve.get("contacts", 0), []).append((s, tau))
+    # 1 and 2 corners do not occur in walking: the standing robot tilted by 0.02 rad about
+    # one outer corner of the right sole, or about its outer edge (every other corner
+    # 1.6 mm or more up), after one step (so that the step timed is warm, as in walking)
+    for k, snap in _tilted(plant).items():
+        groups.setdefault(k, []).append((snap, np.zeros(14)))
     cd = _median_call(constraint_dynamics_case(), 3000)
     from stridelab.core.models import FloatingModel
     from stridelab.core.robot import RobotParams
@@ -180,19 +227,19 @@ def step_vs_corners():
         for _ in range(3 if len(sel) > 50 else 20):
             for s, tau in sel:
                 plant.restore(s)
-                t0 = time.perf_counter()
+                t0 = _cpu()
                 plant.step(tau)
-                ts.append(time.perf_counter() - t0)
+                ts.append(_cpu() - t0)
         rs = plant._rigid
         for s, tau in sel:
             plant.restore(s)
             plant.step(tau)  # leaves the LCP of this step in rs
             piv += plant.last_solve.get("pivots", 0) > 0
             guess = rs.guess(s["basis"], s["had_contact"])
-            t0 = time.perf_counter()
+            t0 = _cpu()
             if rs.solve_warm(guess, 1e-9) is None:
                 lemke(rs.A, rs.c, basis_guess=guess, tol=1e-9)
-            tl.append(time.perf_counter() - t0)
+            tl.append(_cpu() - t0)
         t = float(np.median(ts))
         out[k] = t
         print(f"      {k:8d} {len(groups[k]):6d} {_us(t)} {t / cd:15.2f} "

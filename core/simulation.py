@@ -118,9 +118,11 @@ def simulate(
     diagnostics); the ZMP and the sole corners are derived from them after the run. Its own
     kinematics is one forward pass of the stance foot, for the stance-lift check.
 
-    ``profile``: a dict that receives the time (s, summed over the ticks) of each phase of the
-    tick — "state", "contacts", "checks", "body", "controller", "record", "step" — and
-    "ticks"; for benchmarks (a few perf_counter calls per tick when given, none otherwise).
+    ``profile``: a dict that receives the CPU time (s, `time.process_time`, summed over the
+    ticks) of each phase of the tick — "state", "contacts", "checks" (with "body" the plant's
+    body contacts), "controller", "diagnostics" (the controller's), "record", "step" — and
+    "ticks"; for benchmarks (about 15 clock reads per tick when
+    given, none otherwise).
     """
     if not duration > 0:
         raise InvalidParameter("duration", duration, "must be positive (s)")
@@ -144,13 +146,13 @@ def simulate(
     loaded_since: float | None = None
     reason, detail = "duration", f"ran {duration:g} s"
     state = initial
-    clock = _time.perf_counter
+    clock = _time.process_time
     prof = profile
     if prof is not None:
         for key in _PHASES:
             prof.setdefault(key, 0.0)
         prof.setdefault("ticks", 0)
-    t0 = clock()
+    t0 = _time.perf_counter()
     try:
         for k in range(n_ticks):
             if prof is not None:
@@ -237,8 +239,12 @@ def simulate(
             if prof is not None:
                 c4 = clock()
                 prof["controller"] += c4 - c3
-            rec.add(t, vec, tau, contacts, SIDES.index(controller.stance), step_index,
-                    controller.diagnostics())
+            diag = controller.diagnostics()
+            if prof is not None:
+                c5 = clock()
+                prof["diagnostics"] += c5 - c4
+                c4 = c5
+            rec.add(t, vec, tau, contacts, SIDES.index(controller.stance), step_index, diag)
             if prof is not None:
                 c5 = clock()
                 prof["record"] += c5 - c4
@@ -274,7 +280,8 @@ def simulate(
 
 
 #: the phases `simulate(profile=...)` times
-_PHASES = ("state", "contacts", "checks", "body", "controller", "record", "step")
+_PHASES = ("state", "contacts", "checks", "body", "controller", "diagnostics", "record",
+           "step")
 
 
 class _StanceLift:

@@ -145,19 +145,20 @@ class Recorder:
         r["time"][n] = t
         r["states"][n] = state_vector
         r["torques"][n] = torques
-        cr, cl = contacts[SIDES[0]], contacts[SIDES[1]]
-        r["wrenches"][n, 0] = cr.wrench
-        r["wrenches"][n, 1] = cl.wrench
-        r["in_contact"][n, 0] = cr.in_contact
-        r["in_contact"][n, 1] = cl.in_contact
-        r["origins"][n, 0] = cr.origin
-        r["origins"][n, 1] = cl.origin
+        w, f, o = r["wrenches"][n], r["in_contact"][n], r["origins"][n]
+        for i, side in enumerate(SIDES):
+            c = contacts[side]
+            w[i] = c.wrench
+            f[i] = c.in_contact
+            o[i] = c.origin
         r["stance"][n] = stance
         r["step_index"][n] = step
         self._n = n + 1
         if extras:
             for k, v in extras.items():
-                col = self._extras.setdefault(k, [])
+                col = self._extras.get(k)
+                if col is None:
+                    col = self._extras[k] = []
                 if len(col) < n:  # a key that appeared late: pad earlier ticks with NaN
                     col.extend([np.full(np.shape(v), np.nan)] * (n - len(col)))
                 col.append(np.asarray(v, float))

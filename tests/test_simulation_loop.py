@@ -53,6 +53,18 @@ def test_no_finished_runs_the_duration():
     res = simulate(_plant(robot), _stand(robot), sl.RobotState.standing(robot), "right",
                    duration=0.02)
     assert res.reason == "duration" and len(res.trajectory) == 20
+    assert 0 < res.wall_time < 60 and res.realtime_factor > 0
+
+
+def test_profile_sums_the_phases_of_every_tick():
+    robot = sl.RobotParams()
+    prof = {}
+    res = simulate(_plant(robot), _stand(robot), sl.RobotState.standing(robot), "right",
+                   duration=0.02, profile=prof)
+    assert prof["ticks"] == len(res.trajectory) == 20
+    assert set(prof) >= {"state", "contacts", "checks", "body", "controller", "diagnostics",
+                         "record", "step"}
+    assert all(v >= 0 for v in prof.values())
 
 
 def test_derived_fields_are_the_per_tick_formulas_bit_for_bit():
