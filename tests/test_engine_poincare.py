@@ -141,6 +141,49 @@ def test_a_run_that_falls_reports_where():
     assert r.sim_time > 0 and "after" in r.where()
 
 
+# ---------------------------------------------------------------------- pinocchio vs ideal
+@pytest.mark.slow
+def test_pinocchio_fixed_point_and_eigenvalues_are_the_ideal_maps():
+    """On the reference engine (rigid LCP, impact resolved in one tick) at the default M1
+    the measured map is the model's: A_z by central differences about x* (step 0.01, each
+    map value the mean of 2 tick phases, 14 engine steps, 62 s on the loaded 2-core
+    machine) and the fixed point one Newton step from x* with it.
+
+    Tolerances, each from a measurement:
+    - fixed point: the residual P_e(x*) − x* carries the 2-phase map's noise, measured at
+      x* as σ = (2.9e-4, 1.1e-3, 1.1e-3) (`phase_noise`, 8 phases), and the Newton step
+      multiplies it by (I − A)⁻¹ (ρ 0.9: about 10 in θ̇): its std is (1.0e-3, 2.9e-3,
+      1.2e-2). The shift must be within 3 std; measured (5e-4, −2.5e-3, 9.0e-3), and
+      (5e-4, −1.3e-3, 6.1e-3) with 4 phases. PyBullet's, for contrast, is +0.015 to +0.037
+      in θ̇ (it walks 3 % faster).
+    - ρ and the 3rd eigenvalue: measured 0.905 and 0.220 here against the ideal 0.889 and
+      0.202; with 4 phases at steps 0.01 and 0.005, 0.897/0.903 and 0.211/0.214. The
+      largest of these deviations is 0.018, so 0.05.
+    - the 2nd eigenvalue: measured −0.69 here, −0.76 and −0.81 with 4 phases, −0.76 from
+      a 20-step walk (least squares), against the ideal −0.61: the engine's is more
+      negative beyond its noise (about 0.08 per entry of A_z), a difference of its impact
+      from eq. (7), up to 0.20; 0.3 bounds it.
+    """
+    with EnginePoincareMap("pinocchio") as em:
+        r = em.linearize(em.x_star, 0.01, phases=2)
+        ideal = em.ideal.linearize()
+    Minv = np.linalg.inv(np.eye(3) - r.A)
+    shift = Minv @ r.residual
+    std = np.sqrt(np.diag(Minv @ np.diag(np.square([2.9e-4, 1.14e-3, 1.13e-3])) @ Minv.T))
+    assert np.all(np.abs(shift) <= 3 * std), (shift, std)
+
+    def by_size(e):
+        e = np.asarray(e)
+        return e[np.argsort(-np.abs(e))]
+
+    le, li = by_size(r.eigenvalues), by_size(ideal.eigenvalues)
+    assert np.all(np.abs(le.imag) < 1e-12) and np.all(np.abs(li.imag) < 1e-12)
+    assert abs(r.spectral_radius - ideal.spectral_radius) <= 0.05
+    assert abs(le[2] - li[2]) <= 0.05
+    assert abs(le[1] - li[1]) <= 0.3
+    assert r.stable == ideal.stable
+
+
 # ---------------------------------------------------------------------- linearity
 @pytest.mark.parametrize("backend", ["pinocchio", "pybullet", "dart"])
 def test_halving_a_perturbation_near_x_star_halves_the_section_error(backend):
