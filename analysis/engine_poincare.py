@@ -597,11 +597,11 @@ SCAN_PHASES = 2
 SCAN_VERSION = 1
 
 
-def scan_point(backend: str, m1, step: float | None = None, gait_path: str | None = None
-               ) -> dict[str, Any]:
+def scan_point(backend: str, m1, step: float | None = None, gait_path: str | None = None,
+               phases: int = SCAN_PHASES) -> dict[str, Any]:
     """One point of Fig. 5: ρ(A_z) for ``m1`` on the ideal map (``backend`` "ideal") or
     an engine (A_z by central differences about the ideal x*, step ``step`` or
-    `SCAN_STEP`, of the `SCAN_PHASES`-averaged map; P_e(x*) and the one-Newton-step fixed
+    `SCAN_STEP`, of the ``phases``-averaged map; P_e(x*) and the one-Newton-step fixed
     point estimate beside it). A run
     that falls is recorded as such, with where (``fell``, ``where``)."""
     from ..controllers.wang2012 import parse_m1
@@ -620,10 +620,10 @@ def scan_point(backend: str, m1, step: float | None = None, gait_path: str | Non
         rec["wall_time"] = time.perf_counter() - t0
         return rec
     h = float(step if step is not None else SCAN_STEP)
-    rec.update(step=h, phases=SCAN_PHASES)
+    rec.update(step=h, phases=phases)
     try:
         with EnginePoincareMap(backend, m1=m, gait=gait) as em:
-            r = em.linearize(em.x_star, h, SCAN_PHASES)
+            r = em.linearize(em.x_star, h, phases)
             F = r.residual
             try:
                 xe = em.x_star - np.linalg.solve(r.A - np.eye(3), F)
@@ -658,11 +658,14 @@ def gait_digest(gait_path: str | None) -> str:
 
 
 def scan(points, out=None, jobs: int = 1, gait_path: str | None = None,
-         steps: dict[str, float] | None = None, progress=None) -> list[dict[str, Any]]:
+         steps: dict[str, float] | None = None, progress=None,
+         phases: int = SCAN_PHASES) -> list[dict[str, Any]]:
     """Fig. 5's points: ``points`` is a list of (backend, m1). Each record is written to
     ``out`` (JSON lines, `records.RecordFile`) as it finishes and a rerun replays the
     stored ones; ``jobs`` processes run the points (OMP_NUM_THREADS=1 in each).
-    ``steps``: per-backend central-difference steps (default `SCAN_STEP`). Returns the
+    ``steps``: per-backend central-difference steps (default `SCAN_STEP`); ``phases``:
+    tick phases per engine map value (`SCAN_PHASES`; 1 halves the cost, with √2 times
+    the noise). Returns the
     records in the order of ``points``."""
     import os
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -678,13 +681,13 @@ def scan(points, out=None, jobs: int = 1, gait_path: str | None = None,
         h = None if b == "ideal" else float(st.get(b, SCAN_STEP))
         todo.append((b, m, h))
     log = RecordFile(out, {"kind": "engine-poincare-scan", "version": SCAN_VERSION,
-                           "phases": SCAN_PHASES, "gait_sha256": gait_digest(gait_path)},
+                           "phases": phases, "gait_sha256": gait_digest(gait_path)},
                      scan_key,
                      "Poincaré scan")
     stored = log.open()
     keys = [scan_key({"backend": b, "m1": m, "step": h}) for b, m, h in todo]
-    missing = [(b, m.tolist(), h, gait_path) for (b, m, h), k in zip(todo, keys, strict=True)
-               if k not in stored]
+    missing = [(b, m.tolist(), h, gait_path, phases)
+               for (b, m, h), k in zip(todo, keys, strict=True) if k not in stored]
     n_done = len(todo) - len(missing)
     if progress is not None:
         progress(n_done, len(todo), None)

@@ -171,6 +171,8 @@ def _parse_scan(items: tuple[str, ...]) -> list[tuple[int, np.ndarray]]:
               help="comma-separated; 'ideal' is the ideal model's map")
 @click.option("--step", "steps", multiple=True,
               help="central-difference step per backend BACKEND=H [0.01, SCAN_STEP]")
+@click.option("--phases", type=int, default=2, show_default=True,
+              help="tick phases per engine map value (1: half the cost, 1.4x the noise)")
 @click.option("--jobs", type=int, default=2, show_default=True, help="worker processes")
 @click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
@@ -178,7 +180,8 @@ def _parse_scan(items: tuple[str, ...]) -> list[tuple[int, np.ndarray]]:
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
               help="write fig5_engines.png here")
 @click.option("--json", "as_json", is_flag=True, help="print the records as one JSON list")
-def poincare_scan(scans, backends, steps, jobs, gait_file, out, plot_dir, as_json) -> None:
+def poincare_scan(scans, backends, steps, phases, jobs, gait_file, out, plot_dir,
+                  as_json) -> None:
     """Fig. 5 on every engine: max|λ(A_z)| against one M1 entry (others zero) on the ideal
     map and on each engine; points whose engine run falls are recorded and drawn as such."""
     from .engine_poincare import plot_scan, scan
@@ -221,7 +224,9 @@ def poincare_scan(scans, backends, steps, jobs, gait_file, out, plot_dir, as_jso
         click.echo(f"[{done}/{total}] {rec['backend']} M1 {nz or '{}'}: {what} "
                    f"({rec['wall_time']:.1f} s)", err=True)
 
-    recs = scan(points, out, jobs, gait_file, st, prog)
+    if phases < 1:
+        raise InvalidInput(f"--phases must be >= 1, got {phases}")
+    recs = scan(points, out, jobs, gait_file, st, prog, phases)
     if plot_dir:
         Path(plot_dir).mkdir(parents=True, exist_ok=True)
         p = plot_scan(recs, rows=tuple(r for r, _ in rows), path=Path(plot_dir) /
