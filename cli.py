@@ -317,8 +317,13 @@ def _print_walk(m: dict) -> None:
 @click.option("--examples", type=int, default=None,
               help="examples per check (default: each check's own)")
 @click.option("--seed", type=int, default=0, show_default=True, help="hypothesis seed")
+@click.option("--option", "options", multiple=True,
+              help="engine option KEY=VALUE for every chosen backend, or BACKEND:KEY=VALUE "
+                   "for one")
+@click.option("--walk-options", is_flag=True,
+              help="start from each backend's walk-default options (what `walk` runs with)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def validate(backends_, checks, examples, seed, as_json) -> None:
+def validate(backends_, checks, examples, seed, options, walk_options, as_json) -> None:
     """Run the cross-engine checks and print where the engines agree and by how much."""
     from .core.registry import available_backends
     from .testing.properties import PROPERTIES, run_property
@@ -334,16 +339,34 @@ def validate(backends_, checks, examples, seed, as_json) -> None:
             _bad(f"unknown check {c!r}; valid: {', '.join(PROPERTIES)}")
     if examples is not None and examples < 1:
         _bad(f"--examples must be >= 1, got {examples}")
+    from .core.registry import host
+
+    per: dict[str, dict[str, Any]] = {
+        b: dict((getattr(host().backend(b), "walk_defaults", {}) or {}).get("options", {}))
+        if walk_options else {} for b in chosen}
+    for it in options:
+        head, _, rest = it.partition("=")
+        target, sep, key = head.rpartition(":")
+        if sep and target not in chosen:
+            _bad(f"--option {it!r}: backend {target!r} is not among {', '.join(chosen)}")
+        for b, v in _parse_options((f"{key}={rest}",) if "=" in it else (it,)).items():
+            for name in [target] if sep else chosen:
+                per[name][b] = v
+    for b in chosen:  # unknown options are bad input now, not an error per example
+        bad = set(per[b]) - set(host().backend(b).default_options)
+        if bad:
+            _bad(f"unknown option(s) {', '.join(sorted(bad))} for backend {b!r}; valid: "
+                 f"{', '.join(sorted(host().backend(b).default_options)) or '(none)'}")
     reports = []
     for c in names:
         for b in chosen:
-            reports.append(run_property(PROPERTIES[c], b, examples, seed))
+            reports.append(run_property(PROPERTIES[c], b, examples, seed, options=per[b]))
             if not as_json:
                 r = reports[-1]
                 click.echo(f"{c:16s} {b:10s} {r.verdict}", err=True)
     failed = [r for r in reports if r.verdict == "FAIL"]
     if as_json:
-        click.echo(json.dumps({"seed": seed, "passed": not failed,
+        click.echo(json.dumps({"seed": seed, "passed": not failed, "options": per,
                                "checks": [r.as_dict() for r in reports]}, default=float))
     else:
         from rich.console import Console

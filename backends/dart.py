@@ -775,5 +775,18 @@ def _first_line(text: str) -> str:
 
 
 @hookimpl
+def stridelab_register_known_differences(register) -> None:
+    register("impact", "dart", 6.0,
+             "DART's boxed LCP stops the sole, but the velocity jump of the rest differs by "
+             "1-5 % of the landing speed at dt = 1 ms and 0.1-5 % at 0.25 ms (Dantzig; PGS "
+             "2-5 %), not shrinking with dt as ours does")
+    register("slide", "dart", 8.0,
+             "DART's Dantzig solver fixes each point's friction bounds before the normal "
+             "impulses settle: sliding points carry up to 6.5 μ f_n (measured over 12 "
+             "launches along x and y) while the foot's total stays near μ; with "
+             "lcp_solver='pgs' the feet never stick within 0.4 s")
+
+
+@hookimpl
 def stridelab_register_backends(register) -> None:
     register("dart", DartPlant)

@@ -721,5 +721,16 @@ class PyBulletPlant(Plant):
 
 
 @hookimpl
+def stridelab_register_known_differences(register) -> None:
+    # the bound is the reason's own 56 % at 0.25 ms over that dt's tolerance (1.25 %):
+    # 44.8, measured on an example of the suite's (the former 40 was below its own reason)
+    register("impact", "pybullet", 45.0,
+             "Bullet's sequential impulses on four corner points do not give the plastic 6D "
+             "flat-foot impact: the robot's velocity jump differs by 10-56 % of the landing "
+             "speed at dt = 1 ms and does not shrink with dt (0.2-56 % at 0.25 ms); more "
+             "solver iterations change nothing")
+
+
+@hookimpl
 def stridelab_register_backends(register) -> None:
     register("pybullet", PyBulletPlant)

@@ -32,6 +32,18 @@ def stridelab_register_controllers(register: Callable[[str, Callable], None]) ->
 
 
 @hookspec
+def stridelab_register_known_differences(
+    register: Callable[[str, str, float, str], None],
+) -> None:
+    """Declare measured engine differences: ``register(check, backend, bound, reason)``.
+
+    ``check`` is a cross-engine property (`stridelab.testing.properties.PROPERTIES`) on which
+    ``backend`` departs from the reference by design (a modelling choice, not a bug);
+    ``bound`` is the largest discrepancy measured, ``reason`` says why. The suite then
+    measures that check, reports it as ``known`` and fails only if it grows past ``bound``."""
+
+
+@hookspec
 def stridelab_register_grounds(register: Callable[[str, Callable], None]) -> None:
     """Register ground models: ``register(name, factory)``; ``factory(**params)`` returns a
     `GroundModel`."""

@@ -72,6 +72,8 @@ class PluginHost:
         self.backends = Registry("backend")
         self.controllers = Registry("controller")
         self.grounds = Registry("ground")
+        #: (check, backend) -> (bound, reason, plugin): `stridelab_register_known_differences`
+        self.known: dict[tuple[str, str], tuple[float, str, str]] = {}
 
     def _load(self) -> None:
         if self._loaded:
@@ -105,6 +107,7 @@ class PluginHost:
         for reg in (self.backends, self.controllers, self.grounds):
             reg.items.clear()
             reg.origin.clear()
+        self.known.clear()
         hooks = (
             ("stridelab_register_backends", self.backends),
             ("stridelab_register_controllers", self.controllers),
@@ -121,6 +124,20 @@ class PluginHost:
 
                 try:
                     impl(register=register)
+                except Exception as e:  # noqa: BLE001
+                    self.failures[name] = f"{type(e).__name__}: {e}"
+            impl = getattr(plugin, "stridelab_register_known_differences", None)
+            if impl is not None:
+                def known(check: str, backend: str, bound: float, reason: str,
+                          _o: str = name) -> None:
+                    b = float(bound)
+                    if not b >= 0 or not str(reason).strip():
+                        raise InvalidInput(f"known difference {check!r} on {backend!r}: the "
+                                           f"bound must be >= 0 and the reason given")
+                    self.known[(check, backend)] = (b, str(reason), _o)
+
+                try:
+                    impl(register=known)
                 except Exception as e:  # noqa: BLE001
                     self.failures[name] = f"{type(e).__name__}: {e}"
 
@@ -159,6 +176,12 @@ class PluginHost:
                 if modname.rsplit(".", 1)[-1] == name or modname == name:
                     raise PluginLoadError(f"{reg.kind} {name!r} failed to load: {err}")
         return reg.get(name)
+
+    def known_difference(self, check: str, backend: str) -> tuple[float, str] | None:
+        """(bound, reason) of a declared engine difference, or None."""
+        self._load()
+        k = self.known.get((check, backend))
+        return None if k is None else (k[0], k[1])
 
     def names(self, kind: str) -> list[str]:
         self._load()

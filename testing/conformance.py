@@ -206,7 +206,108 @@ def check_independence(make: PlantFactory, n: int = 100) -> None:
         b.close()
 
 
+def one_leg_posture(robot: RobotParams) -> np.ndarray:
+    """Joint angles standing on the right sole alone, at rest: the right leg leans sideways
+    by its hip roll (the ankle roll undoing it, so the sole stays flat) until the centre of
+    mass is above the sole's centre line (bisection), the left leg folded (its sole about
+    5 cm up, flat). A rigid body on a flat sole with its CoM above it rests there."""
+    from ..core.models import FloatingModel
+
+    fm = FloatingModel(robot)
+
+    def posture(a: float) -> np.ndarray:
+        q = np.zeros(N_JOINTS)
+        q[1], q[5], q[8] = a, -a, a  # right hip roll, right ankle roll, left hip roll
+        q[9], q[10], q[11] = -0.4, 0.8, -0.4  # left hip pitch, knee, ankle pitch
+        return q
+
+    def lateral(a: float) -> float:
+        st = fm.standing_state(posture(a))
+        return float(fm.com(st)[1] - fm.sole_pose(st, "right").position[1])
+
+    lo, hi = 0.0, 0.3
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if lateral(mid) > 0:
+            lo = mid
+        else:
+            hi = mid
+    return posture(0.5 * (lo + hi))
+
+
+def check_walk_grade(make: PlantFactory, hold_time: float = 0.3, drop: float = 2e-3,
+                     speed: float = 0.2) -> dict:
+    """What the walking loop needs of contact reports (`core.simulation`, docs/design.md):
+    a flat landing is seen as flat, and a loaded single-support sole's contact set stays put.
+
+    At the engine's walk dt (``walk_defaults``, default 1 ms) the robot, standing on its
+    right sole alone (`one_leg_posture`), is dropped from ``drop`` (2 mm) at ``speed``
+    (0.2 m/s, a landing foot's order) and held by the `stand` controller:
+
+    * landing: within 3 ticks of carrying 5 % of the weight (the loop's touchdown force) the
+      sole reports at least ``touchdown_min_points`` (3) contact points — a sole reported on
+      an edge is not yet the flat stance foot the walking laws assume;
+    * under load, for ``hold_time`` after that: every tick it carries the load on at least 3
+      points (the single-support case of walking: with 2 the engine has the sole on an edge,
+      and the flat-foot laws turn it about it).
+
+    A double-support stance cannot be asked this: on a rigid LCP two flat soles are
+    statically indeterminate, and a vertex solution loads 2 corners of each (measured on the
+    Pinocchio backend: 2+2 or 3+3 points, 68 N each). Returns the measured figures."""
+    from ..core.simulation import LoopSettings
+
+    ls = LoopSettings()
+    probe = make()
+    dt = float(getattr(type(probe), "walk_defaults", {}).get("dt", 1e-3))
+    probe.close()
+    with make(dt=dt) as plant:
+        plant.require("contact_points")
+        robot = plant.robot
+        q_ref = one_leg_posture(robot)
+        from ..core.models import FloatingModel
+
+        s = FloatingModel(robot).standing_state(q_ref)
+        s = s.replace(base_pos=s.base_pos + np.array([0.0, 0.0, drop]),
+                      base_lin_vel=np.array([0.0, 0.0, -speed]))
+        plant.reset(s)
+        hold = Holder(plant, q_ref)
+        weight = robot.total_mass * G
+        loaded = flat = None
+        fewest, full, n_hold = 4, 0, int(round(hold_time / dt))
+        for k in range(int(round(0.05 / dt)) + n_hold + 3):
+            plant.step(hold())
+            c = plant.foot_contacts()["right"]
+            fz = c.force[2] if c.in_contact else 0.0
+            if loaded is None:
+                if fz >= ls.touchdown_force * weight:
+                    loaded = k
+                continue
+            if flat is None:
+                if len(c.points) >= ls.touchdown_min_points:
+                    flat = k - loaded
+                assert k - loaded <= 3, (
+                    f"{plant.name}: a flat sole landing at {speed} m/s reported "
+                    f"{len(c.points)} contact points 3 ticks after taking load "
+                    f"(dt = {dt:g}); the walking loop needs {ls.touchdown_min_points}")
+                continue
+            if k - loaded - flat > n_hold:
+                break
+            assert c.in_contact and fz > 0.5 * weight, (
+                f"{plant.name}: the loaded sole carried {fz:.1f} N at t = {plant.time:.4f} s "
+                f"(weight {weight:.1f} N)")
+            fewest = min(fewest, len(c.points))
+            full += len(c.points) == 4
+            assert len(c.points) >= ls.touchdown_min_points, (
+                f"{plant.name}: the loaded sole reported {len(c.points)} contact points at "
+                f"t = {plant.time:.4f} s (dt = {dt:g}); the walking loop needs "
+                f"{ls.touchdown_min_points}")
+        assert loaded is not None, f"{plant.name}: the dropped sole never carried load"
+        return {"dt": dt, "ticks_to_flat": flat, "fewest_points": fewest,
+                "all_four_share": full / max(n_hold, 1)}
+
+
 CHECKS = {
+    "walk_grade": check_walk_grade,
     "round_trip": check_round_trip,
     "free_fall": check_free_fall,
     "standing_force": check_standing_force,

@@ -355,27 +355,14 @@ PROPERTIES: dict[str, Property] = {
 }
 
 
-#: Measured engine differences (modelling choices, not bugs): property -> backend ->
-#: (bound on the measured discrepancy, why). The test measures the difference and asserts
-#: it stays under the bound, so a change either way shows.
-KNOWN_DIFFERENCES: dict[str, dict[str, tuple[float, str]]] = {
-    "impact": {
-        "pybullet": (40.0, "Bullet's sequential impulses on four corner points do not give the "
-                           "plastic 6D flat-foot impact: the robot's velocity jump differs by "
-                           "10-56 % of the landing speed at dt = 1 ms and does not shrink with "
-                           "dt (0.2-56 % at 0.25 ms); more solver iterations change nothing"),
-        "dart": (6.0, "DART's boxed LCP stops the sole, but the velocity jump of the rest "
-                      "differs by 1-5 % of the landing speed at dt = 1 ms and 0.1-5 % at "
-                      "0.25 ms (Dantzig; PGS 2-5 %), not shrinking with dt as ours does"),
-    },
-    "slide": {
-        "dart": (8.0, "DART's Dantzig solver fixes each point's friction bounds before the "
-                      "normal impulses settle: sliding points carry up to 6.5 μ f_n (measured "
-                      "over 12 launches along x and y) while the foot's total stays near μ; "
-                      "with lcp_solver='pgs' the feet never stick within 0.4 s"),
-    },
-}
+def known_difference(check: str, backend: str) -> tuple[float, str] | None:
+    """(bound, reason) of a measured engine difference (a modelling choice, not a bug) that
+    a plugin declared through `stridelab_register_known_differences` (the built-in
+    engines declare theirs in their own modules), or None. The suite measures the check,
+    asserts it stays under the bound, so a change either way shows."""
+    from ..core.registry import host
 
+    return host().known_difference(check, backend)
 
 
 @dataclass
@@ -398,7 +385,7 @@ class Report:
         stays under its measured bound; ``FAIL`` if it grows past it)."""
         if self.skipped:
             return "skip"
-        known = KNOWN_DIFFERENCES.get(self.check, {}).get(self.backend)
+        known = known_difference(self.check, self.backend)
         if known is not None:
             return "known" if self.worst <= known[0] else "FAIL"
         return "pass" if self.passed else "FAIL"
@@ -407,16 +394,18 @@ class Report:
         d = {k: getattr(self, k) for k in ("check", "backend", "worst", "tolerance",
                                            "passed", "examples", "worst_example", "skipped")}
         d["verdict"] = self.verdict
-        known = KNOWN_DIFFERENCES.get(self.check, {}).get(self.backend)
+        known = known_difference(self.check, self.backend)
         if known is not None:
             d["known_bound"], d["known_reason"] = known
         return d
 
 
 def run_property(prop: Property, backend: str, examples: int | None = None, seed: int = 0,
-                 robot: RobotParams | None = None, make=None) -> Report:
+                 robot: RobotParams | None = None, make=None,
+                 options: dict[str, Any] | None = None) -> Report:
     """Run one property on one backend over hypothesis-generated examples (no shrinking,
-    no example database: a deterministic sweep for ``seed``); never raises on a failed
+    no example database: a deterministic sweep for ``seed``; ``options`` are the engine's
+    knobs, as `make_plant` takes them); never raises on a failed
     example, records the worst."""
     from hypothesis import HealthCheck, Phase, given, settings
     from hypothesis import seed as hseed
@@ -434,7 +423,7 @@ def run_property(prop: Property, backend: str, examples: int | None = None, seed
             return rep
 
         def make(**kw):
-            return make_plant(backend, robot, PlantSettings(**kw))
+            return make_plant(backend, robot, PlantSettings(**kw), **(options or {}))
 
     n = examples or prop.max_examples
 

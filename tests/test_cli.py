@@ -66,3 +66,22 @@ def test_urdf_is_the_robot(tmp_path):
     r = run("urdf", "--out", str(tmp_path / "r.urdf"))
     assert r.returncode == 0
     assert "<robot" in (tmp_path / "r.urdf").read_text()
+
+
+def test_validate_passes_engine_options():
+    """``--option`` reaches the engine (recorded per backend), ``BACKEND:KEY=VALUE`` only that
+    one, ``--walk-options`` starts from the walk defaults; an unknown option is bad input."""
+    import json as _json
+
+    from click.testing import CliRunner
+
+    from stridelab.cli import main
+
+    r = CliRunner().invoke(main, ["validate", "--backends", "pybullet,dart", "--checks",
+                                  "kinematics", "--examples", "1", "--walk-options",
+                                  "--option", "dart:lcp_solver=pgs", "--json"])
+    assert r.exit_code == 0, r.output
+    d = _json.loads(r.output.strip().splitlines()[-1])
+    assert d["options"] == {"pybullet": {"contact_erp": 0.01}, "dart": {"lcp_solver": "pgs"}}
+    bad = CliRunner().invoke(main, ["validate", "--backends", "pybullet", "--option", "nope=1"])
+    assert bad.exit_code == 2 and "unknown option(s) nope for backend 'pybullet'" in bad.output

@@ -1,4 +1,6 @@
-"""The conformance suite run on every built-in backend, rigid and (where declared) soft ground.
+"""The conformance suite on every selected backend (``--stridelab-backends``, default all),
+rigid and (where declared) soft ground, through the ``plant_factory`` fixture: the tests are
+`stridelab.testing.suite`'s, which a plugin engine's own suite imports the same way.
 
 A backend that fails to load fails here (all three engines are dependencies of stridelab);
 a check needing a capability the backend does not declare is skipped with that reason.
@@ -8,36 +10,39 @@ from __future__ import annotations
 
 import pytest
 
-from stridelab.core.errors import CapabilityMissing
-from stridelab.core.plant import GroundModel, PlantSettings
+from stridelab.core.plant import FootContact, PlantSettings
 from stridelab.core.registry import host, make_plant
+from stridelab.core.robot import RobotParams
 from stridelab.testing import conformance
-
-BACKENDS = ("pybullet", "dart", "pinocchio")
-
-
-def _variants():
-    for b in BACKENDS:
-        yield pytest.param((b, "rigid"), id=f"{b}-rigid")
-        yield pytest.param((b, "soft"), id=f"{b}-soft")
+from stridelab.testing.suite import test_conformance  # noqa: F401 - collected here
 
 
-@pytest.fixture(params=list(_variants()))
-def factory(request):
-    backend, ground = request.param
-    cls = host().backend(backend)
-    if ground == "soft" and "soft_contact" not in cls.capabilities:
-        pytest.skip(f"{backend} does not declare soft_contact")
+def _edge_only_factory():
+    """A Pinocchio plant that reports only the two front-most contact points of each sole:
+    an engine that leaves a flat sole standing on an edge."""
+    cls = host().backend("pinocchio")
 
-    def make(**kw):
-        return make_plant(backend, settings=PlantSettings(ground=GroundModel(ground), **kw))
+    class EdgeOnly(cls):
+        name = "edge-only"
 
-    return make
+        def foot_contacts(self):
+            out = {}
+            for side, c in super().foot_contacts().items():
+                pts = tuple(sorted(c.points, key=lambda p: -p.position[0]))[:2]
+                out[side] = FootContact.from_points(side, c.origin, pts) if pts else c
+            return out
+
+    return lambda **kw: EdgeOnly(RobotParams(), PlantSettings(**kw))
 
 
-@pytest.mark.parametrize("check", sorted(conformance.CHECKS))
-def test_conformance(factory, check):
-    try:
-        conformance.CHECKS[check](factory)
-    except CapabilityMissing as e:
-        pytest.skip(str(e))
+def test_walk_grade_catches_a_sole_reported_on_an_edge():
+    with pytest.raises(AssertionError, match="contact points"):
+        conformance.check_walk_grade(_edge_only_factory())
+
+
+def test_walk_grade_on_the_reference_engine():
+    """Measured: the landing is flat within 1 tick, and the loaded sole keeps at least 3
+    points (an LCP vertex: 3 of 4 corners carry a resting sole; pybullet and dart report 4)."""
+    r = conformance.check_walk_grade(
+        lambda **kw: make_plant("pinocchio", settings=PlantSettings(**kw)))
+    assert r["ticks_to_flat"] <= 1 and r["fewest_points"] >= 3

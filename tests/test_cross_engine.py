@@ -7,50 +7,44 @@ import dataclasses
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
 
 from stridelab.core.errors import CapabilityMissing
 from stridelab.core.plant import PlantSettings
-from stridelab.core.registry import host, make_plant
+from stridelab.core.registry import host
 from stridelab.core.robot import Body, RobotParams
-from stridelab.testing.properties import KNOWN_DIFFERENCES, PROPERTIES, run_property
+from stridelab.testing.properties import PROPERTIES, known_difference, run_property
+from stridelab.testing.suite import test_property  # noqa: F401 - collected here
 
-BACKENDS = ("pybullet", "dart", "pinocchio")
 ROBOT = RobotParams()
 
-@pytest.mark.parametrize("backend", BACKENDS)
-@pytest.mark.parametrize("name", sorted(PROPERTIES))
-def test_property(name, backend):
-    prop = PROPERTIES[name]
-    cls = host().backend(backend)
-    if prop.capability and prop.capability not in cls.capabilities:
-        pytest.skip(f"{backend} does not declare {prop.capability}")
-    known = KNOWN_DIFFERENCES.get(name, {}).get(backend)
 
-    def make(**kw):
-        return make_plant(backend, ROBOT, PlantSettings(**kw))
+def test_the_builtin_engines_declare_their_known_differences():
+    """Known differences come from the engines' plugins (the hook), with bound and reason."""
+    assert known_difference("impact", "pybullet")[0] == 45.0
+    assert known_difference("slide", "dart")[0] == 8.0
+    assert known_difference("impact", "pinocchio") is None
 
-    worst = []
 
-    # derandomized and without shrinking: every example costs a simulation, and a failing
-    # one is reported with the measured figure and its detail, which is what one debugs
-    @settings(max_examples=prop.max_examples, deadline=None, derandomize=True,
-              phases=[Phase.explicit, Phase.generate], database=None,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
-    @given(prop.strategy(ROBOT))
-    def check(example):
-        m = prop.check(make, example)
-        worst.append(m.discrepancy)
-        if known is None:
-            assert m.passed, f"{name} on {backend}: {m.discrepancy:.3e} > {m.tolerance:.1e} " \
-                             f"({prop.reason}): {m.detail}"
+def test_a_plugin_declares_a_known_difference():
+    """A plugin's declaration reaches the suite's verdict (a `Report` of that check on that
+    backend reads ``known`` under the bound and ``FAIL`` past it), and leaves with it."""
+    from stridelab.core.hookspecs import hookimpl
+    from stridelab.testing.properties import Report
 
-    check()
-    if known is not None:
-        bound, why = known
-        measured = float(np.max(worst))
-        print(f"{name} on {backend}: measured {measured:.3g} (known difference: {why})")
-        assert measured <= bound, f"{name} on {backend}: {measured:.3g} > {bound} ({why})"
+    class Plug:
+        @hookimpl
+        def stridelab_register_known_differences(self, register):
+            register("standing_cop", "myengine", 0.01, "a test engine's CoP estimate")
+
+    name = host().register(Plug(), name="test-known")
+    try:
+        assert known_difference("standing_cop", "myengine") == (0.01,
+                                                                "a test engine's CoP estimate")
+        assert Report("standing_cop", "myengine", worst=0.005, passed=False).verdict == "known"
+        assert Report("standing_cop", "myengine", worst=0.02).verdict == "FAIL"
+    finally:
+        host().unregister(name)
+    assert known_difference("standing_cop", "myengine") is None
 
 
 def _perturbed(robot: RobotParams) -> RobotParams:

@@ -46,3 +46,43 @@ def test_unknown_backend_is_a_usage_error(pytester):
     r = pytester.runpytest_subprocess("--stridelab-backends=nope")
     assert r.ret != 0
     r.stderr.fnmatch_lines(["*unknown backend 'nope'; valid: dart, pinocchio, pybullet*"])
+
+
+PLUGIN_ENGINE_CONFTEST = '''
+from stridelab import hookimpl
+from stridelab.core.registry import host
+
+_base = host().backend("pinocchio")
+
+
+class MyEngine(_base):
+    """A fourth engine, outside stridelab: the reference engine under another name."""
+
+    name = "myengine"
+
+
+class _Plugin:
+    @hookimpl
+    def stridelab_register_backends(self, register):
+        register("myengine", MyEngine)
+
+
+host().register(_Plugin(), name="myengine-plugin")
+'''
+
+
+def test_a_plugin_engine_gets_the_whole_suite(pytester):
+    """`--stridelab-backends=myengine` runs stridelab's whole suite (`testing.suite`) on an
+    engine registered by a plugin outside stridelab: every conformance check on both grounds
+    and every cross-engine property."""
+    pytester.makeconftest(PLUGIN_ENGINE_CONFTEST)
+    pytester.makepyfile(test_suite="from stridelab.testing.suite import *  # noqa\n")
+    r = pytester.runpytest_subprocess("-q", "-p", "no:cacheprovider",
+                                      "--stridelab-backends=myengine")
+    outcomes = r.parseoutcomes()
+    assert outcomes.get("failed", 0) == 0, r.stdout.str()[-3000:]
+    from stridelab.testing.conformance import CHECKS
+    from stridelab.testing.properties import PROPERTIES
+
+    # every check on both grounds (the engine declares soft_contact), every property
+    assert outcomes.get("passed", 0) == 2 * len(CHECKS) + len(PROPERTIES), outcomes
