@@ -218,7 +218,7 @@ class DartPlant(Plant):
     name = "dart"
     capabilities = frozenset(
         {"rigid_contact", "snapshot", "contact_points", "body_contacts", "forward_dynamics",
-         "kinematics"}
+         "kinematics", "external_wrench"}
     )
     default_options: dict[str, Any] = {
         "lcp_solver": "dantzig",
@@ -532,10 +532,27 @@ class DartPlant(Plant):
 
     def _run_step(self) -> str:
         self._skel.setForces(self._forces)
+        pushed = self._apply_pushes() if self._pushes else False
         out = self._stderr.run(self._world.step)
+        if pushed:
+            self._skel.clearExternalForces()
         self._contacts = None
         self._gen_contact = None
         return out
+
+    def _apply_pushes(self) -> bool:
+        """External wrenches of this step (`Plant.push`): the force at the body node's
+        centre of mass, force and torque in world axes."""
+        w = self.active_wrenches()
+        for name, v in w.items():
+            bn = self._skel.getBodyNode(name)
+            # the force at the node's origin and the moment of its offset to the CoM (dartpy
+            # 6.x ignored the offset argument of setExtForce here: measured, the torso was
+            # pushed at its origin, 0.2 m below its CoM)
+            r = bn.getCOM() - bn.getWorldTransform().translation()
+            bn.setExtForce(v[:3], np.zeros(3), False, True)
+            bn.setExtTorque(v[3:] + np.cross(r, v[:3]), False)
+        return bool(w)
 
     def _check_finite(self, out: str, before) -> None:
         bad = bool(out) and _NON_FINITE in out

@@ -278,6 +278,7 @@ class PyBulletPlant(Plant):
         {
             "rigid_contact",
             "soft_contact",
+            "external_wrench",
             "snapshot",
             "contact_points",
             "body_contacts",
@@ -406,6 +407,7 @@ class PyBulletPlant(Plant):
         self._foot = {sd: by_link[FOOT_LINKS[sd]] for sd in SIDES}
         self._foot_links = frozenset(self._foot.values())
         self._link_names = {-1: BASE_LINK, **{j: n for n, j in by_link.items()}}
+        self._link_index = {n: j for j, n in self._link_names.items()}
 
         pb.changeDynamics(self._ground, -1, lateralFriction=1.0, spinningFriction=0.0,
                           rollingFriction=0.0, restitution=1.0, physicsClientId=cid)
@@ -522,6 +524,8 @@ class PyBulletPlant(Plant):
         try:
             pb.setJointMotorControlArray(self._body, self._jidx, pb.TORQUE_CONTROL,
                                          forces=t.tolist(), physicsClientId=cid)
+            if self._pushes:
+                self._apply_pushes(cid)
             pb.stepSimulation(physicsClientId=cid)
             self._steps += 1
             self._stepped = True
@@ -529,6 +533,22 @@ class PyBulletPlant(Plant):
             self._state = self._read_state(cid)
         except pb.error as e:
             raise self._fail("step", e) from e
+
+    def _apply_pushes(self, cid: int) -> None:
+        """External wrenches of this step (`Plant.push`): Bullet clears them after each
+        ``stepSimulation``. The force goes through the link's centre of mass (the base's
+        and each link's Bullet frame is its inertial frame)."""
+        for name, w in self.active_wrenches().items():
+            j = self._link_index[name]
+            if j == -1:
+                com = pb.getBasePositionAndOrientation(self._body, physicsClientId=cid)[0]
+            else:
+                com = pb.getLinkState(self._body, j, computeForwardKinematics=True,
+                                      physicsClientId=cid)[0]
+            pb.applyExternalForce(self._body, j, w[:3].tolist(), com, pb.WORLD_FRAME,
+                                  physicsClientId=cid)
+            pb.applyExternalTorque(self._body, j, w[3:].tolist(), pb.WORLD_FRAME,
+                                   physicsClientId=cid)
 
     def state(self) -> RobotState:
         self._client("read the state")

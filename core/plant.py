@@ -23,8 +23,25 @@ CAPABILITIES: frozenset[str] = frozenset(
         "forward_dynamics",  # mass_matrix()/bias_forces() of the engine's own model
         "body_contacts",  # body_contacts() reports non-sole links touching the ground
         "kinematics",  # foot_poses() from the engine's own kinematics
+        "external_wrench",  # push(): a wrench on a named link over a time window
     }
 )
+
+
+@dataclass(frozen=True)
+class Push:
+    """An external wrench on link ``body``: ``force`` (N) through the link's centre of mass
+    and ``torque`` (N m), both in world axes, over ``start <= t < start + duration`` (s of
+    plant time; a tick acts if it starts inside the window)."""
+
+    body: str
+    force: tuple[float, float, float]
+    torque: tuple[float, float, float]
+    start: float
+    duration: float
+
+    def active(self, t: float) -> bool:
+        return self.start - 1e-12 <= t < self.start + self.duration - 1e-12
 
 
 @dataclass(frozen=True)
@@ -175,6 +192,53 @@ class Plant(abc.ABC):
         self.options = {**self.default_options, **options}
         if settings.ground.kind == "soft" and "soft_contact" not in self.capabilities:
             raise CapabilityMissing(self.name, "soft_contact", self.capabilities)
+        self._pushes: list[Push] = []
+
+    # ------------------------------------------------------------------ external wrenches
+    def push(self, body: str, force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0),
+             start: float = 0.0, duration: float = 0.1) -> Push:
+        """Schedule an external wrench on link ``body`` (a `core.robot.LINK_NAMES` name):
+        ``force`` (N) through its centre of mass and ``torque`` (N m), world axes, from plant
+        time ``start`` for ``duration`` s (needs ``external_wrench``). Pushes are kept across
+        `reset` (a run scheduled before `core.simulation.simulate` resets the plant) until
+        `clear_pushes`."""
+        from .robot import LINK_NAMES
+
+        self.require("external_wrench")
+        if body not in LINK_NAMES:
+            raise InvalidInput(f"unknown body {body!r} for a push; valid: "
+                               f"{', '.join(LINK_NAMES)}")
+        f = np.asarray(force, float).reshape(-1)
+        m = np.asarray(torque, float).reshape(-1)
+        if f.shape != (3,) or m.shape != (3,) or not (np.all(np.isfinite(f))
+                                                     and np.all(np.isfinite(m))):
+            raise InvalidInput(f"a push needs a finite 3-vector force (N) and torque (N m), "
+                               f"got {force!r}, {torque!r}")
+        if not (np.isfinite(start) and start >= 0 and np.isfinite(duration) and duration > 0):
+            raise InvalidInput(f"a push needs start >= 0 and duration > 0 (s), got "
+                               f"start={start!r}, duration={duration!r}")
+        p = Push(body, tuple(f.tolist()), tuple(m.tolist()), float(start), float(duration))
+        self._pushes.append(p)
+        return p
+
+    def clear_pushes(self) -> None:
+        self._pushes = []
+
+    @property
+    def pushes(self) -> tuple[Push, ...]:
+        return tuple(self._pushes)
+
+    def active_wrenches(self, t: float | None = None) -> dict[str, np.ndarray]:
+        """Per link, the summed external wrench [force, torque] (world, at the link's CoM)
+        acting on the step that starts at ``t`` (default: now). What a backend applies."""
+        t = self.time if t is None else t
+        out: dict[str, np.ndarray] = {}
+        for p in self._pushes:
+            if p.active(t):
+                w = out.setdefault(p.body, np.zeros(6))
+                w[:3] += p.force
+                w[3:] += p.torque
+        return out
 
     @property
     def dt(self) -> float:

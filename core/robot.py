@@ -375,3 +375,8 @@ def _urdf(p: RobotParams) -> str:
 #: Links in canonical order of their parent joint; the feet carry the only leg collision boxes.
 FOOT_LINKS: dict[Side, str] = {"right": "right_foot", "left": "left_foot"}
 BASE_LINK = "torso"
+#: every link of the URDF (`RobotParams.urdf`): the torso, then each leg pelvis to foot
+LINK_NAMES: tuple[str, ...] = (BASE_LINK,) + tuple(
+    f"{side}_{n}" for side in ("right", "left")
+    for n in ("hip_yaw_link", "hip_roll_link", "thigh", "shin", "ankle_pitch_link",
+              "ankle_roll_link", "foot"))

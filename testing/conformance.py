@@ -306,7 +306,71 @@ def check_walk_grade(make: PlantFactory, hold_time: float = 0.3, drop: float = 2
                 "all_four_share": full / max(n_hold, 1)}
 
 
+def check_external_wrench(make: PlantFactory, ticks: int = 5) -> dict:
+    """A push (`Plant.push`) is the wrench it says: in the air, gravity off, joints free, a
+    force f through a link's centre of mass and a torque τ for ``ticks`` steps change the
+    robot's linear momentum by f t and its angular momentum about the centre of mass by
+    (c_link − c) × f t + τ t (Newton–Euler of the whole robot; nothing else acts).
+
+    At dt = 0.25 ms, a push of the torso and a 5 times smaller one of the left shin (a light
+    link accelerates fast). Tolerances 1e-3 (linear) and 1e-2 (angular) of the impulse: what
+    is conserved exactly is the integrator's discrete momentum, not the one evaluated at the
+    new state, which differs by O(dt) (measured on the torso, linear: 1.2e-4 on pybullet and
+    3.2e-5 on dart at 1 ms, 3.1e-5 and 8e-6 at 0.25 ms; the full push on the shin at 1 ms:
+    4.5e-3 on both, which agree to 1e-7); the lever arm also moves while the robot spins
+    up. A push on the wrong link, at the wrong point or in a local frame errs by tens of
+    percent (DART's ignored force offset put the torso's push 0.2 m low: 74 % of the
+    angular impulse off)."""
+    import pinocchio as pin
+
+    from ..core.models import FloatingModel
+
+    with make(gravity=0.0, dt=2.5e-4) as plant:
+        plant.require("external_wrench")
+        robot = plant.robot
+        fm = FloatingModel(robot)
+        s0 = RobotState.standing(robot, base_pos=(0.0, 0.0, 1.5))
+        f0, tau0 = np.array([12.0, -20.0, 30.0]), np.array([1.5, -2.0, 2.5])
+        out = {}
+        for body, scale in (("torso", 1.0), ("left_shin", 0.2)):
+            f, tau = f0 * scale, tau0 * scale
+            plant.clear_pushes()
+            plant.reset(s0)
+            plant.push(body, f, tau, start=0.0, duration=ticks * plant.dt - 1e-12)
+            q, v = fm.update(s0)
+            pin.ccrba(fm.model, fm.data, q, v)
+            c0 = fm.data.com[0].copy()
+            fid = fm.model.getFrameId(body)
+            jid = fm.model.frames[fid].parentJoint
+            lever = fm.data.oMi[jid].act(fm.model.inertias[jid].lever) - c0
+            for _ in range(ticks):
+                plant.step(np.zeros(N_JOINTS))
+            s1 = plant.state()
+            q1, v1 = fm.to_pinocchio(s1)
+            h = pin.computeCentroidalMomentum(fm.model, fm.data, q1, v1)
+            T = ticks * plant.dt
+            want = np.concatenate([f * T, np.cross(lever, f) * T + tau * T])
+            got = np.concatenate([h.linear, h.angular])
+            err_lin = float(np.abs(got[:3] - want[:3]).max() / np.abs(want[:3]).max())
+            err_ang = float(np.abs(got[3:] - want[3:]).max() / np.abs(want[3:]).max())
+            assert err_lin < 1e-3, (f"{plant.name}: push on {body}: linear momentum "
+                                    f"{got[:3]} vs f t = {want[:3]} (rel. {err_lin:.2e})")
+            assert err_ang < 1e-2, (f"{plant.name}: push on {body}: angular momentum "
+                                    f"{got[3:]} vs {want[3:]} (rel. {err_ang:.2e})")
+            # once the window is over nothing pushes: momentum stays
+            for _ in range(3):
+                plant.step(np.zeros(N_JOINTS))
+            q2, v2 = fm.to_pinocchio(plant.state())
+            h2 = pin.computeCentroidalMomentum(fm.model, fm.data, q2, v2)
+            assert np.allclose(h2.linear, h.linear, rtol=1e-3, atol=1e-6), (
+                f"{plant.name}: the push on {body} went on after its window")
+            out[body] = (err_lin, err_ang)
+        plant.clear_pushes()
+        return out
+
+
 CHECKS = {
+    "external_wrench": check_external_wrench,
     "walk_grade": check_walk_grade,
     "round_trip": check_round_trip,
     "free_fall": check_free_fall,

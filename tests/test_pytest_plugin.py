@@ -77,12 +77,15 @@ def test_a_plugin_engine_gets_the_whole_suite(pytester):
     and every cross-engine property."""
     pytester.makeconftest(PLUGIN_ENGINE_CONFTEST)
     pytester.makepyfile(test_suite="from stridelab.testing.suite import *  # noqa\n")
-    r = pytester.runpytest_subprocess("-q", "-p", "no:cacheprovider",
+    r = pytester.runpytest_subprocess("-q", "-rs", "-p", "no:cacheprovider",
                                       "--stridelab-backends=myengine")
     outcomes = r.parseoutcomes()
     assert outcomes.get("failed", 0) == 0, r.stdout.str()[-3000:]
     from stridelab.testing.conformance import CHECKS
     from stridelab.testing.properties import PROPERTIES
 
-    # every check on both grounds (the engine declares soft_contact), every property
-    assert outcomes.get("passed", 0) == 2 * len(CHECKS) + len(PROPERTIES), outcomes
+    # every check on both grounds (the engine declares soft_contact), every property; a
+    # check needing a capability the engine lacks is skipped by capability, never by name
+    ran = outcomes.get("passed", 0) + outcomes.get("skipped", 0)
+    assert ran == 2 * len(CHECKS) + len(PROPERTIES), outcomes
+    assert outcomes.get("passed", 0) >= 2 * (len(CHECKS) - 1) + len(PROPERTIES), outcomes
