@@ -418,6 +418,10 @@ class EnginePoincareMap:
             # their difference has std √5 times A(h)'s
             "A_noise": level * np.sqrt(2) / (2 * h),
             "A_step_difference_expected": np.sqrt(5) * level * np.sqrt(2) / (2 * h),
+            # the two steps agree as far as the noise measured at x* allows (3 std): if not,
+            # P_e is noisier off x* than at it, or not linear over the step (DART at the
+            # default M1: 0.35 against 0.04, measured)
+            "A_consistent": bool(diff <= 3 * np.sqrt(5) * level * np.sqrt(2) / (2 * h)),
             "ideal": _result_dict(ideal),
             # the ideal map at the engine's step: the model is not linear over ±0.01 (its
             # halving defect is 24 % at the paper's perturbation, 2 % at a fifth of it)
@@ -686,11 +690,15 @@ def scan(points, out=None, jobs: int = 1, gait_path: str | None = None,
                      "Poincaré scan")
     stored = log.open()
     keys = [scan_key({"backend": b, "m1": m, "step": h}) for b, m, h in todo]
-    missing = [(b, m.tolist(), h, gait_path, phases)
-               for (b, m, h), k in zip(todo, keys, strict=True) if k not in stored]
-    n_done = len(todo) - len(missing)
+    missing, seen = [], set()
+    for (b, m, h), k in zip(todo, keys, strict=True):
+        if k not in stored and k not in seen:  # a point in two scans is computed once
+            seen.add(k)
+            missing.append((b, m.tolist(), h, gait_path, phases))
+    total = len(set(keys))
+    n_done = total - len(missing)
     if progress is not None:
-        progress(n_done, len(todo), None)
+        progress(n_done, total, None)
     if jobs > 1 and len(missing) > 1:
         os.environ["OMP_NUM_THREADS"] = "1"  # inherited by the workers
         with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as ex:
@@ -701,7 +709,7 @@ def scan(points, out=None, jobs: int = 1, gait_path: str | None = None,
                     log.append(rec)
                     n_done += 1
                     if progress is not None:
-                        progress(n_done, len(todo), rec)
+                        progress(n_done, total, rec)
             except BaseException:
                 for f in futs:
                     f.cancel()
@@ -712,7 +720,7 @@ def scan(points, out=None, jobs: int = 1, gait_path: str | None = None,
             log.append(rec)
             n_done += 1
             if progress is not None:
-                progress(n_done, len(todo), rec)
+                progress(n_done, total, rec)
     return [log.stored[k] for k in keys]
 
 

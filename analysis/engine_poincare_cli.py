@@ -118,7 +118,9 @@ def _print_engine(rec: dict) -> None:
               f"{rec['phases']}-phase mean used below: {rec['noise_level']:.2g}")
     con.print(f"central differences at step {rec['step']:g} and {rec['step2']:g}: entries "
               f"differ by up to {rec['A_step_difference']:.3g} (noise alone: about "
-              f"{rec['A_step_difference_expected']:.2g}; each entry ± {rec['A_noise']:.2g})")
+              f"{rec['A_step_difference_expected']:.2g}; each entry ± {rec['A_noise']:.2g})"
+              + ("" if rec.get("A_consistent", True) else
+                 " [bold red]— more than the noise at x* allows: A_z is not resolved[/]"))
     con.print(f"fixed point: x* + {_vec(fp['shift'])} "
               f"(|P_e(x) − x| = {fp['residual']:.2g} after {fp['updates']} Broyden updates, "
               f"{'at' if fp['converged'] else 'NOT at'} the noise, tol {fp['tol']:.2g}); "
