@@ -15,7 +15,7 @@ from typing import Any
 import click
 import numpy as np
 
-from .core.errors import InvalidInput, StridelabError
+from .core.errors import CapabilityMissing, InvalidInput, StridelabError
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -26,7 +26,8 @@ class _Group(click.Group):
     def invoke(self, ctx: click.Context) -> Any:
         try:
             return super().invoke(ctx)
-        except InvalidInput as e:
+        except (InvalidInput, CapabilityMissing) as e:  # bad input, or a capability asked of
+            # an engine that lacks it: the user's choice, not a run that failed
             click.echo(f"stridelab: error: {e}", err=True)
             ctx.exit(2)
         except StridelabError as e:
@@ -152,17 +153,30 @@ def simulate(backend, controller, duration, dt, ground, params, options, param_i
         sys.exit(1)
 
 
+#: the walk options that describe the run (a `RunSpec`): not given together with --spec
+_RUN_OPTIONS = ("backend", "controller", "steps", "duration", "ground", "stiffness", "damping",
+                "m1", "eps", "eps_yaw", "sink", "perturb", "dt", "params", "model_params",
+                "gait_file", "options", "param_items", "friction", "pushes")
+
+
 @main.command()
+@click.option("--spec", "spec_file", type=str, default=None,
+              help="run the RunSpec in this TOML/JSON file (instead of the options below)")
 @click.option("--backend", default="pinocchio", show_default=True, help="physics engine")
 @click.option("--controller", default="wang2012", show_default=True,
-              help="wang2012 or computed-torque")
+              help="a walking controller: wang2012, wang2012-steer, computed-torque or a "
+                   "plugin's")
 @click.option("--steps", type=int, default=20, show_default=True, help="steps to walk")
+@click.option("--duration", type=float, default=None,
+              help="bound the run (s) [default: 1.6 gait steps per step, plus 0.5 s]")
 @click.option("--ground", default="rigid", show_default=True, help="rigid or soft")
 @click.option("--stiffness", type=float, default=None,
               help="soft ground: spring per contact point, N/m [default: 3.4e4; the robot sinks "
                    "1 mm standing, 2 mm on one sole]")
 @click.option("--damping", type=float, default=None,
               help="soft ground: damper per contact point, N s/m [default: 300]")
+@click.option("--friction", type=float, default=None,
+              help="Coulomb friction coefficient of the ground [default: 0.7]")
 @click.option("--m1", default=None,
               help="M1 entries, paper indexing: '1=2' or '6=5,7=-1' ('0' for none) [default: "
                    "wang2012.WALKING_M1, found by simulating the paper's perturbation; on the "
@@ -177,96 +191,156 @@ def simulate(backend, controller, duration, dt, ground, params, options, param_i
                    "contact only after overlap have it on the first tick [default: the "
                    "backend's walk default]")
 @click.option("--perturb", default=None,
-              help="initial error: 'q2=0.01,dq2=0.01,dtheta=0.01' or 'paper'")
+              help="initial error of paper coordinates: 'q2=0.01,dq2=0.01,dtheta=0.01' "
+                   "(keys q1-q7, q14, dq1-dq14, dtheta) or 'paper'")
 @click.option("--dt", type=float, default=None,
               help="time step (s) [default: the backend's walk default]")
-@click.option("--params", type=str, default=None, help="robot-parameter TOML file")
+@click.option("--params", type=str, default=None, help="robot-parameter TOML file (the plant)")
+@click.option("--model-params", type=str, default=None,
+              help="robot-parameter TOML file of the controller's model [default: the plant's]")
 @click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
 @click.option("--option", "options", multiple=True,
               help="backend option KEY=VALUE (merged over the backend's walk options)")
 @click.option("--param", "param_items", multiple=True,
               help="controller parameter KEY=VALUE (JSON values), as the controller declares "
                    "them (`stridelab controllers` lists them)")
+@click.option("--push", "pushes", multiple=True,
+              help="external wrench 'BODY:FX,FY,FZ[,TX,TY,TZ]@START+DURATION' (N, N m, s, "
+                   "world axes), e.g. 'torso:0,50,0@1.2+0.1'")
+@click.option("--save-spec", type=click.Path(dir_okay=False), default=None,
+              help="write this run's RunSpec here (TOML or JSON by suffix)")
 @click.option("--seed", type=int, default=None, help="unused by deterministic engines; recorded")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="save the trajectory (.npz)")
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
               help="write the paper's figures (PNG) here")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def walk(backend, controller, steps, ground, stiffness, damping, m1, eps, eps_yaw, sink, perturb,
-         dt, params, gait_file, options, param_items, seed, out, plot_dir, as_json) -> None:
+@click.pass_context
+def walk(ctx, spec_file, backend, controller, steps, duration, ground, stiffness, damping,
+         friction, m1, eps, eps_yaw, sink, perturb, dt, params, model_params, gait_file, options,
+         param_items, pushes, save_spec, seed, out, plot_dir, as_json) -> None:
     """Walk the robot with a walking controller and report the paper's figures."""
-    from .analysis.walking import parse_perturbation
-    from .analysis.walking import walk as run_walk
+    from .analysis.runspec import RunSpec, run
 
-    robot = _load_robot(params)
-    gait = None
-    if gait_file:
-        from .analysis.reference_gait import ReferenceGait
-
-        gait = ReferenceGait.load(gait_file)
-    from .core.registry import host
-
-    declared = getattr(host().controller(controller), "default_params", None) or {}
-    takes_m1 = "m1" in declared
-    if m1 is None and takes_m1:
-        from .controllers.wang2012 import parse_m1
-
-        m1v = parse_m1("default")
+    if spec_file:
+        given = [k for k in _RUN_OPTIONS
+                 if ctx.get_parameter_source(k) is click.core.ParameterSource.COMMANDLINE]
+        if given:
+            _bad(f"--spec describes the whole run; do not also give "
+                 f"{', '.join('--' + k.replace('_', '-') for k in given)}")
+        spec = RunSpec.load(spec_file)
     else:
-        m1v = _parse_m1(m1)
-    if m1v is not None and not takes_m1:
-        _bad(f"--m1 applies to controllers with an M1 (wang2012, wang2012-steer), not "
-             f"{controller!r}")
-    params_ = _parse_options(param_items, "--param")
-    # the law's time scales, for the controllers that declare them
-    for k, v in (("eps", eps), ("eps_yaw", eps_yaw)):
-        if k in declared and k not in params_:
-            params_[k] = v
-    if sink is not None and not sink >= 0:
-        _bad(f"--sink must be >= 0, got {sink}")
-    if dt is not None and not dt > 0:
-        _bad(f"--dt must be positive, got {dt}")
-    ground_model = ground
-    soft_params = {k: v for k, v in (("stiffness", stiffness), ("damping", damping))
-                   if v is not None}
-    if soft_params and ground != "soft":
-        _bad(f"--stiffness and --damping apply to --ground soft only, not {ground!r}")
-    if ground == "soft":
-        from .core.registry import make_ground
-
-        try:
-            ground_model = make_ground("soft", **soft_params)
-        except StridelabError as e:
-            raise InvalidInput(str(e)) from None
-        # the values in effect, defaults included
-        soft_params = {"stiffness": ground_model.stiffness, "damping": ground_model.damping}
-    est = steps * 0.8
-    res = run_walk(backend, controller, steps, ground_model, m1v, parse_perturbation(perturb), dt,
-                   robot, gait, _parse_options(options), controller_params=params_,
-                   progress=_progress(est), sink=sink)
+        spec = _walk_spec(backend, controller, steps, duration, ground, stiffness, damping,
+                          friction, m1, eps, eps_yaw, sink, perturb, dt, params, model_params,
+                          gait_file, options, param_items, pushes)
+    if save_spec:
+        _write_output("--save-spec", lambda: spec.save(save_spec))
+    est = (spec.steps or 0) * 0.8 or (spec.duration or 0.0)
+    res = run(spec, progress=_progress(est))
     metrics = dict(res.metrics)
-    metrics.update({"backend": backend, "controller": controller, "ground": ground,
-                    "ground_params": soft_params or None,
-                    "m1": None if m1v is None else m1v.tolist(), "seed": seed,
-                    "eps": params_.get("eps"), "eps_yaw": params_.get("eps_yaw"),
-                    "params": {k: v for k, v in params_.items() if k not in ("eps", "eps_yaw")}})
-    if out:
-        res.sim.trajectory.save(out)
-    if plot_dir:
-        from .analysis.plots import plot_walk
-        from .analysis.steering_plots import plot_feet
-
-        metrics["plots"] = [str(p) for p in plot_walk(res.sim.trajectory, plot_dir, robot)]
-        metrics["plots"].append(str(plot_feet(metrics, Path(plot_dir) / "feet_at_impacts.png",
-                                              f"{controller} on {backend}: feet at impacts")))
+    prm = dict(spec.params)
+    m1v = prm.pop("m1", None)
+    g = res.sim.trajectory.meta.get("settings", {}).get("ground", {})
+    metrics.update({"backend": spec.backend, "controller": spec.controller,
+                    "ground": spec.ground,
+                    "ground_params": ({"stiffness": g.get("stiffness"),
+                                       "damping": g.get("damping")}
+                                      if spec.ground == "soft" else None),
+                    "m1": m1v, "seed": seed, "eps": prm.pop("eps", None),
+                    "eps_yaw": prm.pop("eps_yaw", None), "params": prm,
+                    "spec": spec.to_dict()})
+    # results first: the summary, then the files, each failure to write one said in a line
     if as_json:
         click.echo(json.dumps(metrics, default=float))
     else:
         _print_walk(metrics)
+    if out:
+        _write_output("--out", lambda: res.sim.trajectory.save(out))
+    if plot_dir:
+        from .analysis.plots import plot_walk
+        from .analysis.steering_plots import plot_feet
+
+        def plots():
+            ps = [str(p) for p in plot_walk(res.sim.trajectory, plot_dir, res.controller.robot)]
+            ps.append(str(plot_feet(metrics, Path(plot_dir) / "feet_at_impacts.png",
+                                    f"{spec.controller} on {spec.backend}: feet at impacts")))
+            if not as_json:
+                for p in ps:
+                    click.echo(f"plot: {p}")
+
+        _write_output("--plot", plots)
     if res.sim.reason in ("fell", "diverged", "error"):
         click.echo(f"stridelab: run failed: {res.sim.reason}: {res.sim.detail}", err=True)
         sys.exit(1)
+    if _WRITE_FAILED:
+        sys.exit(2)
+
+
+#: outputs that could not be written in this command (results first: reported, not fatal)
+_WRITE_FAILED: list[str] = []
+
+
+def _write_output(option: str, write) -> None:
+    """Write one optional output; a failure is one line on stderr and the others go on."""
+    try:
+        write()
+    except OSError as e:
+        _WRITE_FAILED.append(option)
+        click.echo(f"stridelab: error: {option}: could not write: "
+                   f"{e.strerror or e} ({e.filename or ''})", err=True)
+
+
+def _walk_spec(backend, controller, steps, duration, ground, stiffness, damping, friction, m1,
+               eps, eps_yaw, sink, perturb, dt, params, model_params, gait_file, options,
+               param_items, pushes):
+    """The `RunSpec` of `stridelab walk`'s options."""
+    from .analysis.runspec import RunSpec
+    from .analysis.walking import parse_perturbation
+    from .core.registry import host
+
+    declared = getattr(host().controller(controller), "default_params", None) or {}
+    takes_m1 = "m1" in declared
+    m1v = _parse_m1(m1)
+    if m1v is not None and not takes_m1:
+        _bad(f"--m1 applies to controllers with an M1 (wang2012, wang2012-steer), not "
+             f"{controller!r}")
+    params_ = _parse_options(param_items, "--param")
+    if takes_m1 and "m1" not in params_:
+        params_["m1"] = "default" if m1 is None else (None if m1v is None else m1v.tolist())
+    # the law's time scales, for the controllers that declare them
+    for k, v in (("eps", eps), ("eps_yaw", eps_yaw)):
+        if k in declared and k not in params_:
+            params_[k] = v
+    soft_params = {k: v for k, v in (("stiffness", stiffness), ("damping", damping))
+                   if v is not None}
+    if soft_params and ground != "soft":
+        _bad(f"--stiffness and --damping apply to --ground soft only, not {ground!r}")
+    robot = None if params is None else _load_robot(params).to_dict()
+    model = None if model_params is None else _load_robot(model_params).to_dict()
+    try:
+        return RunSpec(backend=backend, controller=controller, params=params_, steps=steps,
+                       duration=duration, perturb=parse_perturbation(perturb), gait=gait_file,
+                       ground=ground, ground_params=soft_params, friction=friction, dt=dt,
+                       sink=sink, options=_parse_options(options), robot=robot, model=model,
+                       pushes=tuple(_parse_push(p) for p in pushes))
+    except StridelabError as e:
+        raise InvalidInput(str(e)) from None
+
+
+def _parse_push(text: str) -> dict:
+    """'BODY:FX,FY,FZ[,TX,TY,TZ]@START+DURATION' -> a push record."""
+    form = "--push needs BODY:FX,FY,FZ[,TX,TY,TZ]@START+DURATION, e.g. 'torso:0,50,0@1.2+0.1'"
+    try:
+        body, rest = text.split(":", 1)
+        vec, when = rest.split("@", 1)
+        start, dur = when.split("+", 1)
+        v = [float(x) for x in vec.split(",")]
+        if len(v) not in (3, 6):
+            raise ValueError
+        return {"body": body.strip(), "force": v[:3], "torque": (v[3:] or [0.0, 0.0, 0.0]),
+                "start": float(start), "duration": float(dur)}
+    except ValueError:
+        _bad(f"{form}; got {text!r}")
 
 
 def _parse_m1(text: str | None, option: str = "--m1"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,8 +21,11 @@ from ..core.state import RobotState
 #: engines' impacts last 1-3 ticks (measured), during which the ZMP is set by the impulse.
 ZMP_SETTLE_TIME = 0.005
 
-#: Perturbation keys of `--perturb` and what they act on (§6.2).
-PERTURB_KEYS = ("q2", "dq2", "dtheta")
+#: Perturbation keys of `--perturb`: the paper coordinates q1..q14 and their rates, and θ̇
+#: (§6.2 perturbs q2, q̇2 and θ̇). Not q8..q13: the swing leg is placed so that the robot
+#: starts in double support (`initial_state`), which fixes them.
+PERTURB_KEYS = (tuple(f"q{i}" for i in (1, 2, 3, 4, 5, 6, 7, 14))
+                + tuple(f"dq{i}" for i in range(1, 15)) + ("dtheta",))
 
 
 def parse_perturbation(text: str | None) -> dict[str, float]:
@@ -42,6 +46,8 @@ def parse_perturbation(text: str | None) -> dict[str, float]:
             out[k] = float(v)
         except ValueError:
             raise InvalidInput(f"perturbation {k}={v!r} is not a number") from None
+        if not np.isfinite(out[k]):
+            raise InvalidInput(f"perturbation {k}={v!r} must be finite (rad, rad/s)")
     return out
 
 
@@ -61,8 +67,11 @@ def initial_state(chain: StanceChain, gait, perturb: dict[str, float] | None = N
     # ``swing_lift``: the swing sole this much higher than the gait has it, so that after
     # ``sink`` it starts on the surface of a soft ground, unloaded as in the gait
     target.translation = target.translation + np.array([0.0, 0.0, swing_lift])
-    q[1] += p.get("q2", 0.0)
-    dq[1] += p.get("dq2", 0.0)
+    for k, v in p.items():
+        if k == "dtheta":
+            continue
+        i = int(k.lstrip("dq")) - 1
+        (dq if k.startswith("d") else q)[i] += v
     dq[2] += p.get("dtheta", 0.0) / THETA_WEIGHTS[2]
     cols = np.arange(7, 13)  # q8..q13
     for _ in range(50):
@@ -110,12 +119,14 @@ def walk_settings(backend: str, dt: float | None = None, sink: float | None = No
     return dt, sink, {**d.get("options", {}), **(options or {})}
 
 
-def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 20,
+def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int | None = 20,
          ground="rigid", m1="default", perturb: dict[str, float] | None = None,
          dt: float | None = None, robot: RobotParams | None = None, gait=None,
          options: dict[str, Any] | None = None, controller_params: dict[str, Any] | None = None,
          progress=None, sink: float | None = None,
-         loop: LoopSettings | None = None) -> WalkResult:
+         loop: LoopSettings | None = None, model: RobotParams | None = None,
+         friction: float | None = None, pushes=(), duration: float | None = None,
+         meta: dict[str, Any] | None = None) -> WalkResult:
     """Walk ``steps`` steps from the gait's initial state on ``backend``. ``m1``: "default"
     is `controllers.wang2012.WALKING_M1` (what ``stridelab walk`` uses), None is M1 = 0;
     the controller's gains default to `Wang2012Gains()`, also the CLI's. ``dt``, ``sink``
@@ -124,10 +135,19 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
     registered ground's name or a `GroundModel`; on a soft one the run starts from the
     ground's static sink with the swing sole on the surface (unless ``sink`` is given;
     the measured reason is in the source), and the loop counts a landing once all 4 sole
-    corners touch (`LoopSettings.touchdown_min_points_soft`)."""
+    corners touch (`LoopSettings.touchdown_min_points_soft`).
+
+    The robot that is not its model: ``robot`` is the plant's, ``model`` (default: the same)
+    the controller's; ``friction`` the ground's Coulomb coefficient (default 0.7);
+    ``pushes`` external wrenches (`core.plant.Push`, needs ``external_wrench``).
+    ``duration`` (s) bounds the run (default: 1.6 gait steps per step, plus 0.5 s);
+    ``steps=None`` runs for the whole ``duration``. `analysis.runspec.run` builds all of
+    this from one `RunSpec`."""
     from .reference_gait import ReferenceGait
 
-    if steps < 1:
+    if steps is None and duration is None:
+        raise InvalidInput("a walk needs steps or a duration")
+    if steps is not None and steps < 1:
         raise InvalidInput(f"steps must be >= 1, got {steps}")
     gm = make_ground(ground) if isinstance(ground, str) else ground  # a name or a GroundModel
     robot = robot or RobotParams()
@@ -166,16 +186,22 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int = 
     elif m1 is not None and (isinstance(m1, str) or np.any(np.asarray(m1, float) != 0)):
         raise InvalidInput(f"--m1 applies to wang2012 and its steering law only, not "
                            f"{controller!r}")
-    ctrl = make_controller(controller, robot, **params)
+    ctrl = make_controller(controller, model or robot, **params)
     chain = StanceChain(robot)
     s0 = initial_state(chain, gait, perturb, sink=sink, swing_lift=swing_lift)
-    settings = PlantSettings(dt=dt, ground=gm)
+    extra = {} if friction is None else {"friction": float(friction)}
+    settings = PlantSettings(dt=dt, ground=gm, **extra)
     with make_plant(backend, robot, settings, **options) as plant:
-        duration = steps * gait.duration * 1.6 + 0.5
+        for q in pushes:
+            plant.push(q.body, q.force, q.torque, q.start, q.duration)
+        if duration is None:
+            duration = steps * gait.duration * 1.6 + 0.5
         sim = simulate(plant, ctrl, s0, "right", duration, max_steps=steps,
                        settings=loop or LoopSettings(), progress=progress,
                        meta={"perturbation": perturb or {}, "m1": m1, "gait": gait.params,
-                             "sink": sink})
+                             "sink": sink, "model": None if model is None else model.to_dict(),
+                             "pushes": [dataclasses.asdict(q) for q in pushes],
+                             **(meta or {})})
     metrics = walk_metrics(sim, chain, gait)
     metrics.update({"dt": dt, "sink": sink, "options": options})
     return WalkResult(sim, metrics, ctrl)

@@ -98,7 +98,8 @@ def test_parse_perturbation():
     assert parse_perturbation(None) == {}
     assert parse_perturbation("paper") == PAPER
     assert parse_perturbation("q2=0.02, dtheta=-0.01") == {"q2": 0.02, "dtheta": -0.01}
-    for bad in ("q3=0.1", "q2", "q2=abc"):
+    assert parse_perturbation("q3=0.1,dq14=-0.2") == {"q3": 0.1, "dq14": -0.2}
+    for bad in ("q9=0.1", "q2", "q2=abc", "q2=nan"):
         with pytest.raises(InvalidInput):
             parse_perturbation(bad)
 
