@@ -126,8 +126,8 @@ def simulate(backend, controller, duration, dt, ground, params, options, param_i
     from .core.simulation import simulate as run
     from .core.state import RobotState
 
-    if not duration > 0:
-        _bad(f"--duration must be positive, got {duration}")
+    if not (duration > 0 and np.isfinite(duration) and duration <= 3600):
+        _bad(f"--duration must be positive and at most 3600 s, got {duration}")
     robot = _load_robot(params)
     settings = PlantSettings(dt=dt, ground=make_ground(ground))
     ctrl = make_controller(controller, robot, **_parse_options(param_items, "--param"))

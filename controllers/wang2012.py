@@ -79,10 +79,12 @@ class Wang2012Gains:
 
     def __post_init__(self) -> None:
         for k in ("K1", "K2", "Kd", "Kp", "eps"):
-            if not getattr(self, k) > 0:
-                raise InvalidParameter(k, getattr(self, k), "must be positive")
-        if self.eps_yaw is not None and not self.eps_yaw > 0:
-            raise InvalidParameter("eps_yaw", self.eps_yaw, "must be positive or None")
+            v = getattr(self, k)
+            if not (v > 0 and np.isfinite(v)):
+                raise InvalidParameter(k, v, "must be positive and finite")
+        if self.eps_yaw is not None and not (self.eps_yaw > 0 and np.isfinite(self.eps_yaw)):
+            raise InvalidParameter("eps_yaw", self.eps_yaw, "must be positive and finite, "
+                                   "or None")
 
     def joint_gains(self) -> tuple[np.ndarray, np.ndarray]:
         """Per-row (Kd/ε, Kp/ε²) of the 10 partial-joint rows (eq. 29)."""
@@ -120,11 +122,15 @@ def parse_m1(m1) -> np.ndarray:
             i = int(k)
             if not 1 <= i <= 10:
                 raise InvalidParameter(f"M1({i},1)", v, "row index must be in 1..10")
+            if not np.isfinite(float(v)):
+                raise InvalidParameter(f"M1({i},1)", v, "must be finite")
             out[i - 1] = float(v)
         return out
     a = np.asarray(m1, float).reshape(-1)
     if a.shape != (10,):
         raise InvalidParameter("M1", m1, "needs 10 entries (u = Q + M1 q2, eq. 19)")
+    if not np.all(np.isfinite(a)):
+        raise InvalidParameter("M1", m1, "entries must be finite")
     return a
 
 
@@ -173,12 +179,11 @@ class Wang2012Controller(PathController):
         if eps is not None or eps_yaw is not None:  # ε, ε_yaw over ``gains`` (default gains)
             base = gains or Wang2012Gains()
             try:
-                gains = Wang2012Gains(base.K1, base.K2, base.Kd, base.Kp,
-                                      base.eps if eps is None else float(eps),
-                                      base.eps_yaw if eps_yaw is None else
-                                      (float(eps_yaw) or None))
+                e = base.eps if eps is None else float(eps)
+                ey = base.eps_yaw if eps_yaw is None else (float(eps_yaw) or None)
             except (TypeError, ValueError):
                 raise InvalidParameter("eps/eps_yaw", (eps, eps_yaw), "must be numbers") from None
+            gains = Wang2012Gains(base.K1, base.K2, base.Kd, base.Kp, e, ey)
         if reference is None:
             from ..analysis.reference_gait import ReferenceGait
 

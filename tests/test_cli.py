@@ -86,3 +86,22 @@ def test_validate_passes_engine_options():
     assert d["options"] == {"pybullet": {"contact_erp": 0.01}, "dart": {"lcp_solver": "pgs"}}
     bad = CliRunner().invoke(main, ["validate", "--backends", "pybullet", "--option", "nope=1"])
     assert bad.exit_code == 2 and "unknown option(s) nope for backend 'pybullet'" in bad.output
+
+
+@pytest.mark.parametrize("args,needle", [
+    (("walk", "--m1", "6=nan"), "M1(6,1)=nan: must be finite"),
+    (("walk", "--eps", "inf"), "eps=inf: must be positive and finite"),
+    (("walk", "--sink", "inf"), "sink must be finite"),
+    (("walk", "--ground", "soft", "--stiffness", "inf"), "stiffness must be finite"),
+    (("walk", "--duration", "1e300"), "at most 3600 s"),
+    (("simulate", "--duration", "inf"), "at most 3600 s"),
+    (("poincare", "--m1", "6=nan"), "must be finite"),
+    (("walk", "--push", "torso:1,2@0+1"), "--push needs BODY:FX,FY,FZ"),
+    (("walk", "--backend", "dart", "--ground", "soft"), "lacks capability 'soft_contact'"),
+])
+def test_numbers_are_checked_where_they_are_parsed(args, needle):
+    """Non-finite or unbounded numbers are bad input (exit 2, one line), not a run."""
+    r = run(*args)
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0], r.stderr
