@@ -810,28 +810,29 @@ BASIN_VERSION = 1
 
 
 def _basin_job(args):  # pragma: no cover - runs in worker processes
-    kind, backend, m1, d, x_fixed, steps = args
+    kind, backend, m1, d, x_fixed, steps, rtol = args
     d = np.asarray(d, float)
     t0 = time.perf_counter()
     if kind == "ideal":
         from .reference_gait import ReferenceGait
 
         pm = RestrictedPoincareMap(ReferenceGait.load(), m1=np.asarray(m1, float))
-        r = ideal_basin(pm, d, steps)
+        r = ideal_basin(pm, d, steps, rtol=rtol)
     else:
         with EnginePoincareMap(backend, m1=np.asarray(m1, float)) as em:
-            r = em.basin(d, x_fixed, steps)
+            r = em.basin(d, x_fixed, steps, rtol=rtol)
     return {"kind": kind, "direction": d.tolist(), **r, "wall_time": time.perf_counter() - t0}
 
 
 def basin_scan(backend: str, m1="default", n_directions: int = 0, seed: int = 0,
                steps: int = 20, origin: str = "engine", with_ideal: bool = True,
-               jobs: int = 1, out=None, progress=None) -> dict[str, Any]:
+               jobs: int = 1, out=None, progress=None, rtol: float = 0.1) -> dict[str, Any]:
     """The basin on ``backend`` along the paper's direction and ``n_directions`` random
     ones (`random_directions`, seeded), about the engine's fixed point (``origin``
     "engine", Broyden from x*) or the ideal x*; beside each, the ideal model's basin
     (`ideal_basin`) and the linearised ideal map's growth (`ideal_basin_prediction`).
-    Each finished direction goes to ``out`` (JSON lines) and a rerun resumes."""
+    Each finished direction goes to ``out`` (JSON lines) and a rerun resumes. ``rtol``:
+    the bisection's relative width (each test is a ``steps``-step run)."""
     import os
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from multiprocessing import get_context
@@ -851,7 +852,8 @@ def basin_scan(backend: str, m1="default", n_directions: int = 0, seed: int = 0,
 
     log = RecordFile(out, {"kind": "engine-basin", "version": BASIN_VERSION,
                            "backend": backend, "m1": m.tolist(), "steps": steps,
-                           "origin": origin, "gait_sha256": gait_digest(None)}, key,
+                           "origin": origin, "rtol": rtol, "gait_sha256": gait_digest(None)},
+                     key,
                      "basin")
     stored = log.open()
     with EnginePoincareMap(backend, m1=m) as em:
@@ -870,7 +872,7 @@ def basin_scan(backend: str, m1="default", n_directions: int = 0, seed: int = 0,
             kk = (k, tuple(np.round(d, 12)))
             if kk not in stored:
                 tasks.append((k, backend, m.tolist(), d.tolist(),
-                              xf.tolist() if k == "engine" else None, steps))
+                              xf.tolist() if k == "engine" else None, steps, rtol))
 
     def merged(d) -> dict[str, Any]:
         kd = tuple(np.round(d, 12))

@@ -251,13 +251,15 @@ def poincare_scan(scans, backends, steps, phases, jobs, gait_file, out, plot_dir
               show_default=True, help="about the engine's fixed point or the ideal x*")
 @click.option("--ideal/--no-ideal", default=True, show_default=True,
               help="also the ideal model's prediction along each direction")
+@click.option("--rtol", type=float, default=0.1, show_default=True,
+              help="relative width at which the bisection stops")
 @click.option("--jobs", type=int, default=2, show_default=True, help="worker processes")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="JSON lines, one per finished direction; a rerun resumes from it")
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
               help="write basin_<backend>.png here")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def basin(backend, m1, directions, seed, steps, origin, ideal, jobs, out, plot_dir,
+def basin(backend, m1, directions, seed, steps, origin, ideal, rtol, jobs, out, plot_dir,
           as_json) -> None:
     """The basin of attraction along directions in x = [q2, q̇2, θ̇]: the largest scale
     of each that still walks ``--steps`` steps (bisection), beside the ideal model's."""
@@ -274,7 +276,7 @@ def basin(backend, m1, directions, seed, steps, origin, ideal, jobs, out, plot_d
                        f"{rec['ideal']['scale'] if rec.get('ideal') else '-'}", err=True)
 
     res = basin_scan(backend, _m1(m1), directions, seed, steps, origin, ideal, jobs, out,
-                     progress=prog)
+                     progress=prog, rtol=rtol)
     if plot_dir:
         Path(plot_dir).mkdir(parents=True, exist_ok=True)
         p = plot_basin(res, Path(plot_dir) / f"basin_{backend}.png")
