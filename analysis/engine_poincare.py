@@ -353,12 +353,13 @@ class EnginePoincareMap:
                 "tol": tol, "phases": phases, "updates": n,
                 "shift": (xb - self.x_star).tolist(), "iterates": hist}
 
-    def analyse(self, phases: int = 4, noise_phases: int = 8, accuracy: float = 0.02,
+    def analyse(self, phases: int = 2, noise_phases: int = 8, accuracy: float = 0.02,
                 fixed_point_iter: int = 3) -> dict[str, Any]:
         """The engine's map beside the ideal one, at P_e's measured noise:
 
         1. `phase_noise` at x* (``noise_phases`` runs): the plain map's noise and that of
-           the ``phases``-averaged map used below (``sigma_of_mean``);
+           the ``phases``-averaged map used below (``sigma_of_mean``; 2 phases halve the
+           plain map's, 4 take it to 0.35-0.4 of it, measured on pinocchio and pybullet);
         2. the fixed point: Broyden on the averaged map from x* (J0 from the ideal A_z),
            stopped at 2x its noise;
         3. A_z there by central differences of the averaged map at the step h chosen from

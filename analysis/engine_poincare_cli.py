@@ -61,8 +61,9 @@ def _json_default(o):
 @click.option("--ground", default="rigid", show_default=True, help="rigid or soft")
 @click.option("--fit-steps", type=int, default=20, show_default=True,
               help="steps of the perturbed walk A_z is fitted to (0: no fit)")
-@click.option("--phases", type=int, default=4, show_default=True,
-              help="tick phases each map evaluation averages (1: the plain map)")
+@click.option("--phases", type=int, default=2, show_default=True,
+              help="tick phases each map evaluation averages (1: the plain map; 4: 0.7x "
+                   "the noise of 2 at twice the cost)")
 @click.option("--noise-phases", type=int, default=8, show_default=True,
               help="tick phases at which P_e's noise is measured")
 @click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
