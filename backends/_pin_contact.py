@@ -207,7 +207,8 @@ class RigidStepNumpy:
         return None if got is None else (got[0], guess.copy(), True)
 
     def finish(self, zlcp):
-        """(impulses (k, 3), v⁺, the velocity of the position update)."""
+        """(forces (8, 3): the impulses / dt of the active corners, v⁺, the velocity of the
+        position update)."""
         from scipy.linalg.blas import dgemv
 
         k, m, D = len(self.idx), self.m, self.D
@@ -230,7 +231,9 @@ class RigidStepNumpy:
                 y = psd_solve(self._G[rows[:, None], rows], -self.correction * z_end[fix] / dt)
                 v_pos = dgemv(1.0, np.asfortranarray(self._MinvJT[:, rows]), y, beta=1.0,
                               y=v_new.copy())
-        return imp, v_new, v_pos
+        forces = np.zeros((N_CORNERS, 3))
+        forces[self.idx] = imp / self._dt
+        return forces, v_new, v_pos
 
 
 def _pyramid(G, g, D, mu, k):

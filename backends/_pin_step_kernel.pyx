@@ -58,7 +58,7 @@ _dpotrs = <dpotrs_t>_capsule(_cython_lapack, "dpotrs")
 
 # the interface backends/pinocchio.py expects; bump it with any change of RigidStep, so that a
 # stale build (the .pyx changed, not rebuilt) is not used
-API = 2
+API = 3
 
 cdef enum:
     NC = 8  # corners, right sole then left
@@ -378,7 +378,8 @@ cdef class RigidStep:
         return z, np.array(guess, dtype=bool), True
 
     def finish(self, zlcp):
-        """(impulses (k, 3), v⁺, the velocity of the position update)."""
+        """(forces (8, 3): the impulses / dt of the active corners, v⁺, the velocity of the
+        position update)."""
         cdef const double[:] z = zlcp
         cdef Py_ssize_t k = len(self.idx), mm = self.m, nv = self.nv, i, j, t, a, nfix
         cdef double[:, ::1] D = self.D
@@ -398,7 +399,7 @@ cdef class RigidStep:
         _gemv(b'N', MJ, &iv[0, 0], 1.0, &vnv[0])
         v_pos = vn
         if self.correction == 0.0:
-            return imp, vn, v_pos
+            return self._forces(iv), vn, v_pos
         cdef double[::1, :] Ja = self._Ja
         cdef double[::1] za = self._za
         cdef double u[3 * NC]
@@ -415,7 +416,7 @@ cdef class RigidStep:
                 if fabs(zend[i]) > worst or worst != worst:
                     worst = fabs(zend[i])
         if nfix == 0 or not (worst > 1e-10):
-            return imp, vn, v_pos
+            return self._forces(iv), vn, v_pos
         cdef double[::1, :] G = self._G
         cdef double gnn[NC * NC]
         cdef double rhs[NC]
@@ -433,7 +434,18 @@ cdef class RigidStep:
         v_pos = np.array(vn)
         cdef double[::1] vpv = v_pos
         _gemv(b'N', cl, &y[0], 1.0, &vpv[0])
-        return imp, vn, v_pos
+        return self._forces(iv), vn, v_pos
+
+
+    cdef object _forces(self, double[:, ::1] iv):
+        forces = np.zeros((NC, 3))
+        cdef double[:, ::1] fv = forces
+        cdef const Py_ssize_t[::1] idx = self.idx
+        cdef Py_ssize_t a, t
+        for a in range(idx.shape[0]):
+            for t in range(3):
+                fv[idx[a], t] = iv[a, t] / self._dt
+        return forces
 
 
 cdef void _psd_solve(double *a, double *b, double *out, Py_ssize_t n,

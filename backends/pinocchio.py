@@ -79,7 +79,7 @@ try:  # the compiled twins of RigidStepNumpy, foot_wrenches_numpy (_pin_step_ker
     from ._pin_step_kernel import foot_wrenches as _foot_wrenches_compiled
 except ImportError:  # not built: the numpy step is used
     _STEP_API, _RigidStepCompiled, _foot_wrenches_compiled = None, None, None
-if _STEP_API != 2:  # not built, or a stale build
+if _STEP_API != 3:  # not built, or a stale build
     _RigidStepCompiled = _foot_wrenches_compiled = None
 _RigidStep = RigidStepNumpy if _RigidStepCompiled is None else _RigidStepCompiled
 _foot_wrenches = (foot_wrenches_numpy if _foot_wrenches_compiled is None
@@ -342,8 +342,8 @@ class PinocchioPlant(Plant):
         if k == -2:  # M not positive definite (the state is going non-finite): the general
             self._step_general(tau_j)  # step carries on as before, the loop sees divergence
             return
-        forces = np.zeros((N_CORNERS, 3))
         if k == 0:
+            forces = np.zeros((N_CORNERS, 3))
             v_new = v_pos = rs.v_free
             self._basis[:] = False
             self._prev_impulse[:] = 0.0
@@ -359,10 +359,9 @@ class PinocchioPlant(Plant):
                 z, basis, pivots, warm = res.z, res.basis, res.pivots, res.warm
             else:
                 (z, basis, warm), pivots = got, 0
-            imp, v_new, v_pos = rs.finish(z)
+            forces, v_new, v_pos = rs.finish(z)
             rs.store(self._basis, self._had_contact, basis)
             self.last_solve = {"contacts": k, "pivots": pivots, "warm": warm}
-            forces[rs.idx] = imp / dt
         self._q = pin.integrate(m, q, v_pos * dt)
         self._finish(v_new, rs.P, forces, rs.centres)
 
