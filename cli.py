@@ -472,10 +472,13 @@ def validate(backends_, checks, examples, seed, options, walk_options, as_json) 
                    "closed-loop eigenvalues (default M1 unless --m1)")
 @click.option("--r", "r", type=float, default=5.0, show_default=True,
               help="--yaw: DLQR weight of δβ'δβ")
+@click.option("--jobs", type=int, default=None,
+              help="local worker processes [default: every core for a scan, 1 for one M1]")
+@click.option("--scheduler", default=None,
+              help="address of an existing Dask scheduler to run the points on")
 @click.option("--json", "as_json", is_flag=True, help="print JSON")
-def poincare(m1, scan, gait_file, out, yaw, r, as_json) -> None:
+def poincare(m1, scan, gait_file, out, yaw, r, jobs, scheduler, as_json) -> None:
     """Restricted Poincaré map of the HZD on the ideal model: A_z, eigenvalues, stability."""
-    from .analysis.poincare import RestrictedPoincareMap
     from .analysis.reference_gait import ReferenceGait
 
     gait = ReferenceGait.load(gait_file) if gait_file else ReferenceGait.load()
@@ -502,28 +505,26 @@ def poincare(m1, scan, gait_file, out, yaw, r, as_json) -> None:
             runs.append(m)
     else:
         runs.append(base)
-    done = set()
-    if out and Path(out).exists():
-        for line in Path(out).read_text().splitlines():
-            if line.strip():
-                done.add(tuple(np.round(json.loads(line)["m1"], 12)))
+    if jobs is not None and jobs < 1:
+        _bad(f"--jobs must be >= 1, got {jobs}")
+    from .analysis.poincare import linearize_point
+    from .analysis.sweep import progress_bar, run_sweep
+
+    digest = _file_digest(gait_file)
+    bar, stop = progress_bar("poincare", len(runs)) if not as_json else (None, lambda: None)
+    try:
+        recs = run_sweep(linearize_point, [{"m1": m.tolist(), "gait": gait_file} for m in runs],
+                         out=out, key={"study": "poincare-ideal", "gait_sha256": digest,
+                                       "version": 1},
+                         jobs=jobs if jobs is not None else (1 if len(runs) == 1 else None),
+                         scheduler=scheduler, progress=bar, label="poincare")
+    finally:
+        stop()
     results = []
-    for m in runs:
-        key = tuple(np.round(m, 12))
-        if key in done:
-            continue
-        try:
-            r = RestrictedPoincareMap(gait, m1=m).linearize()
-            rec = {"m1": m.tolist(), "spectral_radius": r.spectral_radius, "stable": r.stable,
-                   "transient_gain": r.transient_gain(),
-                   "eigenvalues": [[e.real, e.imag] for e in r.eigenvalues],
-                   "A": r.A.tolist(), "fixed_point_residual": float(np.abs(r.residual).max())}
-        except StridelabError as e:
-            rec = {"m1": m.tolist(), "error": str(e)}
+    for r in recs:
+        m = np.asarray(r["point"]["m1"])
+        rec = r.get("result") or {"m1": m.tolist(), "error": r["error"]}
         results.append(rec)
-        if out:
-            with open(out, "a") as f:
-                f.write(json.dumps(rec) + "\n")
         if not as_json:
             nz = {i + 1: float(v) for i, v in enumerate(m) if v != 0}
             msg = (f"rho={rec['spectral_radius']:.4f} {'stable' if rec['stable'] else 'unstable'}"
@@ -532,6 +533,21 @@ def poincare(m1, scan, gait_file, out, yaw, r, as_json) -> None:
             click.echo(f"M1 {nz or '{}'}: {msg}")
     if as_json:
         click.echo(json.dumps(results[0] if len(results) == 1 and not scan else results))
+    if not scan and "error" in results[0]:
+        sys.exit(1)
+
+
+def _file_digest(path: str | None) -> str:
+    """SHA-256 of a gait file (the shipped one for None): what a stored result was made for."""
+    import hashlib
+
+    from .analysis.reference_gait import default_path
+
+    p = Path(path) if path else default_path()
+    try:
+        return hashlib.sha256(p.read_bytes()).hexdigest()
+    except OSError as e:
+        raise InvalidInput(f"cannot read gait file {str(p)!r}: {e.strerror}") from None
 
 
 def _poincare_yaw(gait, m1, r: float, as_json: bool) -> None:
@@ -586,13 +602,16 @@ def _poincare_yaw(gait, m1, r: float, as_json: bool) -> None:
 @click.option("--seed", type=int, default=2, show_default=True)
 @click.option("--rho-target", type=float, default=0.85, show_default=True,
               help="ideal-map spectral radius above which the score is penalised")
-@click.option("--jobs", type=int, default=1, show_default=True, help="worker processes")
+@click.option("--jobs", type=int, default=1, show_default=True,
+              help="local worker processes (a Dask cluster when more than 1)")
+@click.option("--scheduler", default=None,
+              help="address of an existing Dask scheduler to score the candidates on")
 @click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="append every evaluation here (JSON lines); a rerun resumes from it")
 @click.option("--json", "as_json", is_flag=True, help="print the best record as JSON")
 def m1_search(start, backend, steps, perturb, generations, popsize, sigma, seed, rho_target,
-              jobs, gait_file, out, as_json) -> None:
+              jobs, scheduler, gait_file, out, as_json) -> None:
     """Choose M1 by simulation: CMA-ES over the 10 entries, each candidate walked from the
     perturbation and scored with the ideal Poincaré map (analysis/m1_search.py)."""
     from .analysis.m1_search import SearchSettings, search
@@ -618,7 +637,7 @@ def m1_search(start, backend, steps, perturb, generations, popsize, sigma, seed,
             click.echo(f"generation {gen + 1}/{generations}: best cost {best['cost']:.3f}, "
                        f"rho {_f(best.get('rho'))}, steps {best.get('steps')}", err=True)
 
-    best = search(x0, settings, out, jobs, gait_file, prog)
+    best = search(x0, settings, out, jobs, gait_file, prog, scheduler=scheduler)
     if as_json:
         click.echo(json.dumps(best))
     else:

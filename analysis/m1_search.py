@@ -139,19 +139,25 @@ def _key(x) -> tuple:
     return tuple(np.round(np.asarray(x, float), 10))
 
 
-def _score_job(args):  # pragma: no cover - runs in worker processes
-    x, settings, gait_path = args
+def score_point(point: dict) -> dict:
+    """`score` as a sweep point (`analysis.sweep`): ``m1``, ``settings`` (`SearchSettings` as
+    a dict) and ``gait`` (a gait file, or None for the shipped one)."""
     from .reference_gait import ReferenceGait
 
-    gait = ReferenceGait.load(gait_path) if gait_path else None
-    return score(x, settings, gait)
+    gait = ReferenceGait.load(point["gait"]) if point.get("gait") else None
+    return score(np.asarray(point["m1"], float), SearchSettings(**point["settings"]), gait)
 
 
 def search(x0, settings: SearchSettings | None = None, out: str | Path | None = None,
            jobs: int = 1, gait_path: str | None = None,
-           progress: Callable[[int, dict], None] | None = None) -> dict[str, Any]:
+           progress: Callable[[int, dict], None] | None = None,
+           scheduler: str | None = None) -> dict[str, Any]:
     """CMA-ES from ``x0`` (10 entries). Returns the best record (with ``generation``);
-    every evaluation goes to ``out`` as it finishes, and stored ones are replayed."""
+    every evaluation goes to ``out`` as it finishes, and stored ones are replayed. Each
+    generation's new candidates are a sweep (`analysis.sweep`) on ``jobs`` local workers
+    (1: in this process) or on the Dask ``scheduler`` given."""
+    from .sweep import run_sweep, sweep_client
+
     try:
         import cma
     except ImportError:  # pragma: no cover - a dependency of the package
@@ -192,25 +198,26 @@ def search(x0, settings: SearchSettings | None = None, out: str | Path | None = 
     es = cma.CMAEvolutionStrategy(x0.tolist(), s.sigma, {
         "popsize": s.popsize, "maxiter": s.generations, "seed": s.seed, "verbose": -9})
     best: dict[str, Any] | None = None
-    pool = None
-    if jobs > 1:
-        import multiprocessing as mp
-
-        pool = mp.get_context("spawn").Pool(jobs)
-    try:
+    settings_d = asdict(s)
+    with sweep_client(jobs, scheduler, "m1-search") as client:
         gen = 0
         while not es.stop():
             X = es.ask()
-            todo = [x for x in X if _key(x) not in stored]
-            args = [(np.asarray(x, float), s, gait_path) for x in todo]
-            results = pool.imap(_score_job, args) if pool is not None else \
-                map(_score_job, args)
-            for rec in results:  # each written as it finishes
-                rec["generation"] = gen
+            todo = [np.asarray(x, float) for x in X if _key(x) not in stored]
+
+            def keep(r: dict, _g: int = gen) -> None:  # each written as it finishes
+                rec = r.get("result") or {"m1": r["point"]["m1"], "cost": FAILED_COST,
+                                          "steps": None, "error": r.get("error")}
+                rec["generation"] = _g
                 stored[_key(rec["m1"])] = rec
                 if path is not None:
                     with path.open("a") as f:
                         f.write(json.dumps(rec) + "\n")
+
+            run_sweep(score_point, [{"m1": x.tolist(), "settings": settings_d,
+                                     "gait": gait_path} for x in todo],
+                      jobs=1 if client is None else None, client=client, label="m1-search",
+                      on_record=keep)
             recs = [stored[_key(x)] for x in X]
             es.tell(X, [r["cost"] for r in recs])
             for r in recs:
@@ -219,13 +226,4 @@ def search(x0, settings: SearchSettings | None = None, out: str | Path | None = 
             if progress is not None:
                 progress(gen, best)
             gen += 1
-    except BaseException:
-        if pool is not None:
-            pool.terminate()
-            pool = None
-        raise
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
     return best

@@ -258,3 +258,17 @@ class RestrictedPoincareMap:
             A[:, k] = (self(self.x_star + e) - self(self.x_star - e)) / (2 * d[k])
         return PoincareResult(self.ctrl.m1.copy(), self.x_star, A, np.linalg.eigvals(A),
                               p0 - self.x_star)
+
+
+def linearize_point(point: dict) -> dict:
+    """A_z of one M1 as a sweep point (`analysis.sweep`): ``m1`` (10 entries) and ``gait`` (a
+    gait file, or None for the shipped one). Returns ρ, stability, the transient gain, the
+    eigenvalues as [re, im] pairs, A_z and the fixed point's residual."""
+    from .reference_gait import ReferenceGait
+
+    gait = ReferenceGait.load(point.get("gait"))
+    r = RestrictedPoincareMap(gait, m1=np.asarray(point["m1"], float)).linearize()
+    return {"m1": [float(v) for v in point["m1"]], "spectral_radius": r.spectral_radius,
+            "stable": r.stable, "transient_gain": r.transient_gain(),
+            "eigenvalues": [[float(e.real), float(e.imag)] for e in r.eigenvalues],
+            "A": r.A.tolist(), "fixed_point_residual": float(np.abs(r.residual).max())}

@@ -32,8 +32,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -42,7 +40,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from ..controllers.wang2012 import Wang2012Gains, parse_m1
-from ..core.errors import InvalidInput
+from ..core.errors import InvalidInput, SimulationFailed
 from ..core.heading import yaw_of
 from ..core.robot import RobotParams
 from .poincare import RestrictedPoincareMap
@@ -142,9 +140,23 @@ class SteeringDesign:
         return p
 
 
-def _eval_job(args):  # pragma: no cover - runs in worker processes
-    gait, m1, gains, xe, beta = args
-    return ExtendedPoincareMap(gait, m1=m1, gains=gains)(xe, beta)
+def _gait_of(d: dict | None):
+    from .reference_gait import ReferenceGait
+
+    if d is None:
+        return ReferenceGait.load()
+    return ReferenceGait(d["coefficients"], float(d["duration"]), d.get("params"),
+                         d.get("metrics"), d.get("robot"), d.get("variables"), d.get("design"))
+
+
+def evaluate_point(point: dict) -> dict:
+    """One evaluation of the extended map, as a sweep point (`analysis.sweep`): ``xe``,
+    ``beta`` (or None), ``m1``, ``gains`` (a `Wang2012Gains` as a dict) and ``gait`` (None:
+    the shipped one, else its `to_dict`). Returns ``{"next": x_e at the next section}``."""
+    gains = Wang2012Gains(**point["gains"]) if point.get("gains") else None
+    m = ExtendedPoincareMap(_gait_of(point.get("gait")), m1=point["m1"], gains=gains)
+    beta = None if point.get("beta") is None else np.asarray(point["beta"], float)
+    return {"next": m(np.asarray(point["xe"], float), beta).tolist()}
 
 
 def design_key(gait, m1, gains: Wang2012Gains | None, delta_x: float,
@@ -157,12 +169,15 @@ def design_key(gait, m1, gains: Wang2012Gains | None, delta_x: float,
 
 def design(gait=None, m1="default", gains: Wang2012Gains | None = None,
            delta_x: float = 1e-4, delta_beta: float = 1e-3, jobs: int | None = None,
-           progress=None) -> SteeringDesign:
+           progress=None, scheduler: str | None = None) -> SteeringDesign:
     """A_e and F by central differences on the ideal extended map at x_e* (steps
     ``delta_x`` on x, rad and rad/s; ``delta_beta`` on each β entry, rad): 6 + 20 map
-    evaluations, on ``jobs`` processes (default: every core)."""
+    evaluations, a sweep (`analysis.sweep.run_sweep`) on ``jobs`` local workers (default:
+    every core; 1: in this process) or the Dask ``scheduler`` given."""
     from .reference_gait import ReferenceGait
+    from .sweep import run_sweep
 
+    shipped = gait is None
     gait = gait or ReferenceGait.load()
     m = ExtendedPoincareMap(gait, m1=m1, gains=gains)
     xs = m.x_star
@@ -175,21 +190,17 @@ def design(gait=None, m1="default", gains: Wang2012Gains | None = None,
         b = np.zeros(10)
         b[j] = delta_beta
         points += [(xs, b), (xs, -b)]
-    args = [(gait, m1, gains, p, b) for p, b in points]
-    jobs = jobs or os.cpu_count() or 1
-    if jobs == 1:
-        out = []
-        for a in args:
-            out.append(_eval_job(a))
-            if progress:
-                progress(len(out), len(args))
-    else:
-        with ProcessPoolExecutor(jobs) as ex:
-            out = []
-            for r in ex.map(_eval_job, args):
-                out.append(r)
-                if progress:
-                    progress(len(out), len(args))
+    common = {"m1": parse_m1(m1).tolist(), "gains": asdict(gains) if gains else None,
+              "gait": None if shipped else gait.to_dict()}
+    recs = run_sweep(evaluate_point,
+                     [{"xe": p.tolist(), "beta": None if b is None else b.tolist(), **common}
+                      for p, b in points],
+                     jobs=jobs, scheduler=scheduler, progress=progress, label="steering design")
+    bad = [r for r in recs if "error" in r]
+    if bad:
+        raise SimulationFailed(f"the extended map failed at {len(bad)} of {len(recs)} points: "
+                               f"{bad[0]['error']}")
+    out = [np.asarray(r["result"]["next"], float) for r in recs]
     A = np.zeros((4, 4))
     for k in range(3):
         A[:, k] = (out[2 * k] - out[2 * k + 1]) / (2 * delta_x)

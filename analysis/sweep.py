@@ -1,0 +1,259 @@
+"""One sweep runner for every scan, search and Monte Carlo study: independent points, a pure
+evaluation function, Dask (`dask.distributed`) to run them, and a results file that keeps
+every finished point.
+
+A sweep is a list of *points* (plain JSON parameters) and a top-level function
+``fn(point) -> dict`` (importable by the workers). `run_sweep` evaluates the points that are
+not yet in the results file and returns one record per point, in point order:
+
+    {"key": "<hash>", "point": {...}, "result": {...}}      or
+    {"key": "<hash>", "point": {...}, "error": "Type: message"}
+
+* **Where**: ``jobs=1`` runs in this process, without Dask (debugging, tests that need it).
+  Otherwise a `LocalCluster` with one single-threaded worker process per core (numerical
+  libraries held to one thread each) is started and its dashboard address printed;
+  ``scheduler="tcp://host:8786"`` joins an existing cluster instead — one started by
+  ``dask scheduler`` / ``dask worker`` by hand, or by `dask-jobqueue` on SLURM or PBS — with
+  no code of ours.
+* **Resume**: each record is appended (one line, flushed and fsynced, under an exclusive
+  `flock` so that two processes sharing a file never interleave) the moment its point
+  finishes. A rerun reads the file and evaluates only the missing points. A line cut short
+  by a kill is dropped and its point recomputed. ``key`` is what decides the results (gait
+  hash, robot, score version, ...): records made under another key are never reused.
+* **Faults**: an evaluation that raises is recorded with its error and the sweep goes on; a
+  worker that dies mid-point (kill -9) costs that point a retry on another worker (Dask's
+  scheduler reschedules it); Ctrl-C stops the cluster and keeps every finished point
+  (`SweepInterrupted` says how many).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from ..core.errors import InvalidInput, StridelabError
+
+#: the record format; bump when it changes
+SWEEP_VERSION = 1
+
+
+class SweepInterrupted(StridelabError):
+    """Ctrl-C during a sweep: the finished points are kept in its results file."""
+
+    def __init__(self, done: int, total: int, out: Path | None) -> None:
+        where = f" in {out}" if out is not None else " (no results file: they are lost)"
+        super().__init__(f"sweep interrupted: {done} of {total} points finished, kept{where}")
+        self.done, self.total, self.out = done, total, out
+
+
+def canonical(obj: Any) -> str:
+    """The one JSON spelling of a point or key (sorted keys, no spaces)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"))
+
+
+def key_hash(key: Any) -> str:
+    return hashlib.sha256(canonical({"sweep_version": SWEEP_VERSION, "key": key}).encode()
+                          ).hexdigest()[:16]
+
+
+def read_records(path: Path) -> list[dict]:
+    """The complete records of a results file (a line cut short by a kill is left out)."""
+    out = []
+    if not path.exists():
+        return out
+    for line in path.read_text().splitlines():
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a record cut short: its point is recomputed
+        if isinstance(rec, dict) and "point" in rec and "key" in rec:
+            out.append(rec)
+    return out
+
+
+def append_record(path: Path, rec: dict) -> None:
+    """Append one record atomically with respect to other writers of the same file."""
+    import fcntl
+
+    line = (json.dumps(rec) + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        # a file whose last line was cut short by a kill gets its record on a line of its own
+        size = os.fstat(fd).st_size
+        if size:
+            with open(path, "rb") as f:
+                f.seek(size - 1)
+                if f.read(1) != b"\n":
+                    line = b"\n" + line
+        os.write(fd, line)
+        os.fsync(fd)
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
+def _call(fn: Callable[[dict], Any], point: dict) -> dict:
+    """Evaluate one point; an exception becomes the record's error."""
+    try:
+        return {"result": fn(point)}
+    except Exception as e:  # noqa: BLE001 - recorded, the sweep goes on
+        return {"error": f"{type(e).__name__}: {e}"}
+
+
+def run_sweep(fn: Callable[[dict], Any], points: Sequence[dict], *, out: str | Path | None = None,
+              key: Any = None, jobs: int | None = None, scheduler: str | None = None,
+              retries: int = 1, progress: Callable[[int, int], None] | None = None,
+              label: str = "sweep", client=None,
+              on_record: Callable[[dict], None] | None = None) -> list[dict]:
+    """Evaluate ``fn`` at every point not yet in ``out`` (module docstring); returns one record
+    per point, in point order. ``jobs``: worker processes of a local cluster (default: every
+    core; 1: in this process); ``scheduler``: the address of an existing Dask scheduler;
+    ``client``: a Dask client to reuse (`sweep_client`), for studies made of many sweeps;
+    ``on_record(record)`` is called as each new point finishes."""
+    pts = [json.loads(canonical(p)) for p in points]  # plain data, as it will be stored
+    k = key_hash(key)
+    path = Path(out) if out is not None else None
+    done: dict[str, dict] = {}
+    if path is not None:
+        for rec in read_records(path):
+            if rec["key"] == k:
+                done[canonical(rec["point"])] = rec
+    todo = [p for p in dict.fromkeys(canonical(p) for p in pts) if p not in done]
+    total = len(pts)
+    finished = total - len(todo)
+    if progress:
+        progress(finished, total)
+
+    def keep(point_c: str, res: dict) -> None:
+        nonlocal finished
+        rec = {"key": k, "point": json.loads(point_c), **res}
+        done[point_c] = rec
+        if path is not None:
+            append_record(path, rec)
+        if on_record is not None:
+            on_record(rec)
+        finished += 1
+        if progress:
+            progress(finished, total)
+
+    if jobs is not None and jobs < 1:
+        raise InvalidInput(f"jobs must be >= 1, got {jobs}")
+    try:
+        if todo and client is not None:
+            _submit_all(client, fn, todo, keep, retries, label)
+        elif todo and scheduler is None and (jobs == 1 or (jobs is None and
+                                                            (os.cpu_count() or 1) == 1)):
+            for pc in todo:
+                keep(pc, _call(fn, json.loads(pc)))
+        elif todo:
+            with sweep_client(jobs, scheduler, label) as c:
+                _submit_all(c, fn, todo, keep, retries, label)
+    except KeyboardInterrupt:
+        raise SweepInterrupted(finished, total, path) from None
+    return [done[canonical(p)] for p in pts]
+
+
+class sweep_client:  # noqa: N801 - used as a context manager, like open()
+    """``with sweep_client(jobs, scheduler) as client:`` a Dask client on a new local cluster
+    (``jobs`` single-threaded worker processes, default every core) or on the ``scheduler``
+    at that address; None for ``jobs=1`` without a scheduler (run in this process)."""
+
+    def __init__(self, jobs: int | None = None, scheduler: str | None = None,
+                 label: str = "sweep") -> None:
+        self.jobs, self.scheduler, self.label = jobs, scheduler, label
+        self.client = self.cluster = None
+
+    def __enter__(self):
+        import logging
+
+        if self.scheduler is None and self.jobs == 1:
+            return None
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:  # pragma: no cover - a dependency of the package
+            raise InvalidInput("sweeps need dask.distributed (pip install "
+                               "'dask[distributed]')") from None
+        if self.scheduler is None:
+            # workers are child processes: one thread each, their numerical libraries too
+            for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+                os.environ[v] = "1"
+            self.cluster = LocalCluster(n_workers=self.jobs or os.cpu_count() or 1,
+                                        threads_per_worker=1, processes=True,
+                                        dashboard_address="127.0.0.1:0",
+                                        silence_logs=logging.ERROR)
+            self.client = Client(self.cluster)
+            print(f"stridelab {self.label}: local Dask cluster, "
+                  f"{len(self.cluster.workers)} workers, dashboard "
+                  f"{self.client.dashboard_link}", file=sys.stderr)
+        else:
+            try:
+                self.client = Client(self.scheduler, timeout="10s")
+            except (OSError, TimeoutError) as e:
+                raise InvalidInput(f"cannot reach the Dask scheduler at {self.scheduler!r}: "
+                                   f"{e}") from None
+            print(f"stridelab {self.label}: Dask scheduler {self.scheduler}, dashboard "
+                  f"{self.client.dashboard_link}", file=sys.stderr)
+        return self.client
+
+    def __exit__(self, *exc) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def _submit_all(client, fn, todo: list[str], keep, retries: int, label: str) -> None:
+    from distributed import as_completed
+
+    futures = {}
+    try:
+        for pc in todo:
+            f = client.submit(_call, fn, json.loads(pc), pure=False, retries=retries,
+                              key=f"{label.replace(' ', '-')}-"
+                                  f"{hashlib.sha1(pc.encode()).hexdigest()[:12]}-"
+                                  f"{time.monotonic_ns()}")
+            futures[f] = pc
+        for f in as_completed(futures):
+            pc = futures.pop(f)
+            try:
+                res = f.result()
+            except Exception as e:  # noqa: BLE001 - e.g. KilledWorker after its retries
+                res = {"error": f"{type(e).__name__}: {e}"}
+            keep(pc, res)
+    finally:
+        for f in futures:  # what was not finished (Ctrl-C, an error in keep)
+            f.cancel()
+
+
+def progress_bar(label: str, total: int):
+    """A rich progress bar (points done / total, ETA) on stderr, or None when stderr is not a
+    terminal; returns ``(callback, stop)``."""
+    if not sys.stderr.isatty():
+        return None, lambda: None
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
+    bar = Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                   console=Console(stderr=True), transient=True)
+    task = bar.add_task(label, total=total)
+    bar.start()
+
+    def update(done: int, total_: int) -> None:
+        bar.update(task, completed=done, total=total_)
+
+    return update, bar.stop

@@ -1,0 +1,40 @@
+"""Evaluation functions for exercising `analysis.sweep` (tests, the sweep benchmark): plain
+top-level functions, importable by Dask's worker processes."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+
+def square(point: dict) -> dict:
+    """``{"x": v}`` -> ``{"y": v²}`` (Dask's own overhead per point, in the benchmark)."""
+    return {"y": float(point["x"]) ** 2}
+
+
+def busy(point: dict) -> dict:
+    """Burn ``point["seconds"]`` of CPU (a stand-in for one simulation) and return x²."""
+    t0 = time.process_time()
+    while time.process_time() - t0 < float(point.get("seconds", 0.1)):
+        pass
+    return {"y": float(point["x"]) ** 2}
+
+
+def fail_on(point: dict) -> dict:
+    """Raise for ``point["x"] == point["bad"]``, else x² (an evaluation that raises)."""
+    if point["x"] == point.get("bad"):
+        raise ValueError(f"bad point x={point['x']}")
+    return {"y": float(point["x"]) ** 2}
+
+
+def die_once(point: dict) -> dict:
+    """The first evaluation of ``point["x"] == point["victim"]`` kills its own process (as
+    kill -9 would); ``point["marker"]`` is the file that remembers it happened."""
+    if point["x"] == point.get("victim"):
+        marker = Path(point["marker"])
+        if not marker.exists():
+            marker.write_text("killed")
+            os.kill(os.getpid(), 9)
+    time.sleep(0.05)
+    return {"y": float(point["x"]) ** 2, "pid": os.getpid()}

@@ -1,0 +1,72 @@
+"""The sweep runner (`analysis.sweep`): results kept as they finish, resumed, never mixed
+across keys; faults cost a point, not the sweep; in-process and Dask give the same records."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from stridelab.analysis.sweep import append_record, key_hash, read_records, run_sweep
+from stridelab.testing.sweeps import die_once, fail_on, square
+
+POINTS = [{"x": i} for i in range(6)]
+
+
+def test_records_in_point_order_and_written_as_they_finish(tmp_path):
+    out = tmp_path / "r.jsonl"
+    seen = []
+    recs = run_sweep(square, POINTS, out=out, key={"v": 1}, jobs=1, on_record=seen.append)
+    assert [r["result"]["y"] for r in recs] == [i * i for i in range(6)]
+    assert len(seen) == 6 and len(out.read_text().splitlines()) == 6
+
+
+def test_a_rerun_evaluates_only_missing_points_and_drops_a_cut_record(tmp_path):
+    out = tmp_path / "r.jsonl"
+    run_sweep(square, POINTS[:4], out=out, key="k", jobs=1)
+    lines = out.read_text().splitlines()
+    out.write_text("\n".join(lines[:3]) + "\n" + lines[3][:10])  # killed mid-record
+    new = []
+    recs = run_sweep(square, POINTS, out=out, key="k", jobs=1, on_record=new.append)
+    assert sorted(r["point"]["x"] for r in new) == [3, 4, 5]  # the cut one and the new ones
+    assert [r["result"]["y"] for r in recs] == [i * i for i in range(6)]
+    assert len(read_records(out)) == 6  # the cut line is not a record
+
+
+def test_records_of_another_key_are_never_reused(tmp_path):
+    out = tmp_path / "r.jsonl"
+    run_sweep(square, POINTS, out=out, key={"gait_sha256": "a"}, jobs=1)
+    new = []
+    run_sweep(square, POINTS, out=out, key={"gait_sha256": "b"}, jobs=1, on_record=new.append)
+    assert len(new) == 6
+    assert key_hash({"gait_sha256": "a"}) != key_hash({"gait_sha256": "b"})
+
+
+def test_an_evaluation_that_raises_is_recorded_and_the_sweep_goes_on(tmp_path):
+    recs = run_sweep(fail_on, [{"x": i, "bad": 2} for i in range(4)], jobs=1)
+    assert "ValueError: bad point x=2" in recs[2]["error"]
+    assert [r["result"]["y"] for i, r in enumerate(recs) if i != 2] == [0, 1, 9]
+
+
+def test_appends_from_several_writers_stay_whole_lines(tmp_path):
+    out = tmp_path / "r.jsonl"
+    out.write_text('{"key": "k", "point": {"x": 0}, "res')  # a cut last line
+    append_record(out, {"key": "k", "point": {"x": 1}, "result": {}})
+    assert [r["point"]["x"] for r in read_records(out)] == [1]
+
+
+@pytest.mark.slow
+def test_dask_gives_the_in_process_records_and_survives_a_killed_worker(tmp_path):
+    """A 2-worker LocalCluster: the same records as jobs=1; a worker killed (SIGKILL, by the
+    evaluation itself) mid-point costs that point a retry, and every point has its result."""
+    a = run_sweep(square, POINTS, jobs=1)
+    b = run_sweep(square, POINTS, jobs=2)
+    assert [r["result"] for r in a] == [r["result"] for r in b]
+    marker = tmp_path / "killed"
+    pts = [{"x": i, "victim": 3, "marker": str(marker)} for i in range(6)]
+    out = tmp_path / "k.jsonl"
+    recs = run_sweep(die_once, pts, out=out, jobs=2)
+    assert marker.exists()  # a worker did die
+    assert [r["result"]["y"] for r in recs] == [i * i for i in range(6)]
+    assert len(read_records(out)) == 6
+    assert all(json.loads(ln) for ln in out.read_text().splitlines())
