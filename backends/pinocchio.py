@@ -1,9 +1,13 @@
 """The Pinocchio backend: stridelab's reference engine, every assumption readable here.
 
 Dynamics: the free-flyer model of `core.models.FloatingModel` (built from the one URDF),
-Pinocchio's CRBA, nonlinear effects, frame Jacobians and its tree-sparse Cholesky
-factorisation of M (from which M⁻¹ and the Delassus matrix G = J M⁻¹ Jᵀ are formed once per
-step). Time stepping at the velocity level, semi-implicit (symplectic) Euler::
+Pinocchio's CRBA, nonlinear effects and frame Jacobians. On the rigid ground with Lemke (the
+default) the step factors M = Uᵀ U once (LAPACK) and works with solves only: v_free, and for
+the active corners only W = U⁻ᵀ Jᵀ, the Delassus matrix G = Wᵀ W and M⁻¹ Jᵀ = U⁻¹ W
+(`_pin_contact.RigidStepNumpy`, compiled as backends/_pin_step_kernel.pyx, the same numbers
+bit for bit); the soft ground and the cone solvers form M⁻¹ from Pinocchio's tree-sparse
+Cholesky factorisation. Time stepping at the velocity level, semi-implicit (symplectic)
+Euler::
 
     v_free = v + dt M⁻¹ (Sᵀ τ − h(q, v))
     v⁺     = v_free + M⁻¹ Jᵀ λ              (λ: contact impulses of the step)
@@ -24,7 +28,8 @@ but not touching simply gets no impulse. Per corner, rows x, y (friction) and z 
   ground. Heights are then corrected at the position level only: the loaded or penetrating
   corners are put on the plane by a mass-weighted displacement ``M⁻¹ J_nᵀ y`` added to the
   position update (a fraction ``penetration_correction`` of the height error, default all
-  of it), never by an outward velocity — the correction adds no kinetic energy, and a
+  of it; ``G_nn y = −β z_end / dt`` by a pivoted Cholesky, exact on the rank-3 block of four
+  coplanar corners), never by an outward velocity — the correction adds no kinetic energy, and a
   corner stopped at first touch (up to v dt above the plane) lands instead of falling the
   rest of the way onto the ground a second time;
 - soft ground (`backends.soft_ground`): the same problem with a compliance on the diagonal
