@@ -757,6 +757,68 @@ def _print_steer(m: dict) -> None:
     Console().print(t)
 
 
+@main.command()
+@click.option("--backends", "backends_", default="pinocchio,pybullet,dart", show_default=True,
+              help="comma-separated engines")
+@click.option("--samples", type=int, default=20, show_default=True, help="samples per engine")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--steps", type=int, default=20, show_default=True, help="steps each must walk")
+@click.option("--scale", type=float, default=2.0, show_default=True,
+              help="initial (q2, dq2, dtheta) errors uniform in ±scale x the paper's 0.01")
+@click.option("--friction", default=None, help="draw the ground friction in LO:HI")
+@click.option("--mass-error", type=float, default=0.0, show_default=True,
+              help="plant masses and inertias x (1 ± this), the controller's model nominal")
+@click.option("--jobs", type=int, default=None, help="local workers [default: every core]")
+@click.option("--scheduler", default=None, help="address of an existing Dask scheduler")
+@click.option("--out", type=click.Path(dir_okay=False), default=None,
+              help="results file (JSON lines, one per run, written as each ends; resumes)")
+@click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
+              help="write the fractions with their intervals (PNG) here")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def robustness(backends_, samples, seed, steps, scale, friction, mass_error, jobs, scheduler,
+               out, plot_dir, as_json) -> None:
+    """Monte Carlo robustness: the fraction of seeded perturbed starts (and grounds, and
+    mass errors) that walk all the steps, per engine, with a 95 % interval."""
+    from .analysis import robustness as rb
+    from .analysis.sweep import progress_bar, run_sweep
+    from .core.registry import available_backends
+
+    chosen = tuple(b.strip() for b in backends_.split(",") if b.strip())
+    for b in chosen:
+        if b not in available_backends():
+            _bad(f"unknown backend {b!r}; valid: {', '.join(available_backends())}")
+    fr = None
+    if friction:
+        try:
+            lo, hi = (float(v) for v in friction.split(":"))
+            fr = (lo, hi)
+        except ValueError:
+            _bad(f"--friction needs LO:HI, got {friction!r}")
+    s = rb.RobustnessSettings(chosen, samples, seed, steps, scale, fr, mass_error)
+    pts = rb.samples(s)
+    bar, stop = progress_bar("robustness", len(pts)) if not as_json else (None, lambda: None)
+    try:
+        recs = run_sweep(rb.run_point, pts, out=out,
+                         key={"study": "robustness", "gait_sha256": _file_digest(None),
+                              "version": 1},
+                         jobs=jobs, scheduler=scheduler, progress=bar, label="robustness")
+    finally:
+        stop()
+    summary = rb.summarise(s, recs)
+    if as_json:
+        click.echo(json.dumps(summary))
+    else:
+        for b, e in summary["engines"].items():
+            click.echo(f"{b:10s} {e['walked']:3d}/{e['samples']:<3d} walk {steps} steps: "
+                       f"{100 * e['fraction']:.0f} % (95 % CI {100 * e['ci95'][0]:.0f}-"
+                       f"{100 * e['ci95'][1]:.0f} %)")
+    if plot_dir:
+        Path(plot_dir).mkdir(parents=True, exist_ok=True)
+        _write_output("--plot", lambda: rb.plot(summary, Path(plot_dir) / "robustness.png"))
+    if _WRITE_FAILED:
+        sys.exit(2)
+
+
 def _progress(duration: float):
     """A progress bar on stderr for runs longer than a few seconds."""
     if duration < 3.0 or not sys.stderr.isatty():
