@@ -21,17 +21,37 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 class _Group(click.Group):
-    """Turns stridelab errors into one line on stderr with the documented exit status."""
+    """The one error boundary: every command ends with exit 0 (done), 1 (the run failed: its
+    reason), 2 (bad input or a capability the engine lacks: one line naming the valid
+    options) or 130 (interrupted: what was kept); no traceback reaches the user unless
+    ``STRIDELAB_DEBUG=1``."""
 
     def invoke(self, ctx: click.Context) -> Any:
+        from .analysis.sweep import SweepInterrupted
+
+        debug = os.environ.get("STRIDELAB_DEBUG") == "1"
         try:
             return super().invoke(ctx)
         except (InvalidInput, CapabilityMissing) as e:  # bad input, or a capability asked of
             # an engine that lacks it: the user's choice, not a run that failed
             click.echo(f"stridelab: error: {e}", err=True)
             ctx.exit(2)
+        except SweepInterrupted as e:
+            click.echo(f"stridelab: {e}", err=True)
+            ctx.exit(130)
+        except KeyboardInterrupt:
+            click.echo("stridelab: interrupted", err=True)
+            ctx.exit(130)
         except StridelabError as e:
             click.echo(f"stridelab: run failed: {e}", err=True)
+            ctx.exit(1)
+        except (click.exceptions.Exit, click.ClickException, click.Abort, SystemExit):
+            raise
+        except Exception as e:  # noqa: BLE001 - a bug of ours or a plugin's: one line
+            if debug:
+                raise
+            click.echo(f"stridelab: internal error: {type(e).__name__}: {e} (run with "
+                       f"STRIDELAB_DEBUG=1 for the traceback)", err=True)
             ctx.exit(1)
 
 
@@ -91,6 +111,8 @@ def controllers() -> None:
         if declared:
             click.echo(f"{'':16s} parameters (--param KEY=VALUE): "
                        + ", ".join(f"{k}={v!r}" for k, v in declared.items()))
+    for plugin, err in sorted(h.failures.items()):
+        click.echo(f"{plugin:16s} FAILED TO LOAD: {err}", err=True)
 
 
 @main.command()
@@ -404,9 +426,11 @@ def validate(backends_, checks, examples, seed, options, walk_options, as_json) 
 
     avail = available_backends()
     chosen = [b.strip() for b in backends_.split(",")] if backends_ else avail
+    from .core.registry import host as _h
+
     for b in chosen:
         if b not in avail:
-            _bad(f"unknown backend {b!r}; valid: {', '.join(avail)}")
+            _h().backend(b)  # a plugin that failed to load is named as such, else unknown
     names = [c.strip() for c in checks.split(",")] if checks else list(PROPERTIES)
     for c in names:
         if c not in PROPERTIES:

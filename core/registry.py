@@ -83,7 +83,9 @@ class PluginHost:
             try:
                 with _quiet_stdout():
                     mod = importlib.import_module(modname)
-            except Exception as e:  # noqa: BLE001 - reported by name, others still load
+            except KeyboardInterrupt:
+                raise
+            except BaseException as e:  # noqa: BLE001 - reported by name, others still load
                 self.failures[modname] = f"{type(e).__name__}: {e}"
                 continue
             if not self.pm.is_registered(mod):
@@ -98,9 +100,13 @@ class PluginHost:
             if self.pm.get_plugin(ep.name) is not None or self.pm.is_blocked(ep.name):
                 continue
             try:
-                plugin = ep.load()
+                # a third-party plugin's prints would corrupt --json output: silenced too
+                with _quiet_stdout():
+                    plugin = ep.load()
                 self.pm.register(plugin, name=ep.name)
-            except Exception as e:  # noqa: BLE001
+            except KeyboardInterrupt:
+                raise
+            except BaseException as e:  # noqa: BLE001 - SystemExit too: named, others load
                 self.failures[ep.name] = f"{type(e).__name__}: {e}"
 
     def _collect(self) -> None:
