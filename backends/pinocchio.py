@@ -63,6 +63,7 @@ from ..core.plant import (
 from ..core.robot import SIDES, RobotParams
 from ..core.state import RobotState
 from ._pin_cone import CONE_SOLVERS, PinConeSolver
+from ._pin_push import generalized_push
 from ._pin_contact import (
     N_CORNERS,
     N_PER_FOOT,
@@ -128,7 +129,7 @@ class PinocchioPlant(Plant):
     name: ClassVar[str] = "pinocchio"
     capabilities: ClassVar[frozenset[str]] = frozenset(
         {"rigid_contact", "soft_contact", "snapshot", "contact_points", "forward_dynamics",
-         "body_contacts", "kinematics"}
+         "body_contacts", "kinematics", "external_wrench"}
     )
     default_options: ClassVar[dict[str, Any]] = {
         "contact_solver": "lemke",
@@ -281,7 +282,8 @@ class PinocchioPlant(Plant):
         pin.updateFramePlacements(m, d)
         pin.cholesky.decompose(m, d)
         Minv = pin.cholesky.computeMinv(m, d)
-        v_free = v + dt * (Minv @ (tau - d.nle))
+        ext = self._pushed(m, d)
+        v_free = v + dt * (Minv @ (tau - d.nle if ext is None else tau - d.nle + ext))
         P, J, centres = self._corners.evaluate(d)
         z = P[:, 2]
         vn_free = J[:, 2, :] @ v_free
@@ -338,7 +340,8 @@ class PinocchioPlant(Plant):
         pin.updateFramePlacements(m, d)
         fr, fl = self._corners.foot_frames
         Mr, Ml = d.oMf[fr], d.oMf[fl]
-        k = rs.prepare(d.M, d.nle, tau_j, v, dt,
+        ext = self._pushed(m, d)
+        k = rs.prepare(d.M, d.nle if ext is None else d.nle - ext, tau_j, v, dt,
                        pin.getFrameJacobian(m, d, fr, pin.LOCAL_WORLD_ALIGNED),
                        pin.getFrameJacobian(m, d, fl, pin.LOCAL_WORLD_ALIGNED),
                        Mr.rotation, Mr.translation, Ml.rotation, Ml.translation)
@@ -369,6 +372,15 @@ class PinocchioPlant(Plant):
             self.last_solve = {"contacts": k, "pivots": pivots, "warm": warm}
         self._q = pin.integrate(m, q, v_pos * dt)
         self._finish(v_new, rs.P, forces, rs.centres)
+
+    def _pushed(self, m, d) -> np.ndarray | None:
+        """The generalized force of this step's pushes (`Plant.push`), or None: it enters the
+        dynamics as a force on the right of M v̇ + nle = τ, so both steps take it as nle − Jᵀw
+        (``data`` holds this configuration's placements and Jacobians)."""
+        if not self._pushes:
+            return None
+        w = self.active_wrenches()
+        return generalized_push(m, d, w) if w else None
 
     def _finish(self, v_new, P, forces, centres) -> None:
         self._v = v_new
