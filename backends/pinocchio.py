@@ -63,7 +63,6 @@ from ..core.plant import (
 from ..core.robot import SIDES, RobotParams
 from ..core.state import RobotState
 from ._pin_cone import CONE_SOLVERS, PinConeSolver
-from ._pin_push import generalized_push
 from ._pin_contact import (
     N_CORNERS,
     N_PER_FOOT,
@@ -71,6 +70,7 @@ from ._pin_contact import (
     SoleCorners,
     foot_wrenches_numpy,
 )
+from ._pin_push import generalized_push
 from .lcp import (
     ContactProblem,
     friction_directions,
