@@ -12,6 +12,28 @@ from .plant import FootContacts
 from .robot import RobotParams, Side
 from .state import RobotState
 
+#: What the loop announces (`LoopEvent.kind`): a step begins (at the start and after every
+#: touchdown), θ crosses the controller's Poincaré section upwards (once per step, for
+#: controllers with a ``theta_section``), the swing foot lands, and how the run ended.
+EVENT_KINDS = ("step_started", "section_crossed", "touchdown", "fell", "diverged", "done",
+               "end")
+
+
+@dataclass(frozen=True)
+class LoopEvent:
+    """One event of the simulation loop, as controllers (`Controller.on_event`) and observers
+    (``simulate(observers=...)``) receive it. ``state`` is the floating state of the tick it
+    happened on; ``info`` holds the kind's own figures (``section_crossed``: θ and the reduced
+    state x = [q2, q̇2, θ̇] in the stance chain's coordinates; ``touchdown``: contact points,
+    normal force and how long the landing waited; the end kinds: the detail)."""
+
+    kind: str
+    time: float
+    step: int
+    stance: Side
+    state: RobotState | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+
 
 @dataclass(frozen=True)
 class StepEvent:
@@ -58,6 +80,10 @@ class Controller(abc.ABC):
     def on_touchdown(self, event: StepEvent) -> None:
         """Leg exchange at an impact: per-step updates (impact corrections, steering)."""
         self.stance = event.new_stance
+
+    def on_event(self, event: LoopEvent) -> None:  # noqa: B027 - optional hook
+        """Every `LoopEvent` of the run, after the loop has acted on it (the touchdown's leg
+        exchange has been made by `on_touchdown` first); nothing by default."""
 
     def diagnostics(self) -> dict[str, Any]:
         """Per-tick figures the loop records (e.g. desired ZMP); empty by default."""

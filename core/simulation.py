@@ -4,18 +4,20 @@ from __future__ import annotations
 
 import dataclasses
 import time as _time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from .controller import Controller, StepEvent
+from .controller import Controller, LoopEvent, StepEvent
 from .errors import InvalidParameter, SimulationFailed, StridelabError
 from .models import FloatingModel
 from .plant import Plant
 from .robot import SIDES, Side
+from .stance import THETA_WEIGHTS
+from .stance import paper_joint_coordinates as _paper_coordinates
 from .state import RobotState
 from .trajectory import Recorder, Trajectory
 
@@ -108,6 +110,7 @@ def simulate(
     progress: Callable[[float], None] | None = None,
     meta: dict[str, Any] | None = None,
     profile: dict[str, float] | None = None,
+    observers: Sequence[Callable[[LoopEvent], None]] = (),
 ) -> SimulationResult:
     """Run ``controller`` on ``plant`` from ``initial`` for ``duration`` seconds (or until
     ``max_steps`` touchdowns, a fall or divergence). Nothing computed is lost: the
@@ -117,6 +120,13 @@ def simulate(
     ground wrenches, contact flags and sole centres, stance, step, the controller's
     diagnostics); the ZMP and the sole corners are derived from them after the run. Its own
     kinematics is one forward pass of the stance foot, for the stance-lift check.
+
+    Events (`core.controller.LoopEvent`: ``step_started``, ``section_crossed``, ``touchdown``,
+    then one of ``fell``/``diverged``/``done`` and ``end``) go to the controller's
+    ``on_event`` and to each of ``observers`` as they happen; all but ``step_started`` are
+    recorded in the trajectory's ``events`` too. ``section_crossed`` is announced, before
+    the controller's torques of that tick, on the first tick of a step with θ at or past
+    the controller's ``theta_section`` (controllers without one get none).
 
     ``profile``: a dict that receives the CPU time (s, `time.process_time`, summed over the
     ticks) of each phase of the tick — "state", "contacts", "checks" (with "body" the plant's
@@ -139,9 +149,19 @@ def simulate(
     fall_z = ls.fall_height * robot.leg_length
     plant.reset(initial)
     controller.reset(initial, stance)
+    listeners = [f for f in [getattr(controller, "on_event", None), *observers] if f]
+    theta_star = getattr(controller, "theta_section", None)
+    crossed = False
+
+    def emit(kind: str, t: float, st, info: dict | None = None) -> None:
+        ev = LoopEvent(kind, t, step_index, controller.stance, st, info or {})
+        for f in listeners:
+            f(ev)
+
+    step_index = 0
+    emit("step_started", plant.time, initial)
     n_ticks = int(round(duration / plant.dt))
     rec = Recorder(n_ticks)
-    step_index = 0
     airborne_since: float | None = None
     loaded_since: float | None = None
     reason, detail = "duration", f"ran {duration:g} s"
@@ -217,14 +237,31 @@ def simulate(
                                        {"points": len(cs.points), "force": float(fz),
                                         "wait": t - loaded_since})
                         controller.on_touchdown(ev)
-                        rec.events.append({"kind": "touchdown", "time": t, "step": step_index,
-                                           "new_stance": swing, "points": len(cs.points),
-                                           "wait": t - loaded_since, "flat": bool(flat)})
+                        td = {"kind": "touchdown", "time": t, "step": step_index,
+                              "new_stance": swing, "points": len(cs.points),
+                              "wait": t - loaded_since, "flat": bool(flat)}
+                        rec.events.append(td)
+                        if listeners:
+                            emit("touchdown", t, state, {k: td[k] for k in (
+                                "points", "wait", "flat")} | {"force": float(fz)})
+                            emit("step_started", t, state)
+                        crossed = False
                         airborne_since = None
                         loaded_since = None
                         if max_steps is not None and step_index >= max_steps:
                             reason, detail = "steps", f"completed {step_index} steps"
                             break
+            if theta_star is not None and not crossed:
+                qp, dqp = _paper_coordinates(state, controller.stance)
+                th = float(qp[2] * THETA_WEIGHTS[2] + qp[3] * THETA_WEIGHTS[3])
+                if th >= theta_star:
+                    crossed = True
+                    x = [float(qp[1]), float(dqp[1]),
+                         float(dqp[2] * THETA_WEIGHTS[2] + dqp[3] * THETA_WEIGHTS[3])]
+                    rec.events.append({"kind": "section_crossed", "time": t,
+                                       "step": step_index, "theta": th, "x": x})
+                    if listeners:
+                        emit("section_crossed", t, state, {"theta": th, "x": x})
             if prof is not None:
                 c3 = clock()
                 prof["checks"] += c3 - c2
@@ -264,6 +301,10 @@ def simulate(
         progress(plant.time)
     fell = reason == "fell"
     rec.events.append({"kind": "end", "time": plant.time, "reason": reason, "detail": detail})
+    if listeners:
+        if reason in ("fell", "diverged", "done"):
+            emit(reason, plant.time, state, {"detail": detail})
+        emit("end", plant.time, state, {"reason": reason, "detail": detail})
     info = {
         "backend": plant.name,
         "controller": controller.name,

@@ -61,6 +61,16 @@ _LEFT_INDEX = _SWAP[PAPER_FROM_CANONICAL]
 _LEFT_SIGN = MIRROR_SIGN[PAPER_FROM_CANONICAL]
 
 
+def paper_joint_coordinates(state: RobotState, side: Side) -> tuple[np.ndarray, np.ndarray]:
+    """(q, q̇) in paper coordinates for stance ``side`` (the mirror image for left stance),
+    from the joint state alone: no kinematics."""
+    if side == "right":
+        return state.q[PAPER_FROM_CANONICAL], state.dq[PAPER_FROM_CANONICAL]
+    if side == "left":
+        return state.q[_LEFT_INDEX] * _LEFT_SIGN, state.dq[_LEFT_INDEX] * _LEFT_SIGN
+    raise InvalidInput(f"unknown stance side {side!r}; valid: right, left")
+
+
 def theta(q: np.ndarray) -> float:
     """θ = −(q3 + q4/2): eq. (8) on our joint axes (see `THETA_WEIGHTS`), increasing as the
     robot walks forward."""
@@ -196,11 +206,7 @@ class StanceChain:
     # ------------------------------------------------------------------ coordinates
     def joint_coordinates(self, state: RobotState, side: Side) -> tuple[np.ndarray, np.ndarray]:
         """(q, q̇) in paper coordinates only: what `coordinates` gives without kinematics."""
-        if side == "right":
-            return state.q[PAPER_FROM_CANONICAL], state.dq[PAPER_FROM_CANONICAL]
-        if side == "left":
-            return (state.q[_LEFT_INDEX] * _LEFT_SIGN, state.dq[_LEFT_INDEX] * _LEFT_SIGN)
-        raise InvalidInput(f"unknown stance side {side!r}; valid: right, left")
+        return paper_joint_coordinates(state, side)
 
     def coordinates(self, state: RobotState, side: Side) -> StanceCoordinates:
         """Floating state + stance side -> paper coordinates and stance-sole pose/twist."""
