@@ -61,6 +61,9 @@ class SearchSettings:
     seed: int = 2
 
     def __post_init__(self) -> None:
+        from ..core.registry import host
+
+        host().backend(self.backend)  # an unknown engine is bad input, before any candidate
         if self.steps < 1:
             raise InvalidInput(f"steps must be >= 1, got {self.steps}")
         if self.popsize < 2 or self.generations < 1:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -66,13 +67,24 @@ class Trajectory:
         if p.suffix != ".npz":
             p = p.with_suffix(p.suffix + ".npz") if p.suffix else p.with_suffix(".npz")
         p.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(
-            p,
-            **{k: getattr(self, k) for k in _ARRAYS},
-            events=np.array(json.dumps(self.events, default=_jsonable)),
-            meta=np.array(json.dumps(self.meta, default=_jsonable)),
-            **{f"x_{k}": v for k, v in self.extras.items()},
-        )
+        # written to a temporary file beside it, then renamed: a kill mid-write leaves either
+        # no file or the previous one, never a truncated archive
+        tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+        try:
+            with open(tmp, "wb") as f:
+                np.savez_compressed(
+                    f,
+                    **{k: getattr(self, k) for k in _ARRAYS},
+                    events=np.array(json.dumps(self.events, default=_jsonable)),
+                    meta=np.array(json.dumps(self.meta, default=_jsonable)),
+                    **{f"x_{k}": v for k, v in self.extras.items()},
+                )
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, p)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
         return p
 
     @classmethod

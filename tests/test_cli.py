@@ -105,3 +105,22 @@ def test_numbers_are_checked_where_they_are_parsed(args, needle):
     assert r.returncode == 2, r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and needle in lines[0], r.stderr
+
+
+@pytest.mark.slow
+def test_a_killed_walk_leaves_no_partial_trajectory(tmp_path):
+    """kill -9 of `walk --out` at several moments: the file is either absent or a complete,
+    loadable trajectory (it is written to a temporary file and renamed)."""
+    import signal
+    import time
+
+    out = tmp_path / "run.npz"
+    for delay in (1.0, 4.0, 8.0):
+        p = subprocess.Popen([sys.executable, "-m", "stridelab.cli", "walk", "--steps", "2",
+                              "--out", str(out), "--json"], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+        time.sleep(delay)
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+        if out.exists():
+            assert len(Trajectory.load(out)) > 0
