@@ -1,31 +1,41 @@
-"""The sweep runner (`analysis.sweep`): Dask's overhead per point on a trivial function, and a
-40-point sweep of 0.25 s CPU-bound points with 1 and 2 workers (the speed-up on this 2-core
-machine; each figure includes starting the local cluster, about 3-4 s)."""
+"""The sweep runner (`analysis.sweep`) on running local Dask clusters (their start, about
+2-4 s, is set-up, not timed): Dask's overhead per point on a trivial function, and a 40-point
+sweep of 0.25 s CPU-bound points in process, with 1 worker and with 2 (the speed-up on this
+2-core machine)."""
 
 from __future__ import annotations
+
+import atexit
+import logging
 
 POINTS_40 = [{"x": i, "seconds": 0.25} for i in range(40)]
 
 
+def _client(workers: int):
+    import os
+
+    from distributed import Client, LocalCluster
+
+    os.environ["OMP_NUM_THREADS"] = "1"
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    client = Client(cluster)
+    atexit.register(cluster.close)
+    atexit.register(client.close)
+    return client
+
+
 def cases():
-    from stridelab.analysis.sweep import run_sweep, sweep_client
+    from stridelab.analysis.sweep import run_sweep
     from stridelab.testing.sweeps import busy, square
 
+    one, two = _client(1), _client(2)
     tiny = [{"x": i} for i in range(200)]
-
-    def overhead():
-        with sweep_client(2, None, "bench") as client:
-            run_sweep(square, tiny, client=client)
-
-    yield "sweep: 200 trivial points on a running 2-worker cluster (+ its start)", overhead, 1
+    yield "sweep: 200 trivial points, 2 workers (overhead per point x 200)", \
+        lambda: run_sweep(square, tiny, client=two), 1
     yield "sweep: 40 points x 0.25 s CPU, in process (jobs=1)", \
         lambda: run_sweep(busy, POINTS_40, jobs=1), 1
-    yield "sweep: 40 points x 0.25 s CPU, 1 Dask worker", lambda: _dask(busy, 1), 1
-    yield "sweep: 40 points x 0.25 s CPU, 2 Dask workers", lambda: _dask(busy, 2), 1
-
-
-def _dask(fn, workers: int):
-    from stridelab.analysis.sweep import run_sweep, sweep_client
-
-    with sweep_client(workers, None, "bench") as client:
-        run_sweep(fn, POINTS_40, client=client)
+    yield "sweep: 40 points x 0.25 s CPU, 1 Dask worker", \
+        lambda: run_sweep(busy, POINTS_40, client=one), 1
+    yield "sweep: 40 points x 0.25 s CPU, 2 Dask workers", \
+        lambda: run_sweep(busy, POINTS_40, client=two), 1

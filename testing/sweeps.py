@@ -14,9 +14,10 @@ def square(point: dict) -> dict:
 
 
 def busy(point: dict) -> dict:
-    """Burn ``point["seconds"]`` of CPU (a stand-in for one simulation) and return x²."""
-    t0 = time.process_time()
-    while time.process_time() - t0 < float(point.get("seconds", 0.1)):
+    """Burn ``point["seconds"]`` of this thread's CPU (a stand-in for one simulation; a Dask
+    worker's other threads would advance a process clock) and return x²."""
+    t0 = time.thread_time()
+    while time.thread_time() - t0 < float(point.get("seconds", 0.1)):
         pass
     return {"y": float(point["x"]) ** 2}
 
