@@ -879,9 +879,12 @@ def _print_summary(s: dict) -> None:
 
 
 def _attach_subcommands() -> None:
+    from .analysis.engine_poincare_cli import commands as engine_poincare_commands
     from .analysis.gait_cli import gait
 
     main.add_command(gait)
+    for command in engine_poincare_commands:
+        main.add_command(command)
 
 
 _attach_subcommands()

@@ -648,8 +648,10 @@ def scan_key(rec: dict[str, Any]) -> tuple:
             None if rec.get("step") is None else round(float(rec["step"]), 12))
 
 
-def _scan_job(args):  # pragma: no cover - runs in worker processes
-    return scan_point(*args)
+def scan_sweep_point(point: dict) -> dict[str, Any]:
+    """`scan_point` as a sweep point (`analysis.sweep`)."""
+    return scan_point(point["backend"], point["m1"], point["step"], point["gait"],
+                      point["phases"])
 
 
 def gait_digest(gait_path: str | None) -> str:
@@ -672,12 +674,9 @@ def scan(points, out=None, jobs: int = 1, gait_path: str | None = None,
     tick phases per engine map value (`SCAN_PHASES`; 1 halves the cost, with √2 times
     the noise). Returns the
     records in the order of ``points``."""
-    import os
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from multiprocessing import get_context
-
     from ..controllers.wang2012 import parse_m1
     from .records import RecordFile
+    from .sweep import run_sweep
 
     st = dict(steps or {})
     todo = []
@@ -700,28 +699,20 @@ def scan(points, out=None, jobs: int = 1, gait_path: str | None = None,
     n_done = total - len(missing)
     if progress is not None:
         progress(n_done, total, None)
-    if jobs > 1 and len(missing) > 1:
-        os.environ["OMP_NUM_THREADS"] = "1"  # inherited by the workers
-        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as ex:
-            futs = [ex.submit(_scan_job, a) for a in missing]
-            try:
-                for f in as_completed(futs):
-                    rec = f.result()
-                    log.append(rec)
-                    n_done += 1
-                    if progress is not None:
-                        progress(n_done, total, rec)
-            except BaseException:
-                for f in futs:
-                    f.cancel()
-                raise
-    else:
-        for a in missing:
-            rec = scan_point(*a)
-            log.append(rec)
-            n_done += 1
-            if progress is not None:
-                progress(n_done, total, rec)
+    def keep(r: dict) -> None:  # each written to the scan's file as it finishes
+        nonlocal n_done
+        rec = r.get("result") or {"backend": r["point"]["backend"], "m1": r["point"]["m1"],
+                                  "step": r["point"]["step"], "fell": False,
+                                  "error": r["error"]}
+        log.append(rec)
+        n_done += 1
+        if progress is not None:
+            progress(n_done, total, rec)
+
+    run_sweep(scan_sweep_point,
+              [{"backend": b, "m1": m, "step": h, "gait": g, "phases": ph}
+               for b, m, h, g, ph in missing],
+              jobs=jobs if len(missing) > 1 else 1, on_record=keep, label="poincare-scan")
     return [log.stored[k] for k in keys]
 
 
@@ -810,8 +801,10 @@ def ideal_basin_prediction(A, direction=PAPER_DIRECTION, limit: float = 0.0278,
 BASIN_VERSION = 1
 
 
-def _basin_job(args):  # pragma: no cover - runs in worker processes
-    kind, backend, m1, d, x_fixed, steps, rtol = args
+def basin_sweep_point(point: dict) -> dict[str, Any]:
+    """One direction of `basin_scan` as a sweep point (`analysis.sweep`)."""
+    kind, backend, m1, d, x_fixed, steps, rtol = (
+        point[k] for k in ("kind", "backend", "m1", "direction", "x_fixed", "steps", "rtol"))
     d = np.asarray(d, float)
     t0 = time.perf_counter()
     if kind == "ideal":
@@ -834,12 +827,9 @@ def basin_scan(backend: str, m1="default", n_directions: int = 0, seed: int = 0,
     (`ideal_basin`) and the linearised ideal map's growth (`ideal_basin_prediction`).
     Each finished direction goes to ``out`` (JSON lines) and a rerun resumes. ``rtol``:
     the bisection's relative width (each test is a ``steps``-step run)."""
-    import os
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from multiprocessing import get_context
-
     from ..controllers.wang2012 import parse_m1
     from .records import RecordFile
+    from .sweep import run_sweep
 
     if origin not in ("engine", "ideal"):
         raise InvalidInput(f"origin must be 'engine' or 'ideal', got {origin!r}")
@@ -872,8 +862,10 @@ def basin_scan(backend: str, m1="default", n_directions: int = 0, seed: int = 0,
         for k in kinds:
             kk = (k, tuple(np.round(d, 12)))
             if kk not in stored:
-                tasks.append((k, backend, m.tolist(), d.tolist(),
-                              xf.tolist() if k == "engine" else None, steps, rtol))
+                tasks.append({"kind": k, "backend": backend, "m1": m.tolist(),
+                              "direction": d.tolist(),
+                              "x_fixed": xf.tolist() if k == "engine" else None,
+                              "steps": steps, "rtol": rtol})
 
     def merged(d) -> dict[str, Any]:
         kd = tuple(np.round(d, 12))
@@ -889,20 +881,16 @@ def basin_scan(backend: str, m1="default", n_directions: int = 0, seed: int = 0,
                 (not with_ideal or r["ideal"] is not None):
             progress(r)
 
-    if jobs > 1 and len(tasks) > 1:
-        os.environ["OMP_NUM_THREADS"] = "1"
-        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as ex:
-            futs = [ex.submit(_basin_job, t) for t in tasks]
-            try:
-                for f in as_completed(futs):
-                    done(f.result())
-            except BaseException:
-                for f in futs:
-                    f.cancel()
-                raise
-    else:
-        for t in tasks:
-            done(_basin_job(t))
+    def keep(r: dict) -> None:
+        if "error" in r:  # a direction whose runs raised (not a fall: a fault) ends the scan
+            from ..core.errors import SimulationFailed
+
+            raise SimulationFailed(f"basin direction {r['point']['direction']} "
+                                   f"({r['point']['kind']}): {r['error']}")
+        done(r["result"])
+
+    run_sweep(basin_sweep_point, tasks, jobs=jobs if len(tasks) > 1 else 1, on_record=keep,
+              label="basin")
     return {"backend": backend, "m1": m.tolist(), "steps": steps, "origin": origin,
             "x_star": x_star.tolist(), "x_fixed": xf.tolist(),
             "fixed_point": stored.get(("fixed_point",)),

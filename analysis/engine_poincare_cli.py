@@ -185,8 +185,9 @@ def _parse_scan(items: tuple[str, ...]) -> list[tuple[int, np.ndarray]]:
 @click.option("--json", "as_json", is_flag=True, help="print the records as one JSON list")
 def poincare_scan(scans, backends, steps, phases, jobs, gait_file, out, plot_dir,
                   as_json) -> None:
-    """Fig. 5 on every engine: max|λ(A_z)| against one M1 entry (others zero) on the ideal
-    map and on each engine; points whose engine run falls are recorded and drawn as such."""
+    """The paper's Fig. 5 on every engine: max|λ(A_z)| against one M1 entry (others zero) on
+    the ideal map and on each engine; points whose engine run falls are recorded and drawn
+    as such."""
     from .engine_poincare import plot_scan, scan
 
     if jobs < 1:

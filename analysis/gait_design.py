@@ -14,11 +14,8 @@ Starts are independent and deterministic, so ``jobs > 1`` (processes) gives the 
 
 from __future__ import annotations
 
-import contextlib
-import os
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -62,23 +59,14 @@ def _run_start(params: dict, robot: dict, index: int, seed: int, starts: int,
     return StartOutcome(index, shape.__dict__, r)
 
 
-_QUEUE = None
 
 
-def _init_worker(q) -> None:  # pragma: no cover - runs in the worker processes
-    global _QUEUE
-    _QUEUE = q
-    os.environ["OMP_NUM_THREADS"] = "1"
-
-
-def _worker(args) -> StartOutcome:  # pragma: no cover - runs in the worker processes
-    params, robot, index, seed, starts, maxiter = args
-
-    def prog(ev, i, it, c, v):
-        if _QUEUE is not None:
-            _QUEUE.put((ev, i, it, c, v))
-
-    return _run_start(params, robot, index, seed, starts, prog, maxiter)
+def start_point(point: dict) -> StartOutcome:
+    """One start of the design as a sweep point (`analysis.sweep`): ``params``, ``robot``
+    (dicts), ``index``, ``seed``, ``starts``, ``maxiter``. Its iterations are not reported
+    while it runs (workers are other processes); the sweep reports each start as it ends."""
+    return _run_start(point["params"], point["robot"], point["index"], point["seed"],
+                      point["starts"], None, point["maxiter"])
 
 
 def gait_from_x(problem: GaitProblem, x: np.ndarray, design: dict | None = None
@@ -186,34 +174,25 @@ def _versions() -> dict:
 
 
 def _parallel(pd, rd, seed, starts, jobs, maxiter, progress) -> list[StartOutcome]:
-    import multiprocessing as mp
-    import queue as _q
+    """The starts on ``jobs`` local Dask workers (`analysis.sweep.run_sweep`)."""
+    from .sweep import run_sweep
 
-    ctx = mp.get_context("spawn")
-    mgr = ctx.Manager()
-    q = mgr.Queue()
-    out: list[StartOutcome] = []
-    try:
-        with ProcessPoolExecutor(max_workers=min(jobs, starts), mp_context=ctx,
-                                 initializer=_init_worker, initargs=(q,)) as ex:
-            futs = [ex.submit(_worker, (pd, rd, i, seed, starts, maxiter))
-                    for i in range(starts)]
-            pending = set(futs)
-            while pending:
-                with contextlib.suppress(_q.Empty):  # no progress message this interval
-                    ev = q.get(timeout=0.2)
-                    if progress is not None:
-                        progress(*ev)
-                for f in [f for f in pending if f.done()]:
-                    pending.discard(f)
-                    o = f.result()
-                    out.append(o)
-                    if progress is not None:
-                        progress("done", o.index, o.result.iterations, o.result.cost,
-                                 o.result.violation)
-    finally:
-        mgr.shutdown()
-    return sorted(out, key=lambda o: o.index)
+    def keep(r: dict) -> None:
+        if "error" in r:
+            return
+        o = r["result"]
+        if progress is not None:
+            progress("done", o.index, o.result.iterations, o.result.cost, o.result.violation)
+
+    recs = run_sweep(start_point, [{"params": pd, "robot": rd, "index": i, "seed": seed,
+                                    "starts": starts, "maxiter": maxiter}
+                                   for i in range(starts)],
+                     jobs=min(jobs, starts), on_record=keep, label="gait design")
+    bad = [r for r in recs if "error" in r]
+    if bad:
+        raise SolverFailure(f"gait design: {len(bad)} of {starts} starts failed: "
+                            f"{bad[0]['error']}")
+    return sorted((r["result"] for r in recs), key=lambda o: o.index)
 
 
 def compare(a: ReferenceGait, b: ReferenceGait, n: int = 401) -> dict:
