@@ -67,6 +67,9 @@ class SectionRun:
     wall_time: float
     steps_completed: int
     times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: the heading q0 (eq. 39, world, rad, continuous) at the start and at each section: the
+    #: extended map's fourth coordinate (§7.1), from the feet's directions on the engine
+    q0: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def sections(self) -> int:
@@ -81,7 +84,7 @@ class SectionRun:
         return {"x0": self.x0.tolist(), "xs": self.xs.tolist(), "reason": self.reason,
                 "detail": self.detail, "fell": self.fell, "sim_time": self.sim_time,
                 "wall_time": self.wall_time, "steps_completed": self.steps_completed,
-                "times": self.times.tolist()}
+                "times": self.times.tolist(), "q0": self.q0.tolist()}
 
 
 def _as_x(x) -> np.ndarray:
@@ -216,8 +219,16 @@ class EnginePoincareMap:
         self.evaluations += 1
         self.wall_time += wall
         xs = np.array([c["x"] for c in cross]).reshape(-1, 3)
+        from ..core.heading import heading, wrap
+
+        q0 = [heading(self.chain.floating, s0)[2]]
+        for c in cross:  # the tick at or just past the crossing
+            i = min(int(np.searchsorted(tr.time, c["time"] - 1e-12)), len(tr) - 1)
+            a = heading(self.chain.floating, tr.state(i))[2]
+            q0.append(q0[-1] + float(wrap(a - q0[-1])))
         return SectionRun(x, xs, sim.reason, sim.detail, sim.fell, sim.sim_time, wall,
-                          sim.steps_completed, np.array([c["time"] for c in cross]))
+                          sim.steps_completed, np.array([c["time"] for c in cross]),
+                          np.array(q0))
 
     def steps(self, x, n: int, phase: float = 0.0) -> np.ndarray:
         """The n-step map: the section states x_1..x_n (n × 3); raises `EngineRunFailed`

@@ -267,3 +267,19 @@ def test_scan_command_writes_each_point_and_resumes(tmp_path):
     assert r2.exit_code == 0 and "1 of 1 points stored" in r2.stderr
     assert json.loads(r2.stdout) == recs
     assert out.read_text().splitlines() == lines
+
+
+def test_the_heading_is_carried_along_the_sections():
+    """The extended map's q0 (§7.1) on the engine: from x* on the straight gait the heading at
+    the sections alternates about the walking direction by the swing foot's yaw, ±q0* =
+    ±ψ*/2 = ±0.018 rad (`controllers.steering`); to 5e-3 rad (the tick's sawtooth and the
+    engine's landing)."""
+    from stridelab.analysis.engine_poincare import EnginePoincareMap
+    from stridelab.analysis.steering import ExtendedPoincareMap
+
+    q0s = ExtendedPoincareMap(ReferenceGait.load()).x_star[3]
+    with EnginePoincareMap("pinocchio") as em:
+        r = em.run(em.x_star, steps=2)
+    assert r.q0.shape == (3,)
+    assert abs(r.q0[0] - q0s) < 5e-3  # the start, on the section, right stance
+    assert abs(r.q0[1] + q0s) < 5e-3 and abs(r.q0[2] - q0s) < 5e-3
