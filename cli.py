@@ -45,6 +45,10 @@ class _Group(click.Group):
         except StridelabError as e:
             click.echo(f"stridelab: run failed: {e}", err=True)
             ctx.exit(1)
+        except click.UsageError as e:  # click's own (a bad type, a missing value): one line
+            where = f"{e.ctx.command_path}: " if e.ctx is not None else ""
+            click.echo(f"stridelab: error: {where}{e.format_message()}", err=True)
+            ctx.exit(2)
         except (click.exceptions.Exit, click.ClickException, click.Abort, SystemExit):
             raise
         except Exception as e:  # noqa: BLE001 - a bug of ours or a plugin's: one line
