@@ -172,30 +172,13 @@ def search(x0, settings: SearchSettings | None = None, out: str | Path | None = 
     header = json.loads(json.dumps({
         "settings": asdict(s), "x0": x0.tolist(), "gait_sha256": _gait_digest(gait_path),
         "score_version": SCORE_VERSION, "cma": cma.__version__}))
-    stored: dict[tuple, dict] = {}
-    path = Path(out) if out else None
-    if path is not None:
-        lines = path.read_text().splitlines() if path.exists() else []
-        recs = []
-        for n, ln in enumerate(lines):
-            if not ln.strip():
-                continue
-            try:
-                recs.append(json.loads(ln))
-            except json.JSONDecodeError:
-                if n == len(lines) - 1:  # a record cut short by a stop: recomputed
-                    break
-                raise InvalidInput(f"{path}:{n + 1} is not a JSON record") from None
-        if not recs:
-            path.write_text(json.dumps(header) + "\n")
-        elif recs[0] != header:
-            raise InvalidInput(f"{path} holds a search with other settings, start, gait or "
-                               "score version (or is not an m1-search file); use another "
-                               "--out or the same settings to resume it")
-        else:
-            stored = {_key(r["m1"]): r for r in recs[1:]}
-            # rewrite without a cut-off last line, so appended records start on their own
-            path.write_text("".join(json.dumps(r) + "\n" for r in recs))
+    from .records import RecordFile
+
+    log = RecordFile(out, header, lambda r: _key(r["m1"]), "m1-search",
+                     mismatch="holds a search with other settings, start, gait or score "
+                              "version (or is not an m1-search file); use another --out or "
+                              "the same settings to resume it")
+    stored = log.open()
     # CMA-ES draws its samples from numpy's global random state (seeded by ``seed``):
     # nothing else in this process may draw from it between asks, or a replay diverges
     es = cma.CMAEvolutionStrategy(x0.tolist(), s.sigma, {
@@ -212,10 +195,7 @@ def search(x0, settings: SearchSettings | None = None, out: str | Path | None = 
                 rec = r.get("result") or {"m1": r["point"]["m1"], "cost": FAILED_COST,
                                           "steps": None, "error": r.get("error")}
                 rec["generation"] = _g
-                stored[_key(rec["m1"])] = rec
-                if path is not None:
-                    with path.open("a") as f:
-                        f.write(json.dumps(rec) + "\n")
+                log.append(rec)
 
             run_sweep(score_point, [{"m1": x.tolist(), "settings": settings_d,
                                      "gait": gait_path} for x in todo],

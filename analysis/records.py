@@ -20,15 +20,18 @@ from ..core.errors import InvalidInput
 class RecordFile:
     """``RecordFile(path, header, key)``: ``open()`` returns the stored records by key
     (writing the header to a new file), ``append(rec)`` writes one record at once. ``key``
-    maps a record to what identifies its computation. ``path`` None keeps nothing."""
+    maps a record to what identifies its computation. ``path`` None keeps nothing.
+    ``mismatch``: the message when the file's header differs (default: one naming ``what``)."""
 
     def __init__(self, path: str | Path | None, header: dict[str, Any],
-                 key: Callable[[dict[str, Any]], Hashable], what: str = "record") -> None:
+                 key: Callable[[dict[str, Any]], Hashable], what: str = "record",
+                 mismatch: str | None = None) -> None:
         self.path = Path(path) if path else None
         # through JSON once, so that it compares equal to the header read back
         self.header = json.loads(json.dumps(header))
         self.key = key
         self.what = what
+        self.mismatch = mismatch
         self.stored: dict[Hashable, dict[str, Any]] = {}
 
     def open(self) -> dict[Hashable, dict[str, Any]]:
@@ -50,6 +53,8 @@ class RecordFile:
             self.path.write_text(json.dumps(self.header) + "\n")
             return self.stored
         if recs[0] != self.header:
+            if self.mismatch is not None:
+                raise InvalidInput(f"{self.path} {self.mismatch}")
             raise InvalidInput(f"{self.path} holds a {self.what} file with other settings "
                                f"(its first line differs from {json.dumps(self.header)}); use "
                                "another --out or the same settings to resume it")

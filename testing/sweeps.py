@@ -16,9 +16,9 @@ def square(point: dict) -> dict:
 def busy(point: dict) -> dict:
     """Burn ``point["seconds"]`` of this thread's CPU (a stand-in for one simulation; a Dask
     worker's other threads would advance a process clock) and return x²."""
-    t0 = time.thread_time()
+    t0, spins = time.thread_time(), 0
     while time.thread_time() - t0 < float(point.get("seconds", 0.1)):
-        pass
+        spins += 1
     return {"y": float(point["x"]) ** 2}
 
 
