@@ -507,7 +507,7 @@ def validate(backends_, checks, examples, seed, options, walk_options, as_json) 
 @click.option("--json", "as_json", is_flag=True, help="print JSON")
 def poincare(m1, scan, gait_file, out, yaw, r, jobs, scheduler, as_json) -> None:
     """Restricted Poincaré map of the HZD on the ideal model: A_z, eigenvalues, stability."""
-    from .analysis.reference_gait import ReferenceGait
+    from .controllers.reference_gait import ReferenceGait
 
     gait = ReferenceGait.load(gait_file) if gait_file else ReferenceGait.load()
     if yaw:
@@ -569,7 +569,7 @@ def _file_digest(path: str | None) -> str:
     """SHA-256 of a gait file (the shipped one for None): what a stored result was made for."""
     import hashlib
 
-    from .analysis.reference_gait import default_path
+    from .controllers.reference_gait import default_path
 
     p = Path(path) if path else default_path()
     try:
@@ -884,7 +884,7 @@ def _print_summary(s: dict) -> None:
 
 def _attach_subcommands() -> None:
     from .analysis.engine_poincare_cli import commands as engine_poincare_commands
-    from .analysis.gait_cli import gait
+    from .analysis.gait.cli import gait
 
     main.add_command(gait)
     for command in engine_poincare_commands:

@@ -108,8 +108,8 @@ class EnginePoincareMap:
                  dt: float | None = None, sink: float | None = None,
                  options: dict[str, Any] | None = None, ground="rigid", gains=None,
                  loop: LoopSettings | None = None) -> None:
+        from ..controllers.reference_gait import ReferenceGait
         from ..controllers.wang2012 import parse_m1
-        from .reference_gait import ReferenceGait
 
         self.backend = backend
         self.robot = robot or RobotParams()
@@ -620,8 +620,8 @@ def scan_point(backend: str, m1, step: float | None = None, gait_path: str | Non
     `SCAN_STEP`, of the ``phases``-averaged map; P_e(x*) and the one-Newton-step fixed
     point estimate beside it). A run
     that falls is recorded as such, with where (``fell``, ``where``)."""
+    from ..controllers.reference_gait import ReferenceGait
     from ..controllers.wang2012 import parse_m1
-    from .reference_gait import ReferenceGait
 
     gait = ReferenceGait.load(gait_path) if gait_path else ReferenceGait.load()
     m = parse_m1(m1)
@@ -669,7 +669,7 @@ def gait_digest(gait_path: str | None) -> str:
     """SHA-256 of the gait file (the shipped one for None)."""
     import hashlib
 
-    from .reference_gait import default_path
+    from ..controllers.reference_gait import default_path
 
     p = Path(gait_path) if gait_path else default_path()
     return hashlib.sha256(p.read_bytes()).hexdigest()
@@ -819,7 +819,7 @@ def basin_sweep_point(point: dict) -> dict[str, Any]:
     d = np.asarray(d, float)
     t0 = time.perf_counter()
     if kind == "ideal":
-        from .reference_gait import ReferenceGait
+        from ..controllers.reference_gait import ReferenceGait
 
         pm = RestrictedPoincareMap(ReferenceGait.load(), m1=np.asarray(m1, float))
         r = ideal_basin(pm, d, steps, rtol=rtol)

@@ -73,8 +73,8 @@ def poincare_engine(backend, m1, dt, sink, option, ground, fit_steps, phases, no
     """The engine's Poincaré map beside the ideal one: P_e's noise, the fixed point
     (Broyden from the ideal x*), A_z by central differences at two steps, A_z fitted to a
     perturbed walk, eigenvalues, spectral radius and transient gain."""
+    from ..controllers.reference_gait import ReferenceGait
     from .engine_poincare import EnginePoincareMap
-    from .reference_gait import ReferenceGait
 
     gait = ReferenceGait.load(gait_file) if gait_file else None
     with EnginePoincareMap(backend, m1=_m1(m1), gait=gait, dt=dt, sink=sink,

@@ -81,8 +81,8 @@ def score(m1, settings: SearchSettings, gait=None) -> dict[str, Any]:
            + 10 (|q2 error| at the last two sections) + 2 |θ̇ error| at the last one
            + rho_weight max(0, ρ - rho_target) + gain_weight max(0, log transient gain).
     """
+    from ..controllers.reference_gait import ReferenceGait
     from .poincare import RestrictedPoincareMap
-    from .reference_gait import ReferenceGait
     from .walking import walk
 
     m1 = np.asarray(m1, float).reshape(-1)
@@ -132,7 +132,7 @@ def _gait_digest(gait_path: str | None) -> str:
     for the gait it was scored on."""
     import hashlib
 
-    from .reference_gait import default_path
+    from ..controllers.reference_gait import default_path
 
     p = Path(gait_path) if gait_path else default_path()
     return hashlib.sha256(p.read_bytes()).hexdigest()
@@ -145,7 +145,7 @@ def _key(x) -> tuple:
 def score_point(point: dict) -> dict:
     """`score` as a sweep point (`analysis.sweep`): ``m1``, ``settings`` (`SearchSettings` as
     a dict) and ``gait`` (a gait file, or None for the shipped one)."""
-    from .reference_gait import ReferenceGait
+    from ..controllers.reference_gait import ReferenceGait
 
     gait = ReferenceGait.load(point["gait"]) if point.get("gait") else None
     return score(np.asarray(point["m1"], float), SearchSettings(**point["settings"]), gait)

@@ -264,7 +264,7 @@ def linearize_point(point: dict) -> dict:
     """A_z of one M1 as a sweep point (`analysis.sweep`): ``m1`` (10 entries) and ``gait`` (a
     gait file, or None for the shipped one). Returns ρ, stability, the transient gain, the
     eigenvalues as [re, im] pairs, A_z and the fixed point's residual."""
-    from .reference_gait import ReferenceGait
+    from ..controllers.reference_gait import ReferenceGait
 
     gait = ReferenceGait.load(point.get("gait"))
     r = RestrictedPoincareMap(gait, m1=np.asarray(point["m1"], float)).linearize()

@@ -217,9 +217,9 @@ def _from_toml(d: dict[str, Any]) -> dict[str, Any]:
 def run(spec: RunSpec, progress=None):
     """Run ``spec``: the `analysis.walking.WalkResult` (its trajectory's ``meta["spec"]`` is
     the spec)."""
+    from ..controllers.reference_gait import ReferenceGait
     from ..core.registry import make_ground
     from ..core.robot import RobotParams
-    from .reference_gait import ReferenceGait
     from .walking import walk
 
     robot = RobotParams.from_dict(spec.robot) if spec.robot is not None else RobotParams()

@@ -141,7 +141,7 @@ class SteeringDesign:
 
 
 def _gait_of(d: dict | None):
-    from .reference_gait import ReferenceGait
+    from ..controllers.reference_gait import ReferenceGait
 
     if d is None:
         return ReferenceGait.load()
@@ -174,7 +174,7 @@ def design(gait=None, m1="default", gains: Wang2012Gains | None = None,
     ``delta_x`` on x, rad and rad/s; ``delta_beta`` on each β entry, rad): 6 + 20 map
     evaluations, a sweep (`analysis.sweep.run_sweep`) on ``jobs`` local workers (default:
     every core; 1: in this process) or the Dask ``scheduler`` given."""
-    from .reference_gait import ReferenceGait
+    from ..controllers.reference_gait import ReferenceGait
     from .sweep import run_sweep
 
     shipped = gait is None
@@ -219,7 +219,7 @@ def default_design(gait=None, m1="default", gains: Wang2012Gains | None = None,
     """The stored design if it was made for this gait, M1 and gains (the shipped one is for
     the shipped gait, `WALKING_M1` and `Wang2012Gains()`), else a new one, stored in
     ``cache`` when given."""
-    from .reference_gait import ReferenceGait
+    from ..controllers.reference_gait import ReferenceGait
 
     gait = gait or ReferenceGait.load()
     key = design_key(gait, m1, gains, 1e-4, 1e-3)

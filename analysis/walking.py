@@ -143,7 +143,7 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int | 
     ``duration`` (s) bounds the run (default: 1.6 gait steps per step, plus 0.5 s);
     ``steps=None`` runs for the whole ``duration``. `analysis.runspec.run` builds all of
     this from one `RunSpec`."""
-    from .reference_gait import ReferenceGait
+    from ..controllers.reference_gait import ReferenceGait
 
     if steps is None and duration is None:
         raise InvalidInput("a walk needs steps or a duration")

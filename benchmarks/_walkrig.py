@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from stridelab.analysis.reference_gait import ReferenceGait
 from stridelab.analysis.walking import initial_state, walk_settings
+from stridelab.controllers.reference_gait import ReferenceGait
 from stridelab.controllers.wang2012 import parse_m1
 from stridelab.core.plant import PlantSettings
 from stridelab.core.registry import make_controller, make_plant

@@ -26,12 +26,12 @@ REPRO_COST = 1e-5
 
 
 def cases():
-    from stridelab.analysis.gait_check import evaluate
-    from stridelab.analysis.gait_impact import impact_map_paper
-    from stridelab.analysis.gait_params import GaitParams
-    from stridelab.analysis.gait_problem import GaitProblem
-    from stridelab.analysis.gait_solver import CachedProgram
-    from stridelab.analysis.reference_gait import ReferenceGait
+    from stridelab.analysis.gait.check import evaluate
+    from stridelab.analysis.gait.impact import impact_map_paper
+    from stridelab.analysis.gait.params import GaitParams
+    from stridelab.analysis.gait.problem import GaitProblem
+    from stridelab.analysis.gait.solver import CachedProgram
+    from stridelab.controllers.reference_gait import ReferenceGait
 
     g = ReferenceGait.load()
     pr = GaitProblem(GaitParams(**g.params), g.robot, cost_scale=1e3)
@@ -71,9 +71,9 @@ def cases():
 
 
 def design_once(jobs: int, starts: int) -> int:
-    from stridelab.analysis.gait_design import compare, design
-    from stridelab.analysis.gait_params import GaitParams
-    from stridelab.analysis.reference_gait import ReferenceGait
+    from stridelab.analysis.gait.design import compare, design
+    from stridelab.analysis.gait.params import GaitParams
+    from stridelab.controllers.reference_gait import ReferenceGait
 
     shipped = ReferenceGait.load()
     t0 = time.perf_counter()

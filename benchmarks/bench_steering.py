@@ -5,8 +5,8 @@ from __future__ import annotations
 
 
 def cases():
-    from stridelab.analysis.reference_gait import ReferenceGait
     from stridelab.analysis.steering import ExtendedPoincareMap, default_design, design
+    from stridelab.controllers.reference_gait import ReferenceGait
 
     gait = ReferenceGait.load()
     m = ExtendedPoincareMap(gait)

@@ -15,9 +15,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from stridelab.analysis.reference_gait import ReferenceGait
 from stridelab.analysis.walking import walk
 from stridelab.controllers.computed_torque import ComputedTorqueController
+from stridelab.controllers.reference_gait import ReferenceGait
 from stridelab.controllers.wang2012 import Wang2012Controller
 from stridelab.core.plant import FootContact
 from stridelab.core.robot import RobotParams

@@ -44,7 +44,7 @@ class ComputedTorqueController(PathController):
         if not (kp > 0 and kd > 0):
             raise InvalidParameter("kp/kd", (kp, kd), "gains must be positive")
         if reference is None:
-            from ..analysis.reference_gait import ReferenceGait
+            from .reference_gait import ReferenceGait
 
             reference = ReferenceGait.load()
         self.ref = reference

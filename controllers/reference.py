@@ -14,7 +14,7 @@ from ..core.state import RobotState
 
 class ReferencePath(Protocol):
     """A joint path h_d(θ) and a ZMP path ZMP_d(θ) (§3), as
-    `analysis.reference_gait.ReferenceGait` gives."""
+    `controllers.reference_gait.ReferenceGait` gives."""
 
     theta_i: float
     theta_f: float

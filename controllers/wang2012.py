@@ -156,7 +156,7 @@ class Rows:
 
 class Wang2012Controller(PathController):
     """The paper's walking law. ``reference`` gives h_d(θ) and ZMP_d(θ) (default: the shipped
-    `analysis.reference_gait.ReferenceGait`); ``m1`` the 10 entries of M1 (paper indexing;
+    `controllers.reference_gait.ReferenceGait`); ``m1`` the 10 entries of M1 (paper indexing;
     ``"default"`` is `WALKING_M1`; None is M1 = 0, unstable for the shipped gait);
     ``gains`` a `Wang2012Gains` (default: the walking gains of `stridelab walk`); ``eps``,
     ``eps_yaw`` replace its ε and ε_yaw (0 for ``eps_yaw``: the paper's single ε).
@@ -185,7 +185,7 @@ class Wang2012Controller(PathController):
                 raise InvalidParameter("eps/eps_yaw", (eps, eps_yaw), "must be numbers") from None
             gains = Wang2012Gains(base.K1, base.K2, base.Kd, base.Kp, e, ey)
         if reference is None:
-            from ..analysis.reference_gait import ReferenceGait
+            from .reference_gait import ReferenceGait
 
             reference = ReferenceGait.load()
         self.ref = reference

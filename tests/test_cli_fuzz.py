@@ -17,7 +17,7 @@ from stridelab.cli import main
 
 NUMBERS = st.sampled_from(["0", "-1", "1e300", "nan", "inf", "-inf", "abc", "", "0.5", "2"])
 GARBAGE = st.sampled_from(["/nonexistent/file", "/", "/dev/null", "README.md",
-                           "analysis/data/reference_gait.json"])
+                           "controllers/data/reference_gait.json"])
 
 
 def _opts(pairs):

@@ -20,7 +20,7 @@ from stridelab.analysis.engine_poincare import (
     bisect_scale,
 )
 from stridelab.analysis.records import RecordFile
-from stridelab.analysis.reference_gait import ReferenceGait
+from stridelab.controllers.reference_gait import ReferenceGait
 from stridelab.core.hookspecs import hookimpl
 from stridelab.core.plant import Plant
 from stridelab.core.registry import host, make_plant

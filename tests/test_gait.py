@@ -5,7 +5,7 @@ The independent check reads the polynomial coefficients straight from the JSON f
 them with numpy's polynomial module, and uses only core code: `StanceChain.rnea` for torques
 and the ground wrench, `StanceChain.to_state` + `FloatingModel` kinematics for the swing-sole
 corners and the torso, `core.impact.impact_map` for the impact. Nothing from
-`analysis.gait_problem` / `gait_impact` / `gait_check` is used there.
+`analysis.gait.problem` / `gait/impact.py` / `gait/check.py` is used there.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import pytest
 from click.testing import CliRunner
 from numpy.polynomial import polynomial as P
 
-from stridelab.analysis.reference_gait import ReferenceGait, default_path
+from stridelab.controllers.reference_gait import ReferenceGait, default_path
 from stridelab.core.errors import InvalidInput
 from stridelab.core.impact import impact_map
 from stridelab.core.robot import RobotParams
@@ -120,7 +120,7 @@ def test_theta_is_a_usable_phase_every_reference_slope_bounded():
     lands δθ from θ_i moves no joint reference by more than 2 δθ (the design's reason, in
     `GaitParams`). Checked on the data's polynomials and on `ReferenceGait.dh` alike."""
     rate = np.abs(DQ @ THETA_WEIGHTS)
-    # 1e-6: the design check's own allowance (`gait_check`); the design aims 0.1 below the
+    # 1e-6: the design check's own allowance (`gait/check.py`); the design aims 0.1 below the
     # bound (TIGHTEN["slope"]) and the shipped gait's steepest is 1.92
     assert (np.abs(DQ) / rate[:, None]).max() <= PAR["phase_slope_max"] + 1e-6
     th = GAIT.theta_i + (GAIT.theta_f - GAIT.theta_i) * np.linspace(0.0, 1.0, 401)
@@ -274,7 +274,7 @@ def test_derivatives_against_finite_differences():
 def test_extrapolation_ramps_curvature_to_zero():
     """Past θ_f (and before θ_i), h'' ramps linearly to zero over RAMP rad and is zero
     beyond; h, h', h'' continuous at the end (the landing foot keeps moving down)."""
-    from stridelab.analysis.reference_gait import RAMP
+    from stridelab.controllers.reference_gait import RAMP
 
     span = GAIT.theta_f - GAIT.theta_i
     for end in (GAIT.theta_f, GAIT.theta_i):
@@ -345,7 +345,7 @@ def test_load_errors_are_invalid_input(tmp_path):
 
 
 def test_design_parameters_name_their_ranges():
-    from stridelab.analysis.gait_params import GaitParams
+    from stridelab.analysis.gait.params import GaitParams
 
     with pytest.raises(InvalidInput, match=r"step_length=2.0 out of range: valid 0.2\.\.0.65"):
         GaitParams(step_length=2.0)
@@ -357,7 +357,7 @@ def test_design_parameters_name_their_ranges():
 # ------------------------------------------------------------------ the optimiser's pieces
 def test_paper_impact_map_agrees_with_core():
     """The optimiser's own impact map (paper coordinates) equals core.impact.impact_map."""
-    from stridelab.analysis.gait_impact import impact_map_paper
+    from stridelab.analysis.gait.impact import impact_map_paper
 
     rng = np.random.default_rng(1)
     for _ in range(5):
@@ -373,8 +373,8 @@ def test_paper_impact_map_agrees_with_core():
 def test_transcription_reproduces_the_shipped_gait():
     """The shipped variables, put through the optimiser's transcription, give the shipped
     coefficients and satisfy its sampled constraints (the design's end point)."""
-    from stridelab.analysis.gait_params import GaitParams
-    from stridelab.analysis.gait_problem import GaitProblem
+    from stridelab.analysis.gait.params import GaitParams
+    from stridelab.analysis.gait.problem import GaitProblem
 
     pr = GaitProblem(GaitParams(**PAR), ROBOT, CHAIN)
     x = np.array(DATA["variables"])
@@ -426,8 +426,8 @@ def test_cli_errors_are_one_line_exit_2(tmp_path):
 def test_design_reports_failure_and_progress():
     """A design stopped after two SLSQP iterations is infeasible: `SolverFailure` naming the
     way out, progress events along the way (the full design runs in the benchmark only)."""
-    from stridelab.analysis.gait_design import design
-    from stridelab.analysis.gait_params import GaitParams
+    from stridelab.analysis.gait.design import design
+    from stridelab.analysis.gait.params import GaitParams
     from stridelab.core.errors import SolverFailure
 
     events = []
@@ -440,7 +440,7 @@ def test_design_reports_failure_and_progress():
 
 
 def test_odd_samples_rejected():
-    from stridelab.analysis.gait_params import GaitParams
+    from stridelab.analysis.gait.params import GaitParams
 
     with pytest.raises(InvalidInput, match="even"):
         GaitParams(samples=25)

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from stridelab.analysis.reference_gait import ReferenceGait
 from stridelab.analysis.walking import initial_state, poincare_crossings
+from stridelab.controllers.reference_gait import ReferenceGait
 from stridelab.core.plant import PlantSettings
 from stridelab.core.registry import make_controller, make_plant
 from stridelab.core.robot import RobotParams

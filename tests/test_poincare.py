@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from stridelab.analysis.poincare import PoincareResult, RestrictedPoincareMap
-from stridelab.analysis.reference_gait import ReferenceGait
+from stridelab.controllers.reference_gait import ReferenceGait
 from stridelab.core.stance import THETA_WEIGHTS
 
 GAIT = ReferenceGait.load()
@@ -73,9 +73,9 @@ def test_transient_gain_measures_growth_before_decay():
 
 def test_contact_demands_at_the_fixed_point_are_the_gaits():
     """Over the map's step from x* the law asks exactly the gait's ground wrench: its least
-    normal force, |F_t|/F_n and largest yaw moment (`gait_check` metrics, on a 2001-sample
+    normal force, |F_t|/F_n and largest yaw moment (`gait/check.py` metrics, on a 2001-sample
     grid; here at every 1 ms RK4 step: they agree within the grids' resolution)."""
-    from stridelab.analysis.gait_check import evaluate
+    from stridelab.analysis.gait.check import evaluate
     from stridelab.controllers.wang2012 import WALKING_M1
 
     m = evaluate(GAIT)

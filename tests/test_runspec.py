@@ -82,7 +82,7 @@ def test_any_paper_coordinate_can_be_perturbed():
     """q1 (stance ankle yaw) and q̇14 move as asked; the swing leg is then placed for double
     support, which is why q8..q13 are refused."""
     chain = StanceChain(RobotParams())
-    from stridelab.analysis.reference_gait import ReferenceGait
+    from stridelab.controllers.reference_gait import ReferenceGait
 
     g = ReferenceGait.load()
     s0 = chain.coordinates(initial_state(chain, g), "right")

@@ -11,7 +11,6 @@ from click.testing import CliRunner
 from hypothesis import given
 from hypothesis import strategies as st
 
-from stridelab.analysis.reference_gait import ReferenceGait
 from stridelab.analysis.steering import (
     DESIGN_PATH,
     ExtendedPoincareMap,
@@ -24,6 +23,7 @@ from stridelab.analysis.steering import (
 from stridelab.analysis.walking import initial_state, walk
 from stridelab.cli import main
 from stridelab.controllers.reference import SteeringCorrection
+from stridelab.controllers.reference_gait import ReferenceGait
 from stridelab.controllers.steering import (
     DirectionTask,
     DoorTask,

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stridelab.analysis.reference_gait import ReferenceGait
 from stridelab.analysis.walking import initial_state, parse_perturbation, poincare_crossings, walk
+from stridelab.controllers.reference_gait import ReferenceGait
 from stridelab.controllers.wang2012 import WALKING_M1, Wang2012Gains, parse_m1
 from stridelab.core.errors import InvalidInput, InvalidParameter
 from stridelab.core.models import FloatingModel

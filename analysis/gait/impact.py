@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ..core.stance import E_MATRIX, StanceChain
+from ...core.stance import E_MATRIX, StanceChain
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ pose (``eq``), the landing sole's corners moving down, not too fast, the impulse
 part, cone and centre of pressure, the released sole's four corners moving up.
 
 The optimiser's margins are a little tighter than the acceptance thresholds (`TIGHTEN`) so that
-the dense re-check (`gait_check`) between samples still meets the thresholds.
+the dense re-check (`gait/check.py`) between samples still meets the thresholds.
 """
 
 from __future__ import annotations
@@ -31,10 +31,10 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ..core.robot import RobotParams
-from ..core.stance import E_MATRIX, THETA_WEIGHTS, StanceChain
-from .gait_impact import ImpactMap, impact_map_paper
-from .gait_params import GaitParams
+from ...core.robot import RobotParams
+from ...core.stance import E_MATRIX, THETA_WEIGHTS, StanceChain
+from .impact import ImpactMap, impact_map_paper
+from .params import GaitParams
 
 N_Q = 14
 VIA_S = np.array([0.25, 0.5, 0.75])
@@ -110,7 +110,7 @@ class GaitProblem:
         r = self.robot
         lo, hi = r.joint_limits()
         # paper-coordinate limits: q_j is the physical angle of canonical joint PAPER_FROM_CAN.
-        from ..core.stance import PAPER_FROM_CANONICAL
+        from ...core.stance import PAPER_FROM_CANONICAL
 
         self.q_lo, self.q_hi = lo[PAPER_FROM_CANONICAL], hi[PAPER_FROM_CANONICAL]
         self.q_mid = 0.5 * (self.q_lo + self.q_hi)

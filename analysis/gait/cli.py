@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from ..core.errors import InvalidInput
+from ...core.errors import InvalidInput
 
 
 @click.group()
@@ -17,7 +17,7 @@ def gait() -> None:
 
 
 def _parse_params(items: tuple[str, ...]) -> dict:
-    from .gait_params import GaitParams
+    from .params import GaitParams
 
     known = {f for f in GaitParams().to_dict()}
     out: dict = {}
@@ -51,14 +51,14 @@ def design(step_length, speed, step_width, extra, out, starts, seed, jobs, as_js
     """Design the reference gait from scratch (SLSQP, several starts) and write it.
 
     Progress goes to stderr. The shipped gait is the defaults with 4 starts and seed 0:
-    `stridelab gait design --out analysis/data/reference_gait.json --jobs 2` from the
+    `stridelab gait design --out controllers/data/reference_gait.json --jobs 2` from the
     repository root regenerates it (about 2 minutes on 2 cores).
     """
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from .gait_design import design as run
-    from .gait_params import GaitParams
+    from .design import design as run
+    from .params import GaitParams
 
     kw = _parse_params(extra)
     for k, v in (("step_length", step_length), ("speed", speed), ("step_width", step_width)):
@@ -98,13 +98,13 @@ def design(step_length, speed, step_width, extra, out, starts, seed, jobs, as_js
 
 
 def _load(file: str | None):
-    from .reference_gait import ReferenceGait
+    from ...controllers.reference_gait import ReferenceGait
 
     return ReferenceGait.load(file)
 
 
 def _summary(g, path=None) -> dict:
-    from .gait_check import evaluate
+    from .check import evaluate
 
     m = evaluate(g)
     out = {"file": str(path) if path is not None else None}
@@ -137,7 +137,7 @@ _SHOW = (
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def show(file: str | None, as_json: bool) -> None:
     """Print the gait's figures (SI units), re-evaluated on a dense grid."""
-    from .reference_gait import default_path
+    from ...controllers.reference_gait import default_path
 
     g = _load(file)
     s = _summary(g, file or default_path())
@@ -164,7 +164,7 @@ def show(file: str | None, as_json: bool) -> None:
 @click.option("--file", "file", type=str, default=None, help="gait file (default: shipped)")
 def plot(out_dir: str, file: str | None) -> None:
     """Write PNGs: joint paths vs θ, ZMP in the sole, stick figure, torques, swing foot."""
-    from .gait_plot import plot_all
+    from .plot import plot_all
 
     for p in plot_all(_load(file), Path(out_dir)):
         click.echo(str(p))

@@ -1,8 +1,8 @@
-"""Design the reference gait (issue 7): multi-start SLSQP on `gait_problem`, dense re-check.
+"""Design the reference gait (issue 7): multi-start SLSQP on `gait/problem.py`, dense re-check.
 
-`design` builds the program for `GaitParams`, runs SLSQP (`gait_solver`) from ``starts``
-hand-shaped starting points (`gait_start`; start 0 nominal, the others drawn with ``seed``),
-keeps the cheapest start whose dense re-check (`gait_check`, 1201 samples, independent of the
+`design` builds the program for `GaitParams`, runs SLSQP (`gait/solver.py`) from ``starts``
+hand-shaped starting points (`gait/start.py`; start 0 nominal, the others drawn with ``seed``),
+keeps the cheapest start whose dense re-check (`gait/check.py`, 1201 samples, independent of the
 transcription) meets every threshold, and returns it as a `ReferenceGait` carrying the design
 parameters, the robot, the variables, the metrics and a record of the run (cost of every
 start, iterations, wall time). When no start passes the dense re-check, the best one is
@@ -20,14 +20,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..core.errors import InvalidInput, SolverFailure
-from ..core.robot import RobotParams
-from .gait_check import evaluate as dense_check
-from .gait_params import GaitParams
-from .gait_problem import GaitProblem
-from .gait_solver import SolveResult, solve
-from .gait_start import shapes, starting_point
-from .reference_gait import ReferenceGait
+from ...controllers.reference_gait import ReferenceGait
+from ...core.errors import InvalidInput, SolverFailure
+from ...core.robot import RobotParams
+from .check import evaluate as dense_check
+from .params import GaitParams
+from .problem import GaitProblem
+from .solver import SolveResult, solve
+from .start import shapes, starting_point
 
 #: the physical cost is divided by this (N² m s) so the optimiser sees O(1)
 COST_SCALE = 1e3
@@ -175,7 +175,7 @@ def _versions() -> dict:
 
 def _parallel(pd, rd, seed, starts, jobs, maxiter, progress) -> list[StartOutcome]:
     """The starts on ``jobs`` local Dask workers (`analysis.sweep.run_sweep`)."""
-    from .sweep import run_sweep
+    from ..sweep import run_sweep
 
     def keep(r: dict) -> None:
         if "error" in r:

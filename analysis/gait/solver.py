@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
-from .gait_problem import Evaluation, GaitProblem
+from .problem import Evaluation, GaitProblem
 
 #: scale of the variables (rad, and rad for q̇ T): the optimiser sees z = x / X_SCALE
 FD_STEP = 1e-6

@@ -17,9 +17,9 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import least_squares
 
-from ..core.stance import StanceChain
-from .gait_params import GaitParams
-from .gait_problem import VIA_S
+from ...core.stance import StanceChain
+from .params import GaitParams
+from .problem import VIA_S
 
 
 @dataclass(frozen=True)

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..core.errors import InvalidInput
-from ._figures import pyplot, save
-from .reference_gait import ReferenceGait
+from ...controllers.reference_gait import ReferenceGait
+from ...core.errors import InvalidInput
+from .._figures import pyplot, save
 
 #: the paper's coordinates, named (right stance)
 Q_NAMES = (

@@ -1,6 +1,6 @@
 """`ReferenceGait`: the designed periodic step as h_d(θ), ZMP_d(θ) and q_d(t) (§3, eq. 8-9).
 
-The data file (default: the shipped ``analysis/data/reference_gait.json``) holds one step in
+The data file (default: the shipped ``controllers/data/reference_gait.json``) holds one step in
 right stance as 14 degree-6 polynomials in s = t/T (paper coordinates q1..q14, stance sole at
 the identity), with the design parameters, the robot it was designed for, the design's
 variables and its metrics. Everything else is derived on load:
@@ -56,7 +56,7 @@ _NTAB = 2049
 def default_path() -> Path:
     """The shipped gait file."""
     try:
-        return Path(str(resources.files("stridelab.analysis") / "data" / "reference_gait.json"))
+        return Path(str(resources.files("stridelab.controllers") / "data" / "reference_gait.json"))
     except (ModuleNotFoundError, TypeError):  # pragma: no cover - not installed as a package
         return Path(__file__).parent / "data" / "reference_gait.json"
 

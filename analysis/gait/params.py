@@ -10,7 +10,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from ..core.errors import InvalidInput, reject_unknown_fields
+from ...core.errors import InvalidInput, reject_unknown_fields
 
 #: name -> (low, high, unit, meaning): the valid range of each parameter (closed interval).
 RANGES: dict[str, tuple[float, float, str, str]] = {

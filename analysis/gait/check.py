@@ -1,6 +1,6 @@
 """The figures of a reference gait, re-evaluated on a dense grid from its polynomials.
 
-Independent of the optimiser's transcription (`gait_problem`): the dynamics come from
+Independent of the optimiser's transcription (`gait/problem.py`): the dynamics come from
 `StanceChain.rnea`, the impact from `core.impact.impact_map` on the floating state (via
 `ReferenceGait.impact`), the swing-sole corners from `FloatingModel.sole_corners` of the
 floating state. ``checks`` compares each figure with the thresholds of the design parameters
@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ..core.stance import E_MATRIX, PAPER_FROM_CANONICAL, THETA_WEIGHTS, StanceCoordinates
-from .gait_params import GaitParams
-from .reference_gait import ReferenceGait
+from ...controllers.reference_gait import ReferenceGait
+from ...core.stance import E_MATRIX, PAPER_FROM_CANONICAL, THETA_WEIGHTS, StanceCoordinates
+from .params import GaitParams
 
 #: default density of the re-check: 1201 points, 0.6 ms apart for a 0.75 s step
 DENSE = 1201
