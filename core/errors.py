@@ -31,7 +31,10 @@ class InvalidParameter(InvalidInput):
     def __init__(self, field: str, value: object, requirement: str) -> None:
         self.field = field
         self.value = value
-        super().__init__(f"invalid parameter {field}={value!r}: {requirement}")
+        shown = repr(value)
+        if len(shown) > 80:  # a whole table given where a number goes: the line stays short
+            shown = shown[:77] + "..."
+        super().__init__(f"invalid parameter {field}={shown}: {requirement}")
 
 
 class UnknownName(InvalidInput, KeyError):

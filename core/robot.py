@@ -17,15 +17,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
+from xml.sax.saxutils import quoteattr
 
 import numpy as np
 import tomli_w
 
-from .errors import InvalidInput, InvalidParameter, reject_unknown_fields
+from .errors import InvalidInput, InvalidParameter
 
 Side = Literal["right", "left"]
 SIDES: tuple[Side, Side] = ("right", "left")
@@ -123,30 +126,17 @@ class RobotParams:
     name: str = "stridelab_biped"
 
     def __post_init__(self) -> None:
-        for f in (
-            "thigh_length",
-            "shin_length",
-            "hip_width",
-            "ankle_height",
-            "foot_length",
-            "foot_width",
-            "sole_thickness",
-        ):
-            v = getattr(self, f)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise InvalidParameter(f, v, "must be a positive finite length in metres")
+        for f in _LENGTHS:
+            _number(f, getattr(self, f), _LENGTH)
+        _number("ankle_to_sole_x", self.ankle_to_sole_x, _OFFSET)
         if self.sole_thickness > self.ankle_height:
             raise InvalidParameter(
                 "sole_thickness", self.sole_thickness, "must not exceed ankle_height"
             )
-        for bname in ("torso", "thigh", "shin", "foot", "housing"):
+        for bname in _BODIES:
             _validate_body(bname, getattr(self, bname))
-        for jn, _ in LEG_JOINTS:
-            lo, hi = getattr(self.limits, jn)
-            if not lo < hi:
-                raise InvalidParameter(f"limits.{jn}", (lo, hi), "lower must be below upper")
-        if self.limits.effort <= 0:
-            raise InvalidParameter("limits.effort", self.limits.effort, "must be positive")
+        _validate_limits(self.limits)
+        _validate_name(self.name)
 
     # ------------------------------------------------------------------ derived quantities
     @property
@@ -193,30 +183,22 @@ class RobotParams:
 
     @classmethod
     def from_dict(cls, data: dict) -> RobotParams:
-        reject_unknown_fields(cls, data, "robot parameter")
+        """The robot of a parameter table (TOML, JSON): every field checked by type and value;
+        anything else is one `InvalidParameter` naming the field and what is valid."""
+        if not isinstance(data, dict):
+            raise InvalidParameter("robot", data, "must be a table of robot parameters; "
+                                   f"fields: {', '.join(_FIELDS)}")
+        _reject_unknown("", data, _FIELDS, "robot parameter")
         kw: dict = {}
         for k, v in data.items():
-            if k in ("torso", "thigh", "shin", "foot", "housing"):
-                try:
-                    kw[k] = Body(
-                        float(v["mass"]),
-                        tuple(float(x) for x in v["com"]),
-                        tuple(float(x) for x in v["inertia"]),
-                    )
-                except (KeyError, TypeError, ValueError) as e:
-                    raise InvalidInput(
-                        f"robot parameter {k} needs mass, com[3], inertia[3]: {e}"
-                    ) from None
+            if k in _BODIES:
+                kw[k] = _body_from(k, v)
             elif k == "limits":
-                reject_unknown_fields(JointLimits, v, "joint-limit field")
-                kw[k] = JointLimits(
-                    **{
-                        a: (tuple(float(x) for x in b) if isinstance(b, list | tuple) else b)
-                        for a, b in v.items()
-                    }
-                )
+                kw[k] = _limits_from(v)
+            elif k == "name":
+                kw[k] = _validate_name(v)
             else:
-                kw[k] = v
+                kw[k] = _number(k, v, _OFFSET if k == "ankle_to_sole_x" else _LENGTH)
         return cls(**kw)
 
     def save_toml(self, path: str | Path) -> None:
@@ -246,6 +228,10 @@ class RobotParams:
         return p
 
 
+#: the fields of a robot parameter table (TOML), as `RobotParams.from_dict` takes them
+_FIELDS = tuple(f.name for f in dataclasses.fields(RobotParams))
+
+
 def _side_sign(side: Side) -> float:
     if side == "right":
         return -1.0
@@ -254,16 +240,139 @@ def _side_sign(side: Side) -> float:
     raise InvalidInput(f"unknown side {side!r}; valid: right, left")
 
 
+_LENGTHS = ("thigh_length", "shin_length", "hip_width", "ankle_height", "foot_length",
+            "foot_width", "sole_thickness")
+_BODIES = ("torso", "thigh", "shin", "foot", "housing")
+_LIMIT_PAIRS = tuple(jn for jn, _ in LEG_JOINTS)
+#: a robot name: it becomes the URDF's <robot name="...">, which every engine parses
+_NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_.-]{0,63}\Z")
+_NAME_RULE = "must be 1 to 64 letters, digits, '_', '.' or '-', starting with a letter or '_'"
+
+
+@dataclass(frozen=True)
+class _Range:
+    """What a number must be: ``what`` (with its unit) in [lo, hi], or (lo, hi] if
+    ``positive``. The bounds are sanity bounds for a walking robot of human size or so
+    (lengths to 10 m, masses to 10 t, ...): past them a parameter file is a typo, and the
+    engines' sums of masses and inertias stay far from overflow."""
+
+    what: str
+    lo: float
+    hi: float
+    positive: bool = False
+
+    def __str__(self) -> str:
+        return f"{self.what} in {'(' if self.positive else '['}{self.lo:g}, {self.hi:g}]"
+
+
+_LENGTH = _Range("a length (m)", 0.0, 10.0, True)
+_OFFSET = _Range("an offset (m)", -10.0, 10.0)
+_MASS = _Range("a mass (kg)", 0.0, 1e4, True)
+_COORD = _Range("a coordinate (m)", -10.0, 10.0)
+_MOMENT = _Range("a principal moment of inertia (kg m²)", 0.0, 1e4, True)
+#: a revolute joint's range within one turn either way of its zero
+_ANGLE = _Range("an angle (rad)", -2 * math.pi, 2 * math.pi)
+_EFFORT = _Range("a torque (N m)", 0.0, 1e6, True)
+_SPEED = _Range("a joint speed (rad/s)", 0.0, 1e4, True)
+
+
+def _number(field: str, v: object, r: _Range) -> float:
+    """``v`` as a float if it is a real number (not a bool, not a string) in the range ``r``,
+    else one `InvalidParameter` naming ``field`` and what it must be."""
+    if isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Real):
+        raise InvalidParameter(field, v, f"must be {r}, not {_kind(v)}")
+    f = float(v)
+    if not (math.isfinite(f) and r.lo <= f <= r.hi and (f > r.lo or not r.positive)):
+        raise InvalidParameter(field, v, f"must be {r}")
+    return f
+
+
+def _numbers(field: str, v: object, n: int, r: _Range, what: str) -> tuple[float, ...]:
+    """``v`` as ``n`` floats (``what``: the list, e.g. "coordinates x, y, z"), each checked
+    by `_number`."""
+    if not isinstance(v, list | tuple) or len(v) != n:
+        got = (f"{len(v)} entr{'y' if len(v) == 1 else 'ies'}" if isinstance(v, list | tuple)
+               else _kind(v))
+        raise InvalidParameter(field, v, f"must be a list of {n} {what}, not {got}")
+    return tuple(_number(f"{field}[{i}]", x, r) for i, x in enumerate(v))
+
+
+_COM = (_COORD, "coordinates x, y, z (m)")
+_INERTIA = (_MOMENT, "principal moments Ixx, Iyy, Izz (kg m²)")
+_PAIR = (_ANGLE, "angles (rad), lower then upper")
+
+
+def _kind(v: object) -> str:
+    return {bool: "a boolean", str: "a string", dict: "a table", list: "a list",
+            tuple: "a list", int: "an integer", float: "a number"}.get(
+        type(v), f"a {type(v).__name__}")
+
+
+def _reject_unknown(prefix: str, given: dict, known: tuple[str, ...], what: str) -> None:
+    bad = sorted((k for k in given if k not in known), key=str)
+    if bad:
+        k = bad[0]  # a key that is no name (a newline in it, ...) is shown quoted
+        shown = k if isinstance(k, str) and k.isidentifier() else repr(k)
+        raise InvalidParameter(prefix + shown, given[k],
+                               f"unknown {what}; valid: {', '.join(sorted(known))}")
+
+
+def _body_from(name: str, v: object) -> Body:
+    fields = ("mass", "com", "inertia")
+    if not isinstance(v, dict):
+        raise InvalidParameter(name, v, f"must be a table with {', '.join(fields)}, "
+                               f"not {_kind(v)}")
+    _reject_unknown(f"{name}.", v, fields, "body field")
+    missing = [f for f in fields if f not in v]
+    if missing:
+        raise InvalidParameter(name, v, f"needs mass (kg), com (3 numbers, m) and inertia "
+                               f"(3 numbers, kg m²); missing {', '.join(missing)}")
+    return Body(_number(f"{name}.mass", v["mass"], _MASS),
+                _numbers(f"{name}.com", v["com"], 3, *_COM),
+                _numbers(f"{name}.inertia", v["inertia"], 3, *_INERTIA))
+
+
+def _limits_from(v: object) -> JointLimits:
+    known = tuple(f.name for f in dataclasses.fields(JointLimits))
+    if not isinstance(v, dict):
+        raise InvalidParameter("limits", v, f"must be a table with any of {', '.join(known)}, "
+                               f"not {_kind(v)}")
+    _reject_unknown("limits.", v, known, "joint-limit field")
+    kw: dict = {}
+    for k, x in v.items():
+        if k in _LIMIT_PAIRS:
+            kw[k] = _numbers(f"limits.{k}", x, 2, *_PAIR)
+        else:
+            kw[k] = _number(f"limits.{k}", x, _EFFORT if k == "effort" else _SPEED)
+    return JointLimits(**kw)
+
+
+def _validate_name(v: object) -> str:
+    if not isinstance(v, str):
+        raise InvalidParameter("name", v, f"{_NAME_RULE}, not {_kind(v)}")
+    if not _NAME_RE.match(v):
+        raise InvalidParameter("name", v, _NAME_RULE)
+    return v
+
+
+def _validate_limits(lim: JointLimits) -> None:
+    if not isinstance(lim, JointLimits):
+        raise InvalidParameter("limits", lim, "must be a JointLimits")
+    for jn in _LIMIT_PAIRS:
+        pair = getattr(lim, jn)
+        lo, hi = _numbers(f"limits.{jn}", pair, 2, *_PAIR)
+        if not lo < hi:
+            raise InvalidParameter(f"limits.{jn}", pair, "lower must be below upper")
+    _number("limits.effort", lim.effort, _EFFORT)
+    _number("limits.velocity", lim.velocity, _SPEED)
+
+
 def _validate_body(name: str, b: Body) -> None:
-    if not (math.isfinite(b.mass) and b.mass > 0):
-        raise InvalidParameter(f"{name}.mass", b.mass, "must be positive (kg)")
-    if len(b.com) != 3 or not all(math.isfinite(c) for c in b.com):
-        raise InvalidParameter(f"{name}.com", b.com, "must be three finite numbers (m)")
-    if len(b.inertia) != 3:
-        raise InvalidParameter(f"{name}.inertia", b.inertia, "must be three principal moments")
-    i1, i2, i3 = b.inertia
-    if min(b.inertia) <= 0 or not all(math.isfinite(x) for x in b.inertia):
-        raise InvalidParameter(f"{name}.inertia", b.inertia, "moments must be positive")
+    if not isinstance(b, Body):
+        raise InvalidParameter(name, b, "must be a Body(mass, com, inertia)")
+    _number(f"{name}.mass", b.mass, _MASS)
+    _numbers(f"{name}.com", b.com, 3, *_COM)
+    i1, i2, i3 = _numbers(f"{name}.inertia", b.inertia, 3, *_INERTIA)
     # tolerance: the bound is attained by planar bodies; allow rounding of the printed values
     tol = 1e-12 * max(b.inertia)
     if i1 + i2 < i3 - tol or i2 + i3 < i1 - tol or i1 + i3 < i2 - tol:
@@ -297,7 +406,8 @@ def _inertial(b: Body) -> str:
 
 
 def _urdf(p: RobotParams) -> str:
-    out = [f'<?xml version="1.0"?>\n<robot name="{p.name}">\n']
+    # the name is checked by RobotParams (_NAME_RE); escaped all the same, as XML wants it
+    out = [f'<?xml version="1.0"?>\n<robot name={quoteattr(p.name)}>\n']
     t = p.torso
     tw, td, th = 0.25, 0.15, 0.40  # visual/collision box of the torso (used for fall contacts)
     out.append(
