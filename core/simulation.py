@@ -9,21 +9,41 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
 from .controller import Controller, LoopEvent, StepEvent
-from .errors import InvalidParameter, SimulationFailed, StridelabError
+from .errors import InvalidParameter, SimulationFailed
+from .guards import (
+    BodyContact,
+    Divergence,
+    SectionCrossing,
+    StanceLift,
+    Tick,
+    TorsoHeight,
+    Touchdown,
+)
 from .models import FloatingModel
 from .plant import Plant
-from .robot import SIDES, Side
-from .stance import THETA_WEIGHTS
-from .stance import paper_joint_coordinates as _paper_coordinates
+from .robot import N_JOINTS, SIDES, Side
 from .state import RobotState
 from .trajectory import Recorder, Trajectory
 
-#: Why a run ended. "done": the controller ended the run on purpose (its ``finished``, a
-#: method or attribute, gave a non-empty string, the detail); not a fall.
-END_REASONS = ("duration", "steps", "fell", "diverged", "error", "done")
+#: Why a run ended. "done": the controller (or a caller's guard) ended the run on purpose
+#: (its ``finished``, a method or attribute, gave a non-empty string, the detail); not a fall.
+#: "error": a fault of the controller (it raised, or returned torques of the wrong shape) or
+#: a solver failure of the engine; "diverged": the state or the torques left the finite, or
+#: the engine could not step or give a state (a blow-up, on whichever engine).
+#: "interrupted": Ctrl-C; `simulate` then raises `RunInterrupted` carrying the result so far.
+END_REASONS = ("duration", "steps", "fell", "diverged", "error", "done", "interrupted")
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C during `simulate`: a KeyboardInterrupt (so every caller that stops on Ctrl-C
+    still stops) that carries the `SimulationResult` up to the interruption (``result``),
+    reason "interrupted", so that nothing computed is lost."""
+
+    def __init__(self, result: SimulationResult) -> None:
+        super().__init__(result.detail)
+        self.result = result
 
 
 @dataclass(frozen=True)
@@ -34,8 +54,8 @@ class LoopSettings:
     is a fall (0.5: the hips at half height mean the knees are folded far past any gait).
     ``touchdown_force``: a swing foot that was airborne and now carries more than this
     fraction of the weight has landed (0.05 of m g ≈ 14 N: above contact noise of every
-    engine, far below an impact's load). ``min_step_time``: lift-off must last this long
-    before a touchdown counts (ignores the released foot grazing the ground at impact).
+    engine, far below an impact's load). ``min_step_time``: a touchdown counts only this long
+    after the foot left the ground (ignores the released foot grazing the ground at impact).
     """
 
     fall_height: float = 0.5
@@ -111,6 +131,7 @@ def simulate(
     meta: dict[str, Any] | None = None,
     profile: dict[str, float] | None = None,
     observers: Sequence[Callable[[LoopEvent], None]] = (),
+    guards: Sequence[Any] = (),
 ) -> SimulationResult:
     """Run ``controller`` on ``plant`` from ``initial`` for ``duration`` seconds (or until
     ``max_steps`` touchdowns, a fall or divergence). Nothing computed is lost: the
@@ -133,6 +154,15 @@ def simulate(
     body contacts), "controller", "diagnostics" (the controller's), "record", "step" — and
     "ticks"; for benchmarks (about 15 clock reads per tick when
     given, none otherwise).
+
+    The loop is flow (`Plant.step`), guards (`core.guards`: divergence; torso height, stance
+    lift, body contact and the caller's ``guards``, each an object whose ``check(tick)``
+    answers None or a `core.guards.Ending`; touchdown and section crossing) and reset (the
+    controller's `on_touchdown`). Faults inside the run end it with the trajectory so far and
+    the last good state (``end_state``), identically on every engine: a controller that
+    raises or returns torques of the wrong shape ("error"), non-finite torques or states, or
+    an engine that fails to step or to give a state ("diverged"). Bad input (duration,
+    stance, an initial state the plant rejects) still raises before the run starts.
     """
     if not duration > 0:
         raise InvalidParameter("duration", duration, "must be positive (s)")
@@ -142,16 +172,27 @@ def simulate(
     model = FloatingModel(plant.robot)
     robot = plant.robot
     weight = robot.total_mass * plant.settings.gravity
-    has_body = "body_contacts" in plant.capabilities
     min_points = (ls.touchdown_min_points_soft if plant.settings.ground.kind == "soft"
                   else ls.touchdown_min_points)
-    lift = _StanceLift(model) if ls.max_stance_lift is not None else None
-    fall_z = ls.fall_height * robot.leg_length
+    clock = _time.process_time
+    prof = profile
+    # ------------------------------------------------------------------ the guards
+    divergence = Divergence(ls.max_abs_state)
+    touchdown = Touchdown(ls.touchdown_force * weight, ls.min_step_time, min_points,
+                          ls.touchdown_max_wait)
+    body = (BodyContact(plant, clock if prof is not None else None)
+            if "body_contacts" in plant.capabilities else None)
+    ending: list[Any] = [TorsoHeight(ls.fall_height * robot.leg_length)]
+    if ls.max_stance_lift is not None:
+        ending.append(StanceLift(model, ls.max_stance_lift, touchdown))
+    if body is not None:
+        ending.append(body)
+    ending.extend(guards)
     plant.reset(initial)
     controller.reset(initial, stance)
     listeners = [f for f in [getattr(controller, "on_event", None), *observers] if f]
     theta_star = getattr(controller, "theta_section", None)
-    crossed = False
+    section = SectionCrossing(theta_star) if theta_star is not None else None
 
     def emit(kind: str, t: float, st, info: dict | None = None) -> None:
         ev = LoopEvent(kind, t, step_index, controller.stance, st, info or {})
@@ -162,12 +203,10 @@ def simulate(
     emit("step_started", plant.time, initial)
     n_ticks = int(round(duration / plant.dt))
     rec = Recorder(n_ticks)
-    airborne_since: float | None = None
-    loaded_since: float | None = None
     reason, detail = "duration", f"ran {duration:g} s"
     state = initial
-    clock = _time.process_time
-    prof = profile
+    good = initial  # the last state that passed the state guards
+    interrupted = False
     if prof is not None:
         for key in _PHASES:
             prof.setdefault(key, 0.0)
@@ -178,94 +217,83 @@ def simulate(
             if prof is not None:
                 c0 = clock()
             t = plant.time
-            state = plant.state()
+            try:
+                state = plant.state()
+            except Exception as e:  # noqa: BLE001 - an engine that cannot give a state
+                reason, detail = _engine_fault("state", e)
+                break
             if prof is not None:
                 c1 = clock()
                 prof["state"] += c1 - c0
                 prof["ticks"] += 1
             vec = state.as_vector()
-            if not np.abs(vec).max() <= ls.max_abs_state:  # NaN fails too
-                reason, detail = "diverged", f"state not finite or beyond {ls.max_abs_state:g}"
+            tick = Tick(t, state, vec, None, controller.stance, step_index, controller.walks)
+            end = divergence.check(tick)
+            if end is not None:
+                reason, detail = end.reason, end.detail
                 break
+            good = state
             if prof is not None:
                 c1 = clock()
-            contacts = plant.foot_contacts()
+            contacts = tick.contacts = plant.foot_contacts()
             if prof is not None:
                 c2 = clock()
                 prof["contacts"] += c2 - c1
-            # ------------------------------------------------ events from the last step
-            if state.base_pos[2] < fall_z:
-                reason = "fell"
-                detail = f"torso at z={state.base_pos[2]:.3f} m below fall height"
+                b0 = body.elapsed if body is not None else 0.0
+            # ------------------------------------------------ guards on the last step
+            end = None
+            for g in ending:
+                end = g.check(tick)
+                if end is not None:
+                    break
+            if prof is not None and body is not None:
+                prof["body"] += body.elapsed - b0
+            if end is not None:
+                reason, detail = end.reason, end.detail
                 break
-            # (not while a landing waits to become the stance foot: the outgoing sole may
-            # then leave the ground as it should)
-            if controller.walks and lift is not None and loaded_since is None:
-                z = lift.heights(state, controller.stance)
-                if z.max() > ls.max_stance_lift:
-                    reason = "fell"
-                    j = int(np.argmax(z))
-                    detail = (f"stance foot rotated: corner P{j + 1} of the {controller.stance} "
-                              f"sole is {1e3 * z[j]:.1f} mm up (limit "
-                              f"{1e3 * ls.max_stance_lift:g} mm)")
+            landed = touchdown.check(tick)
+            if landed is not None:
+                # the reset: the legs exchange roles
+                step_index += 1
+                controller.on_touchdown(StepEvent(
+                    t, step_index, landed.new_stance, state,
+                    {"points": landed.points, "force": landed.force, "wait": landed.wait}))
+                rec.events.append({"kind": "touchdown", "time": t, "step": step_index,
+                                   "new_stance": landed.new_stance, "points": landed.points,
+                                   "wait": landed.wait, "flat": landed.flat})
+                if listeners:
+                    emit("touchdown", t, state, {"points": landed.points, "wait": landed.wait,
+                                                 "flat": landed.flat, "force": landed.force})
+                    emit("step_started", t, state)
+                if section is not None:
+                    section.reset()
+                if max_steps is not None and step_index >= max_steps:
+                    reason, detail = "steps", f"completed {step_index} steps"
                     break
-            if has_body:
-                if prof is not None:
-                    c3 = clock()
-                touching = plant.body_contacts()
-                if prof is not None:
-                    prof["body"] += clock() - c3
-                if touching:
-                    reason = "fell"
-                    detail = f"non-sole contact with the ground: {', '.join(sorted(touching))}"
-                    break
-            if controller.walks:
-                swing: Side = "left" if controller.stance == "right" else "right"
-                cs = contacts[swing]
-                fz = cs.force[2] if cs.in_contact else 0.0
-                if fz < ls.touchdown_force * weight:
-                    loaded_since = None
-                    if airborne_since is None:
-                        airborne_since = t
-                elif airborne_since is not None and t - airborne_since >= ls.min_step_time:
-                    if loaded_since is None:
-                        loaded_since = t
-                    flat = not cs.points or len(cs.points) >= min_points
-                    if flat or t - loaded_since >= ls.touchdown_max_wait:
-                        step_index += 1
-                        ev = StepEvent(t, step_index, swing, state,
-                                       {"points": len(cs.points), "force": float(fz),
-                                        "wait": t - loaded_since})
-                        controller.on_touchdown(ev)
-                        td = {"kind": "touchdown", "time": t, "step": step_index,
-                              "new_stance": swing, "points": len(cs.points),
-                              "wait": t - loaded_since, "flat": bool(flat)}
-                        rec.events.append(td)
-                        if listeners:
-                            emit("touchdown", t, state, {k: td[k] for k in (
-                                "points", "wait", "flat")} | {"force": float(fz)})
-                            emit("step_started", t, state)
-                        crossed = False
-                        airborne_since = None
-                        loaded_since = None
-                        if max_steps is not None and step_index >= max_steps:
-                            reason, detail = "steps", f"completed {step_index} steps"
-                            break
-            if theta_star is not None and not crossed:
-                qp, dqp = _paper_coordinates(state, controller.stance)
-                th = float(qp[2] * THETA_WEIGHTS[2] + qp[3] * THETA_WEIGHTS[3])
-                if th >= theta_star:
-                    crossed = True
-                    x = [float(qp[1]), float(dqp[1]),
-                         float(dqp[2] * THETA_WEIGHTS[2] + dqp[3] * THETA_WEIGHTS[3])]
+                tick.stance, tick.step = controller.stance, step_index
+            if section is not None:
+                crossing = section.check(tick)
+                if crossing is not None:
                     rec.events.append({"kind": "section_crossed", "time": t,
-                                       "step": step_index, "theta": th, "x": x})
+                                       "step": step_index, "theta": crossing.theta,
+                                       "x": crossing.x})
                     if listeners:
-                        emit("section_crossed", t, state, {"theta": th, "x": x})
+                        emit("section_crossed", t, state,
+                             {"theta": crossing.theta, "x": crossing.x})
             if prof is not None:
                 c3 = clock()
                 prof["checks"] += c3 - c2
-            tau = controller.torques(state, contacts, t)
+            # ------------------------------------------------ the controller
+            try:
+                tau = controller.torques(state, contacts, t)
+                tau = np.asarray(tau, dtype=float)
+            except Exception as e:  # noqa: BLE001 - a controller's fault is a failed run
+                reason, detail = "error", f"controller raised {type(e).__name__}: {e}"
+                break
+            if tau.shape != (N_JOINTS,):
+                reason, detail = "error", (f"controller returned torques of shape {tau.shape}, "
+                                           f"expected ({N_JOINTS},) in canonical joint order")
+                break
             if not np.all(np.isfinite(tau)):
                 reason, detail = "diverged", "controller returned non-finite torques"
                 break
@@ -276,7 +304,11 @@ def simulate(
             if prof is not None:
                 c4 = clock()
                 prof["controller"] += c4 - c3
-            diag = controller.diagnostics()
+            try:
+                diag = controller.diagnostics()
+            except Exception as e:  # noqa: BLE001
+                reason, detail = "error", f"controller diagnostics raised {type(e).__name__}: {e}"
+                break
             if prof is not None:
                 c5 = clock()
                 prof["diagnostics"] += c5 - c4
@@ -285,17 +317,28 @@ def simulate(
             if prof is not None:
                 c5 = clock()
                 prof["record"] += c5 - c4
-            plant.step(tau)
+            # ------------------------------------------------ the flow
+            try:
+                plant.step(tau)
+            except SimulationFailed as e:
+                reason, detail = "error", f"{type(e).__name__}: {e}"
+                break
+            except Exception as e:  # noqa: BLE001 - an engine that could not step
+                reason, detail = _engine_fault("step", e)
+                break
             if prof is not None:
                 prof["step"] += clock() - c5
             if progress is not None and k % 200 == 0:
                 progress(t)
         else:
             state = plant.state()
-    except StridelabError as e:
+    except KeyboardInterrupt:
+        reason, detail = "interrupted", f"interrupted at t={plant.time:.4f} s"
+        interrupted = True
+    except SimulationFailed as e:  # an engine's solver failure reading contacts or events
         reason, detail = "error", f"{type(e).__name__}: {e}"
-        if not isinstance(e, SimulationFailed):
-            raise
+    except Exception as e:  # noqa: BLE001 - a listener's or a guard's fault: a failed run
+        reason, detail = "error", f"{type(e).__name__} at t={plant.time:.4f} s: {e}"
     wall = _time.perf_counter() - t0
     if progress is not None:
         progress(plant.time)
@@ -317,7 +360,12 @@ def simulate(
         **(meta or {}),
     }
     traj = rec.freeze(info, model)
-    return SimulationResult(traj, fell, reason, detail, state, plant.time, wall, step_index)
+    end_state = state if reason not in ("diverged", "error", "interrupted") else good
+    result = SimulationResult(traj, fell, reason, detail, end_state, plant.time, wall,
+                              step_index)
+    if interrupted:
+        raise RunInterrupted(result)
+    return result
 
 
 #: the phases `simulate(profile=...)` times
@@ -325,26 +373,12 @@ _PHASES = ("state", "contacts", "checks", "body", "controller", "diagnostics", "
            "step")
 
 
-class _StanceLift:
-    """Heights of the stance sole's corners P1..P4 from one forward-kinematics pass of the
-    joint placements (positions only) and the stance foot's frame placement: the numbers
-    of `FloatingModel.update` + ``oMf``, at a fraction of its cost."""
-
-    def __init__(self, model: FloatingModel) -> None:
-        self.model, self.m, self.d = model, model.model, model.data
-        self.sc = model.robot.sole_corners_in_foot()
-        self.qj = np.empty(len(model.pin_index))
-        self.q = np.empty(self.m.nq)
-
-    def heights(self, state: RobotState, side: Side) -> np.ndarray:
-        q = self.q
-        q[:3] = state.base_pos
-        q[3:7] = state.base_quat
-        self.qj[self.model.pin_index] = state.q
-        q[7:] = self.qj
-        pin.forwardKinematics(self.m, self.d, q)
-        M = pin.updateFramePlacement(self.m, self.d, self.model.foot_frame[side])
-        return M.rotation[2] @ self.sc.T + M.translation[2]
+def _engine_fault(phase: str, e: Exception) -> tuple[str, str]:
+    """An engine that raised while stepping or giving its state, after the loop's own checks
+    passed the torques: on every engine seen this is a blow-up (Pinocchio's integrator with
+    a non-finite velocity, a quaternion that cannot be normalised), reported as the
+    divergence pybullet and DART report through the state guard."""
+    return "diverged", f"the engine failed to {phase}: {type(e).__name__}: {e}"
 
 
 def _finished(controller: Controller) -> str | None:

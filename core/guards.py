@@ -1,0 +1,243 @@
+"""The guards of the simulation loop: the pieces that end a run or switch the hybrid system's
+mode, kept apart from the flow (the plant's step) and the reset (the controller's
+`on_touchdown`), as Drake's compass-gait example separates flow, guard and reset.
+
+Every tick the loop (`core.simulation.simulate`) reads the state and the foot contacts into a
+`Tick` and asks its guards, in order:
+
+1. the *state* guards, before the contacts are read: `Divergence`;
+2. the *ending* guards: `TorsoHeight`, `StanceLift`, `BodyContact`, then any the caller adds
+   (``simulate(guards=...)``); the first that answers an `Ending` ends the run with its
+   reason and detail;
+3. the *mode* guards: `Touchdown` (the swing foot has landed flat: the loop makes the reset,
+   the legs exchange) and `SectionCrossing` (θ has crossed the controller's Poincaré section
+   this step).
+
+A guard is any object with ``check(tick)`` returning None or an `Ending` (ending guards), and
+optionally ``start(tick)`` called on the first tick; a user's own guard (walk until x > 5 m,
+stop when the swing foot scuffs) is three lines::
+
+    class PastTheLine:
+        def check(self, tick):
+            if tick.state.base_pos[0] > 5.0:
+                return Ending("done", "torso past x = 5 m")
+
+The thresholds are `core.simulation.LoopSettings`' (see there for each one's reason).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import pinocchio as pin
+
+from .models import FloatingModel
+from .plant import FootContacts, Plant
+from .robot import Side
+from .stance import THETA_WEIGHTS
+from .stance import paper_joint_coordinates as _paper_coordinates
+from .state import RobotState
+
+
+@dataclass
+class Tick:
+    """What the guards see of one tick: time, the state (and its flat vector), the foot
+    contacts (None for the state guards, which run before they are read), the stance side,
+    the step index and whether the controller walks (exchanges legs at touchdown)."""
+
+    t: float
+    state: RobotState
+    vector: np.ndarray
+    contacts: FootContacts | None
+    stance: Side
+    step: int
+    walks: bool
+
+
+@dataclass(frozen=True)
+class Ending:
+    """A guard's answer that ends the run: ``reason`` one of `core.simulation.END_REASONS`
+    ("fell", "diverged", "done", ...) and a one-line ``detail``."""
+
+    reason: str
+    detail: str
+
+
+class Guard(Protocol):
+    def check(self, tick: Tick) -> Any: ...
+
+
+class Divergence:
+    """Any state entry not finite or beyond ``max_abs`` (NaN fails too): "diverged"."""
+
+    def __init__(self, max_abs: float) -> None:
+        self.max_abs = max_abs
+
+    def check(self, tick: Tick) -> Ending | None:
+        if not np.abs(tick.vector).max() <= self.max_abs:
+            return Ending("diverged", f"state not finite or beyond {self.max_abs:g}")
+        return None
+
+
+class TorsoHeight:
+    """The torso origin below ``z`` (m): "fell"."""
+
+    def __init__(self, z: float) -> None:
+        self.z = z
+
+    def check(self, tick: Tick) -> Ending | None:
+        z = tick.state.base_pos[2]
+        if z < self.z:
+            return Ending("fell", f"torso at z={z:.3f} m below fall height")
+        return None
+
+
+class StanceLift:
+    """A stance-sole corner more than ``max_lift`` (m) above the ground plane: "fell",
+    "stance foot rotated". Not checked while a landing waits to become the stance foot
+    (``touchdown.landing``): the outgoing sole may then leave the ground as it should."""
+
+    def __init__(self, model: FloatingModel, max_lift: float, touchdown: Touchdown) -> None:
+        self.max_lift = max_lift
+        self.touchdown = touchdown
+        self.model, self.m, self.d = model, model.model, model.data
+        self.sc = model.robot.sole_corners_in_foot()
+        self.qj = np.empty(len(model.pin_index))
+        self.q = np.empty(self.m.nq)
+
+    def heights(self, state: RobotState, side: Side) -> np.ndarray:
+        """Heights of the ``side`` sole's corners P1..P4: one forward-kinematics pass of the
+        joint placements (positions only) and the foot's frame placement, the numbers of
+        `FloatingModel.update` + ``oMf`` at a fraction of its cost."""
+        q = self.q
+        q[:3] = state.base_pos
+        q[3:7] = state.base_quat
+        self.qj[self.model.pin_index] = state.q
+        q[7:] = self.qj
+        pin.forwardKinematics(self.m, self.d, q)
+        M = pin.updateFramePlacement(self.m, self.d, self.model.foot_frame[side])
+        return M.rotation[2] @ self.sc.T + M.translation[2]
+
+    def check(self, tick: Tick) -> Ending | None:
+        if not tick.walks or self.touchdown.landing:
+            return None
+        z = self.heights(tick.state, tick.stance)
+        if z.max() > self.max_lift:
+            j = int(np.argmax(z))
+            return Ending("fell", f"stance foot rotated: corner P{j + 1} of the {tick.stance} "
+                                  f"sole is {1e3 * z[j]:.1f} mm up (limit "
+                                  f"{1e3 * self.max_lift:g} mm)")
+        return None
+
+
+class BodyContact:
+    """Any body other than the soles touching the ground (plants with the
+    ``body_contacts`` capability): "fell". ``elapsed`` sums the CPU time of the plant's
+    query when the loop profiles."""
+
+    def __init__(self, plant: Plant, clock=None) -> None:
+        self.plant = plant
+        self.clock = clock
+        self.elapsed = 0.0
+
+    def check(self, tick: Tick) -> Ending | None:
+        if self.clock is not None:
+            c = self.clock()
+            touching = self.plant.body_contacts()
+            self.elapsed += self.clock() - c
+        else:
+            touching = self.plant.body_contacts()
+        if touching:
+            names = ", ".join(sorted(touching))
+            return Ending("fell", f"non-sole contact with the ground: {names}")
+        return None
+
+
+@dataclass(frozen=True)
+class Landing:
+    """`Touchdown`'s answer: the swing foot ``new_stance`` has landed (``points`` contact
+    points, ``force`` N normal, after ``wait`` s of load; ``flat``: enough points)."""
+
+    new_stance: Side
+    points: int
+    force: float
+    wait: float
+    flat: bool
+
+
+class Touchdown:
+    """The swing foot has landed: it left the ground (normal force below ``force`` N) at
+    least ``min_air`` s ago, is loaded now, and is flat (at least ``min_points`` contact
+    points where the engine reports points) or loaded for ``max_wait`` s. Stateful over the
+    run; ``landing`` is true while a loaded swing sole waits to become flat."""
+
+    def __init__(self, force: float, min_air: float, min_points: int, max_wait: float) -> None:
+        self.force, self.min_air = force, min_air
+        self.min_points, self.max_wait = min_points, max_wait
+        self.airborne_since: float | None = None
+        self.loaded_since: float | None = None
+
+    @property
+    def landing(self) -> bool:
+        return self.loaded_since is not None
+
+    def check(self, tick: Tick) -> Landing | None:
+        if not tick.walks:
+            return None
+        t = tick.t
+        swing: Side = "left" if tick.stance == "right" else "right"
+        cs = tick.contacts[swing]
+        fz = cs.force[2] if cs.in_contact else 0.0
+        if fz < self.force:
+            self.loaded_since = None
+            if self.airborne_since is None:
+                self.airborne_since = t
+            return None
+        if self.airborne_since is None or t - self.airborne_since < self.min_air:
+            return None
+        if self.loaded_since is None:
+            self.loaded_since = t
+        flat = not cs.points or len(cs.points) >= self.min_points
+        wait = t - self.loaded_since
+        if not (flat or wait >= self.max_wait):
+            return None
+        self.airborne_since = None
+        self.loaded_since = None
+        return Landing(swing, len(cs.points), float(fz), wait, bool(flat))
+
+
+@dataclass(frozen=True)
+class Crossing:
+    """`SectionCrossing`'s answer: θ (rad) and the reduced state x = [q2, q̇2, θ̇]."""
+
+    theta: float
+    x: list[float]
+
+
+class SectionCrossing:
+    """θ at or past ``theta`` on a step that has not crossed yet (`reset` at every touchdown):
+    the Poincaré section (§5) of controllers with a ``theta_section``."""
+
+    def __init__(self, theta: float) -> None:
+        self.theta = theta
+        self.crossed = False
+
+    def reset(self) -> None:
+        self.crossed = False
+
+    def check(self, tick: Tick) -> Crossing | None:
+        if self.crossed:
+            return None
+        qp, dqp = _paper_coordinates(tick.state, tick.stance)
+        th = float(qp[2] * THETA_WEIGHTS[2] + qp[3] * THETA_WEIGHTS[3])
+        if th < self.theta:
+            return None
+        self.crossed = True
+        return Crossing(th, [float(qp[1]), float(dqp[1]),
+                             float(dqp[2] * THETA_WEIGHTS[2] + dqp[3] * THETA_WEIGHTS[3])])
+
+
+__all__ = ["BodyContact", "Crossing", "Divergence", "Ending", "Guard", "Landing",
+           "SectionCrossing", "StanceLift", "Tick", "TorsoHeight", "Touchdown"]
