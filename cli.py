@@ -262,7 +262,20 @@ def walk(ctx, spec_file, backend, controller, steps, duration, ground, stiffness
     if save_spec:
         _write_output("--save-spec", lambda: spec.save(save_spec))
     est = (spec.steps or 0) * 0.8 or (spec.duration or 0.0)
-    res = run(spec, progress=_progress(est))
+    from .core.simulation import RunInterrupted
+
+    try:
+        res = run(spec, progress=_progress(est))
+    except RunInterrupted as e:  # Ctrl-C: keep the run so far, say where, exit 130
+        sim = e.result
+        kept = "nothing kept (no --out)"
+        if out:
+            _write_output("--out", lambda: sim.trajectory.save(out))
+            if "--out" not in _WRITE_FAILED:
+                kept = f"the trajectory so far ({len(sim.trajectory)} ticks) is in {out}"
+        click.echo(f"stridelab: interrupted at t={sim.sim_time:.3f} s after "
+                   f"{sim.steps_completed} steps; {kept}", err=True)
+        sys.exit(130)
     metrics = dict(res.metrics)
     prm = dict(spec.params)
     m1v = prm.pop("m1", None)

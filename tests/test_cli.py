@@ -124,3 +124,45 @@ def test_a_killed_walk_leaves_no_partial_trajectory(tmp_path):
         p.wait()
         if out.exists():
             assert len(Trajectory.load(out)) > 0
+
+
+def test_ctrl_c_during_a_walk_keeps_the_trajectory_so_far_and_exits_130(tmp_path):
+    """SIGINT (what Ctrl-C sends) once the walk has started ticking: exit 130, one line on
+    stderr saying when and where the run so far was kept, and that file loads."""
+    import signal
+    import time
+
+    out = tmp_path / "run.npz"
+    p = subprocess.Popen([sys.executable, "-m", "stridelab.cli", "walk", "--steps", "20",
+                          "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    try:
+        # the progress bar (stderr) is drawn from the first tick on; wait for it instead of
+        # a fixed sleep so a loaded machine only makes the test slower
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and p.poll() is None:
+            time.sleep(0.5)
+            if _ticking(p):
+                break
+        time.sleep(1.0)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    lines = [ln for ln in err.splitlines() if ln.startswith("stridelab:")]
+    assert p.returncode == 130, err
+    assert len(lines) == 1 and "interrupted at t=" in lines[0] and str(out) in lines[0]
+    tr = Trajectory.load(out)
+    assert len(tr) > 0 and tr.events[-1]["reason"] == "interrupted"
+
+
+def _ticking(p) -> bool:
+    """Whether the walk's child has spent a few CPU seconds (imports and setup take about
+    two): read from /proc, Linux only; False elsewhere, and the caller waits longer."""
+    try:
+        with open(f"/proc/{p.pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / 100.0 > 6.0
+    except (OSError, IndexError, ValueError):
+        return False
