@@ -67,7 +67,6 @@ from ..core.plant import (
     FootContacts,
     Plant,
     PlantSettings,
-    check_torques,
 )
 from ..core.robot import BASE_LINK, FOOT_LINKS, JOINT_NAMES, SIDES, RobotParams
 from ..core.state import RobotState
@@ -477,9 +476,9 @@ class DartPlant(Plant):
         return float(self._world.getTime())
 
     # ------------------------------------------------------------------ stepping
-    def step(self, torques: np.ndarray) -> None:
+    def _step(self, torques: np.ndarray) -> None:
         self._check_open()
-        tau = check_torques(torques)
+        tau = torques
         self._forces[:] = 0.0
         self._forces[self._dof] = tau
         sk = self._skel

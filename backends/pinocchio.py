@@ -264,12 +264,12 @@ class PinocchioPlant(Plant):
         return self._steps * self.settings.dt
 
     # ------------------------------------------------------------------ stepping
-    def step(self, torques: np.ndarray) -> None:
+    def _step(self, torques: np.ndarray) -> None:
         self._check_open()
         if self._rigid is not None:
             self._step_rigid(torques)
             return
-        self._step_general(check_torques(torques))
+        self._step_general(torques)
 
     def _step_general(self, tau_j: np.ndarray) -> None:
         """The step of the soft ground and the cone solvers (explicit M⁻¹)."""
@@ -329,10 +329,7 @@ class PinocchioPlant(Plant):
         """The rigid-ground Lemke step (the default): `_pin_contact.RigidStepNumpy` or its
         compiled twin does everything around Pinocchio's dynamics and Lemke (whose pivoting
         runs only when the previous step's basis does not solve this step's LCP)."""
-        tau_j = torques
-        if not (type(tau_j) is np.ndarray and tau_j.dtype == np.float64
-                and tau_j.shape == (14,)):
-            tau_j = check_torques(torques)
+        tau_j = torques  # checked and limited by `Plant.step`
         m, d, rs = self._model, self._data, self._rigid
         q, v = self._q, self._v
         dt = self.settings.dt

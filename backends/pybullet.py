@@ -173,7 +173,6 @@ from ..core.plant import (
     FootContacts,
     Plant,
     PlantSettings,
-    check_torques,
 )
 from ..core.robot import BASE_LINK, FOOT_LINKS, JOINT_NAMES, SIDES, RobotParams
 from ..core.state import RobotState
@@ -518,12 +517,11 @@ class PyBulletPlant(Plant):
         except pb.error as e:
             raise self._fail("reset", e) from e
 
-    def step(self, torques: np.ndarray) -> None:
-        t = check_torques(torques)
+    def _step(self, torques: np.ndarray) -> None:
         cid = self._client("step")
         try:
             pb.setJointMotorControlArray(self._body, self._jidx, pb.TORQUE_CONTROL,
-                                         forces=t.tolist(), physicsClientId=cid)
+                                         forces=torques.tolist(), physicsClientId=cid)
             if self._pushes:
                 self._apply_pushes(cid)
             pb.stepSimulation(physicsClientId=cid)

@@ -10,7 +10,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .errors import CapabilityMissing, InvalidInput, InvalidParameter
-from .robot import SIDES, RobotParams, Side
+from .robot import N_JOINTS, SIDES, RobotParams, Side
 from .state import RobotState
 
 #: Capability names a backend may declare (`Plant.capabilities`).
@@ -76,6 +76,12 @@ class PlantSettings:
     for rubber on concrete or wood lie between 0.6 and 0.8); the paper does not give one.
     ``solver_iterations`` is the iteration cap of iterative contact solvers (Bullet's
     sequential impulses, DART's PGS); pivoting solvers ignore it.
+
+    ``torque_limit`` is what `Plant.step` applies at most per joint (N m, |τ_j| ≤ limit_j):
+    ``"robot"`` (default) the robot's actuator effort limits (`RobotParams.limits.effort`, the
+    URDF's ``effort``), ``"none"`` no limit, a positive number for every joint, or 14
+    positive numbers in canonical joint order. A commanded torque beyond it is saturated to
+    it, and `Plant.applied_torques`/`Plant.saturated` say so after every step.
     """
 
     dt: float = 1e-3
@@ -84,6 +90,7 @@ class PlantSettings:
     ground: GroundModel = field(default_factory=GroundModel)
     solver_iterations: int = 100
     gravity: float = 9.81
+    torque_limit: str | float | tuple[float, ...] = "robot"
 
     def __post_init__(self) -> None:
         if not (self.dt > 0 and self.dt <= 0.05):
@@ -96,9 +103,53 @@ class PlantSettings:
             raise InvalidParameter("solver_iterations", self.solver_iterations, "must be >= 1")
         if isinstance(self.ground, str):
             object.__setattr__(self, "ground", GroundModel(self.ground))
+        object.__setattr__(self, "torque_limit", _check_torque_limit(self.torque_limit))
 
     def replace(self, **kw: Any) -> PlantSettings:
         return dataclasses.replace(self, **kw)
+
+
+TORQUE_LIMIT_CHOICES = ("robot", "none")
+
+
+def _check_torque_limit(value: Any) -> str | float | tuple[float, ...]:
+    """`PlantSettings.torque_limit` in its stored form: "robot", "none", a float, or a tuple
+    of 14 floats; anything else is a one-line `InvalidParameter` naming the valid forms."""
+    valid = ('valid: "robot" (the robot\'s effort limits), "none", a positive number (N m) '
+             f"or {N_JOINTS} positive numbers in canonical joint order")
+    if isinstance(value, str):
+        if value in TORQUE_LIMIT_CHOICES:
+            return value
+        raise InvalidParameter("torque_limit", value, valid)
+    if isinstance(value, bool):
+        raise InvalidParameter("torque_limit", value, valid)
+    if isinstance(value, int | float | np.integer | np.floating):
+        if np.isfinite(value) and value > 0:
+            return float(value)
+        raise InvalidParameter("torque_limit", value, valid)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidParameter("torque_limit", value, valid) from None
+    if arr.shape != (N_JOINTS,) or not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
+        raise InvalidParameter("torque_limit", value, valid)
+    return tuple(float(x) for x in arr)
+
+
+def resolve_torque_limit(setting: str | float | tuple[float, ...],
+                         robot: RobotParams) -> np.ndarray:
+    """Per-joint limit (14, N m; inf where there is none) of a `PlantSettings.torque_limit`."""
+    setting = _check_torque_limit(setting)
+    if setting == "robot":
+        out = np.full(N_JOINTS, float(robot.limits.effort))
+    elif setting == "none":
+        out = np.full(N_JOINTS, np.inf)
+    elif isinstance(setting, float):
+        out = np.full(N_JOINTS, setting)
+    else:
+        out = np.array(setting, float)
+    out.setflags(write=False)
+    return out
 
 
 @dataclass(frozen=True)
@@ -158,6 +209,11 @@ class FootContact:
 
 FootContacts = dict[Side, FootContact]
 
+_ZERO_TORQUES = np.zeros(N_JOINTS)
+_ZERO_TORQUES.setflags(write=False)
+_NO_SATURATION = np.zeros(N_JOINTS, bool)
+_NO_SATURATION.setflags(write=False)
+
 
 class Plant(abc.ABC):
     """A simulated biped on one physics engine.
@@ -165,6 +221,13 @@ class Plant(abc.ABC):
     Subclasses are constructed as ``Backend(robot, settings, **options)``; ``options`` are the
     engine's own knobs (an unknown one raises `InvalidInput` naming the valid ones).
     Torques are in canonical joint order (N m).
+
+    Stepping is a template method: the public `step` validates the torques, saturates them at
+    `torque_limits` (`PlantSettings.torque_limit`), records `applied_torques` and `saturated`,
+    and hands the applied torques to the engine's `_step`, the one stepping method a backend
+    writes. (A backend that overrides ``step`` and defines no ``_step`` anywhere in its
+    classes, as written before the limits, has its ``step`` taken as ``_step``: it gets the
+    limit too.)
     """
 
     #: registered name of the backend
@@ -193,6 +256,68 @@ class Plant(abc.ABC):
         if settings.ground.kind == "soft" and "soft_contact" not in self.capabilities:
             raise CapabilityMissing(self.name, "soft_contact", self.capabilities)
         self._pushes: list[Push] = []
+        limits = resolve_torque_limit(settings.torque_limit, robot)
+        self._torque_limits = limits
+        #: the scalar limit when every joint has the same one (the fast path of `step`),
+        #: None when the joints differ, inf when there is none
+        self._uniform_limit: float | None = (float(limits[0]) if np.all(limits == limits[0])
+                                             else None)
+        self._applied = _ZERO_TORQUES
+        self._saturated = _NO_SATURATION
+
+    def __init_subclass__(cls, **kw: Any) -> None:
+        super().__init_subclass__(**kw)
+        # the interface before torque limits: an engine that writes `step` itself and no
+        # `_step` gets its `step` as `_step`, so that the public `step` still limits
+        if "step" in cls.__dict__ and not any("_step" in k.__dict__ for k in cls.__mro__
+                                              if k is not Plant):
+            cls._step = cls.__dict__["step"]
+            cls.step = Plant.step
+
+    # ------------------------------------------------------------------ torques
+    def step(self, torques: np.ndarray) -> None:
+        """Apply joint torques (14, canonical order, N m) for one time step ``dt``: each
+        saturated at `torque_limits` (|τ_j| ≤ limit_j), then the engine's `_step`. After it
+        `applied_torques` holds what the engine was given and `saturated` which joints were
+        commanded beyond their limit."""
+        t = check_torques(torques)
+        lim = self._uniform_limit
+        if lim is not None:
+            if lim == np.inf or float(np.max(np.abs(t))) <= lim:
+                applied, sat = t.copy(), _NO_SATURATION
+            else:
+                sat = np.abs(t) > lim
+                applied = np.clip(t, -lim, lim)
+        else:
+            limits = self._torque_limits
+            sat = np.abs(t) > limits
+            applied = np.clip(t, -limits, limits) if sat.any() else t.copy()
+        applied.setflags(write=False)
+        sat.setflags(write=False)
+        self._applied, self._saturated = applied, sat
+        self._step(applied)
+
+    @abc.abstractmethod
+    def _step(self, torques: np.ndarray) -> None:
+        """The engine's step: apply ``torques`` (14 finite float64, canonical order, already
+        within `torque_limits`; do not keep a reference) for one time step ``dt``."""
+
+    @property
+    def torque_limits(self) -> np.ndarray:
+        """Per-joint torque limit (14, N m, canonical order; inf where there is none)."""
+        return self._torque_limits
+
+    @property
+    def applied_torques(self) -> np.ndarray:
+        """The torques the last `step` applied (14, N m): the command saturated at
+        `torque_limits`; zeros before the first step."""
+        return self._applied
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """Per joint (14 bool), whether the last `step`'s command exceeded its limit (and was
+        saturated); all False before the first step."""
+        return self._saturated
 
     # ------------------------------------------------------------------ external wrenches
     def push(self, body: str, force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0),
@@ -252,10 +377,6 @@ class Plant(abc.ABC):
     @abc.abstractmethod
     def reset(self, state: RobotState) -> None:
         """Put the robot exactly in ``state`` (time back to zero, contact caches cleared)."""
-
-    @abc.abstractmethod
-    def step(self, torques: np.ndarray) -> None:
-        """Apply joint torques (14, canonical order) for one time step ``dt``."""
 
     @abc.abstractmethod
     def state(self) -> RobotState:
@@ -329,5 +450,7 @@ __all__ = [
     "Plant",
     "PlantSettings",
     "SIDES",
+    "TORQUE_LIMIT_CHOICES",
     "check_torques",
+    "resolve_torque_limit",
 ]

@@ -369,8 +369,83 @@ def check_external_wrench(make: PlantFactory, ticks: int = 5) -> dict:
         return out
 
 
+def check_torque_limit(make: PlantFactory) -> dict:
+    """The engine applies at most the torque limit (`PlantSettings.torque_limit`), and exactly
+    what `Plant.applied_torques` reports.
+
+    In the air (no contact), from a known moving state, one step is commanded 3 times the
+    limit on the right knee, −3 times it on the left hip roll and 0.5 times it on the right
+    hip pitch (zero elsewhere), under three settings: the robot's limits (the URDF's effort),
+    an explicit per-joint limit (40 N m, below the 0.5× command: three joints saturate) and
+    ``"none"`` (the engine must apply the full command: its own URDF effort limit must not
+    clip behind the base class's back). The joint accelerations of the step, (q̇⁺ − q̇)/dt,
+    must be M⁻¹(Sᵀτ_applied − h) with the engine's mass matrix and bias forces at the start
+    state (core's model where the engine lacks ``forward_dynamics``: the same URDF).
+
+    Tolerance 1e-6 of the acceleration the 2×limit excess alone would cause: every engine
+    steps velocities by dt times the accelerations at the start of the step (semi-implicit
+    Euler), so with no contact the difference is the round-off of two mass-matrix solves and
+    of the engines' coordinate maps (measured below 1e-9 of it); a limit not applied, or
+    applied to another joint, errs by 1 (the whole excess) or more."""
+    from ..core.models import FloatingModel
+
+    knee, hip_roll, hip_pitch = 3, 8, 2  # right knee, left hip roll, right hip pitch
+    out = {}
+    for setting in ("robot", (40.0,) * N_JOINTS, "none"):
+        with make(torque_limit=setting) as plant:
+            robot = plant.robot
+            lim_robot = np.full(N_JOINTS, float(robot.limits.effort))
+            lo, hi = robot.joint_limits()
+            q0 = 0.3 * (lo + hi) / 2 + 0.1 * (hi - lo) / 2 * np.sin(np.arange(N_JOINTS) + 1.0)
+            dq0 = 0.5 * np.cos(np.arange(N_JOINTS))
+            s0 = RobotState((0.0, 0.0, 3.0), (0.0, 0.0, np.sin(0.1), np.cos(0.1)),
+                            (0.2, -0.1, 0.0), (0.1, 0.2, -0.3), q0, dq0)
+            plant.reset(s0)
+            limits = np.asarray(plant.torque_limits, float)
+            want_limits = {"robot": lim_robot, "none": np.full(N_JOINTS, np.inf)}.get(
+                setting if isinstance(setting, str) else "", np.full(N_JOINTS, 40.0))
+            assert limits.shape == (N_JOINTS,) and np.array_equal(limits, want_limits), (
+                f"{plant.name}: torque_limits {limits} for torque_limit={setting!r}, "
+                f"expected {want_limits}")
+            cmd = np.zeros(N_JOINTS)
+            cmd[knee], cmd[hip_roll], cmd[hip_pitch] = (3 * lim_robot[knee],
+                                                        -3 * lim_robot[hip_roll],
+                                                        0.5 * lim_robot[hip_pitch])
+            if "forward_dynamics" in plant.capabilities:
+                M, h = plant.mass_matrix(), plant.bias_forces()
+            else:
+                fm = FloatingModel(robot)
+                M, h = fm.mass_matrix(plant.state()), fm.bias_forces(plant.state())
+            v0 = plant.state().generalized_velocity()
+            plant.step(cmd)
+            applied = np.asarray(plant.applied_torques, float)
+            sat = np.asarray(plant.saturated, bool)
+            expect = np.clip(cmd, -limits, limits)
+            assert np.array_equal(applied, expect), (
+                f"{plant.name}: applied_torques {applied} for command {cmd} and limits "
+                f"{limits}, expected {expect}")
+            assert np.array_equal(sat, np.abs(cmd) > limits), (
+                f"{plant.name}: saturated {sat} for command {cmd} and limits {limits}")
+            a = (plant.state().generalized_velocity() - v0)[6:] / plant.dt
+
+            def accel(tau, M=M, h=h):
+                return np.linalg.solve(M, np.concatenate([np.zeros(6), tau]) - h)[6:]
+
+            a_lim = accel(applied)
+            excess = np.abs(accel(cmd) - accel(np.clip(cmd, -lim_robot, lim_robot))).max()
+            err = float(np.abs(a - a_lim).max() / excess)
+            assert err < 1e-6, (
+                f"{plant.name}: with torque_limit={setting!r} the joint accelerations differ "
+                f"from those of the applied torques by {err:.2e} of the limit's excess "
+                f"(commanding 3x the limit; the engine must apply {applied[knee]:g} N m on "
+                "the right knee)")
+            out[setting if isinstance(setting, str) else "per_joint"] = err
+    return out
+
+
 CHECKS = {
     "external_wrench": check_external_wrench,
+    "torque_limit": check_torque_limit,
     "walk_grade": check_walk_grade,
     "round_trip": check_round_trip,
     "free_fall": check_free_fall,

@@ -84,6 +84,13 @@ def torques(max_torque: float = 50.0) -> st.SearchStrategy[np.ndarray]:
     return vectors(N_JOINTS, -max_torque, max_torque)
 
 
+def torque_limits(low: float = 1.0, high: float = 300.0) -> st.SearchStrategy:
+    """Values of `PlantSettings.torque_limit`: ``"robot"``, ``"none"``, one limit or 14
+    per-joint limits in [``low``, ``high``] N m."""
+    return st.one_of(st.just("robot"), st.just("none"), _floats(low, high),
+                     vectors(N_JOINTS, low, high).map(lambda a: tuple(a.tolist())))
+
+
 @dataclass(frozen=True)
 class StandingPosture:
     """A single-support posture at rest: the stance sole flat on z = 0 at the origin, the

@@ -138,8 +138,9 @@ def test_close_releases_and_blocks_use():
 # ---------------------------------------------------------------------- coordinates
 @pytest.fixture(scope="module")
 def air():
-    """One plant shared by the property tests (each resets it)."""
-    p = DartPlant(ROBOT, PlantSettings())
+    """One plant shared by the property tests (each resets it); without torque limits, so
+    that the engine's own handling of torques beyond the URDF effort is what is measured."""
+    p = DartPlant(ROBOT, PlantSettings(torque_limit="none"))
     yield p
     p.close()
 
