@@ -415,6 +415,11 @@ def _print_walk(m: dict) -> None:
         if k in m and m[k] is not None:
             v = m[k]
             t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
+    sat = m.get("saturation") or {}
+    if sat.get("max_torque_over_limit") is not None:
+        per = ", ".join(f"{k} {v}" for k, v in sat["per_joint"].items()) or "none"
+        t.add_row("torque saturation", f"{sat['ticks']} ticks (per joint: {per}); max "
+                  f"|commanded|/limit {sat['max_torque_over_limit']:.3g}")
     q2 = m.get("q2_error_at_sections") or []
     if q2:
         t.add_row("q2 error at sections (rad)", " ".join(f"{e:+.2e}" for e in q2))
@@ -902,6 +907,11 @@ def _attach_subcommands() -> None:
     main.add_command(gait)
     for command in engine_poincare_commands:
         main.add_command(command)
+    from .report.cli import report
+    from .viewer.cli import view
+
+    main.add_command(view)
+    main.add_command(report)
 
 
 _attach_subcommands()

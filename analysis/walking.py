@@ -223,6 +223,8 @@ def walk_metrics(sim: SimulationResult, chain: StanceChain, gait) -> dict[str, A
     }
     if sim.reason in ("fell", "diverged", "error"):
         out["fall_state"] = sim.summary()["end_state"]
+    # the actuators: ticks on which a commanded torque was beyond the plant's limit
+    out["saturation"] = tr.saturation()
     if n == 0:
         return out
     st = tr.stance.astype(int)

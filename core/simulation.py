@@ -111,6 +111,7 @@ class SimulationResult:
             "wall_time": self.wall_time,
             "realtime_factor": self.realtime_factor,
             "steps_completed": self.steps_completed,
+            "saturation": self.trajectory.saturation(),
             "end_state": {
                 k: getattr(self.end_state, k).tolist()
                 for k in ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "q", "dq")
@@ -190,6 +191,9 @@ def simulate(
     ending.extend(guards)
     plant.reset(initial)
     controller.reset(initial, stance)
+    # the plant's actuator limits (`Plant.torque_limits`; plugins written before them have
+    # none): the loop records which joints each step saturated
+    limits = getattr(plant, "torque_limits", None)
     listeners = [f for f in [getattr(controller, "on_event", None), *observers] if f]
     theta_star = getattr(controller, "theta_section", None)
     section = SectionCrossing(theta_star) if theta_star is not None else None
@@ -320,6 +324,8 @@ def simulate(
             # ------------------------------------------------ the flow
             try:
                 plant.step(tau)
+                if limits is not None:
+                    rec.mark_saturated(plant.saturated)
             except SimulationFailed as e:
                 reason, detail = "error", f"{type(e).__name__}: {e}"
                 break
@@ -355,6 +361,8 @@ def simulate(
         "options": plant.options,
         "robot": robot.to_dict(),
         "initial_stance": stance,
+        "torque_limits": (None if limits is None
+                          else [None if not np.isfinite(v) else float(v) for v in limits]),
         "reason": reason,
         "detail": detail,
         **(meta or {}),

@@ -24,6 +24,7 @@ _ARRAYS = (
     "sole_corners",
     "stance",
     "step_index",
+    "saturated",
 )
 
 
@@ -35,8 +36,12 @@ class Trajectory:
     state was read; wrenches (N, 2, 6) ground wrench [F, M] at each sole centre, world,
     [right, left]; in_contact (N, 2) bool; zmp (N, 3) ZMP of the total ground wrench on the
     stance sole plane (NaN when unloaded); sole_corners (N, 2, 4, 3) world P1..P4 of each sole;
-    stance (N,) 0 right / 1 left; step_index (N,); events: list of dicts (touchdowns, end);
-    meta: run description (backend, controller, settings, robot parameters, outcome).
+    stance (N,) 0 right / 1 left; step_index (N,); saturated (N, 14) bool, the joints whose
+    commanded torque (``torques``, what the controller asked) was beyond the plant's actuator
+    limit on that tick (``meta["torque_limits"]``; `applied_torques` is what the engine got);
+    events: list of dicts (touchdowns, end); meta: run description (backend, controller,
+    settings, robot parameters, torque limits, outcome). Files written before the limits
+    load with ``saturated`` all False and no ``torque_limits``.
     """
 
     time: np.ndarray
@@ -48,13 +53,44 @@ class Trajectory:
     sole_corners: np.ndarray
     stance: np.ndarray
     step_index: np.ndarray
+    saturated: np.ndarray | None = None
     events: list[dict[str, Any]] = field(default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)
     #: per-tick controller diagnostics (`Controller.diagnostics`), name -> (N, ...) array
     extras: dict[str, np.ndarray] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        if self.saturated is None:
+            self.saturated = np.zeros((len(self.time), N_JOINTS), bool)
+
     def __len__(self) -> int:
         return len(self.time)
+
+    @property
+    def torque_limits(self) -> np.ndarray | None:
+        """The plant's per-joint limit (14, N m; inf for none), None if not recorded."""
+        lim = self.meta.get("torque_limits")
+        return None if lim is None else np.array([np.inf if v is None else v for v in lim])
+
+    @property
+    def applied_torques(self) -> np.ndarray:
+        """What the engine applied: the commanded ``torques`` saturated at the limits."""
+        lim = self.torque_limits
+        return self.torques.copy() if lim is None else np.clip(self.torques, -lim, lim)
+
+    def saturation(self) -> dict[str, Any]:
+        """How often the actuators saturated: ``ticks`` with any joint saturated, per joint
+        (canonical names) the ticks it was, and the largest |commanded| / limit."""
+        from .robot import JOINT_NAMES
+
+        sat = self.saturated
+        lim = self.torque_limits
+        ratio = (float(np.max(np.abs(self.torques) / lim)) if lim is not None and len(self)
+                 and np.all(lim > 0) else None)
+        per = sat.sum(axis=0)
+        return {"ticks": int(sat.any(axis=1).sum()),
+                "per_joint": {JOINT_NAMES[j]: int(per[j]) for j in np.flatnonzero(per)},
+                "max_torque_over_limit": ratio}
 
     def state(self, i: int) -> RobotState:
         return RobotState.from_vector(self.states[i])
@@ -91,7 +127,8 @@ class Trajectory:
     def load(cls, path: str | Path) -> Trajectory:
         try:
             with np.load(path, allow_pickle=False) as z:
-                arrays = {k: z[k] for k in _ARRAYS}
+                arrays = {k: z[k] for k in _ARRAYS if k != "saturated"}
+                arrays["saturated"] = z["saturated"] if "saturated" in z.files else None
                 events = json.loads(str(z["events"]))
                 meta = json.loads(str(z["meta"]))
                 extras = {k[2:]: z[k] for k in z.files if k.startswith("x_")}
@@ -137,6 +174,7 @@ class Recorder:
         "origins": ((2, 3), float),
         "stance": ((), np.int8),
         "step_index": ((), np.int32),
+        "saturated": ((N_JOINTS,), bool),
     }
 
     def _grow(self, cap: int) -> None:
@@ -165,6 +203,7 @@ class Recorder:
             o[i] = c.origin
         r["stance"][n] = stance
         r["step_index"][n] = step
+        r["saturated"][n] = False
         self._n = n + 1
         if extras:
             for k, v in extras.items():
@@ -177,6 +216,10 @@ class Recorder:
 
     def __len__(self) -> int:
         return self._n
+
+    def mark_saturated(self, saturated: np.ndarray) -> None:
+        """The plant's `saturated` after the step of the last recorded tick."""
+        self._raw["saturated"][self._n - 1] = saturated
 
     def freeze(self, meta: dict[str, Any], model=None) -> Trajectory:
         """The `Trajectory`; ``model`` (a `FloatingModel` of the robot) gives the sole
