@@ -135,7 +135,10 @@ def _gait_digest(gait_path: str | None) -> str:
     from ..controllers.reference_gait import default_path
 
     p = Path(gait_path) if gait_path else default_path()
-    return hashlib.sha256(p.read_bytes()).hexdigest()
+    try:
+        return hashlib.sha256(p.read_bytes()).hexdigest()
+    except OSError as e:
+        raise InvalidInput(f"cannot read gait file {str(p)!r}: {e.strerror}") from None
 
 
 def _key(x) -> tuple:
@@ -169,6 +172,10 @@ def search(x0, settings: SearchSettings | None = None, out: str | Path | None = 
     x0 = np.asarray(x0, float).reshape(-1)
     if x0.shape != (10,):
         raise InvalidInput(f"the search starts from 10 M1 entries, got {x0.size}")
+    if gait_path:  # a missing or broken gait file is bad input, before any candidate
+        from ..controllers.reference_gait import ReferenceGait
+
+        ReferenceGait.load(gait_path)
     header = json.loads(json.dumps({
         "settings": asdict(s), "x0": x0.tolist(), "gait_sha256": _gait_digest(gait_path),
         "score_version": SCORE_VERSION, "cma": cma.__version__}))
@@ -177,7 +184,8 @@ def search(x0, settings: SearchSettings | None = None, out: str | Path | None = 
     log = RecordFile(out, header, lambda r: _key(r["m1"]), "m1-search",
                      mismatch="holds a search with other settings, start, gait or score "
                               "version (or is not an m1-search file); use another --out or "
-                              "the same settings to resume it")
+                              "the same settings to resume it",
+                     fields={"m1": list, "cost": (int, float)})
     stored = log.open()
     # CMA-ES draws its samples from numpy's global random state (seeded by ``seed``):
     # nothing else in this process may draw from it between asks, or a replay diverges

@@ -15,11 +15,14 @@ not yet in the results file and returns one record per point, in point order:
   ``scheduler="tcp://host:8786"`` joins an existing cluster instead — one started by
   ``dask scheduler`` / ``dask worker`` by hand, or by `dask-jobqueue` on SLURM or PBS — with
   no code of ours.
-* **Resume**: each record is appended (one line, flushed and fsynced, under an exclusive
-  `flock` so that two processes sharing a file never interleave) the moment its point
-  finishes. A rerun reads the file and evaluates only the missing points. A line cut short
-  by a kill is dropped and its point recomputed. ``key`` is what decides the results (gait
-  hash, robot, score version, ...): records made under another key are never reused.
+* **Resume**: each record is appended (one line, written whole and fsynced, under an
+  exclusive `flock` so that two processes sharing a file never interleave or lose one;
+  `analysis.records`) the moment its point finishes. A rerun reads the file and evaluates
+  only the missing points. A line cut short by a kill is dropped and its point recomputed.
+  A file that is not a sweep's results (JSON that is not a record, other text) is refused
+  in one line before anything is computed, and left as it was. ``key`` is what decides the
+  results (gait hash, robot, score version, ...): records made under another key are never
+  reused.
 * **Faults**: an evaluation that raises is recorded with its error and the sweep goes on; a
   worker that dies mid-point (kill -9) costs that point a retry on another worker (Dask's
   scheduler reschedules it); Ctrl-C stops the cluster and keeps every finished point
@@ -62,43 +65,60 @@ def key_hash(key: Any) -> str:
                           ).hexdigest()[:16]
 
 
+#: how every record line begins (``json.dumps`` of ``{"key": ..., ...}``): a line cut short by
+#: a kill is recognised by it
+_RECORD_START = '{"key": "'
+
+
 def read_records(path: Path) -> list[dict]:
-    """The complete records of a results file (a line cut short by a kill is left out)."""
+    """The complete records of a results file (a line cut short by a kill is left out).
+    A file holding anything else — JSON that is not a sweep record, text that is not JSON,
+    another computation's record file — is refused in one line (`InvalidInput`)."""
+    from .records import read_locked, split_lines
+
+    path = Path(path)
+    data = read_locked(path)
+    if data is None:
+        return []
+    lines, tail = split_lines(data, path, "sweep results")
     out = []
-    if not path.exists():
-        return out
-    for line in path.read_text().splitlines():
+    for n, line in enumerate([*lines, *([tail] if tail else [])], 1):
         if not line.strip():
             continue
         try:
             rec = json.loads(line)
         except json.JSONDecodeError:
-            continue  # a record cut short: its point is recomputed
-        if isinstance(rec, dict) and "point" in rec and "key" in rec:
-            out.append(rec)
+            if line.startswith(_RECORD_START) or _RECORD_START.startswith(line):
+                continue  # a record cut short by a kill: its point is recomputed
+            raise _not_a_record(path, n, "not JSON") from None
+        why = _record_problem(rec)
+        if why:
+            raise _not_a_record(path, n, why)
+        out.append(rec)
     return out
 
 
-def append_record(path: Path, rec: dict) -> None:
-    """Append one record atomically with respect to other writers of the same file."""
-    import fcntl
+def _record_problem(rec: Any) -> str | None:
+    if not isinstance(rec, dict):
+        return f"a JSON {type(rec).__name__}, not an object"
+    if not isinstance(rec.get("key"), str) or "point" not in rec:
+        return "no 'key' string and 'point'"
+    if not (isinstance(rec.get("result"), dict) or isinstance(rec.get("error"), str)):
+        return "neither a 'result' object nor an 'error'"
+    return None
 
-    line = (json.dumps(rec) + "\n").encode()
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        # a file whose last line was cut short by a kill gets its record on a line of its own
-        size = os.fstat(fd).st_size
-        if size:
-            with open(path, "rb") as f:
-                f.seek(size - 1)
-                if f.read(1) != b"\n":
-                    line = b"\n" + line
-        os.write(fd, line)
-        os.fsync(fd)
-    finally:
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        os.close(fd)
+
+def _not_a_record(path: Path, n: int, why: str) -> InvalidInput:
+    return InvalidInput(f"{path}:{n} is not a sweep record ({why}): not a results file of "
+                        "stridelab's sweeps; use another --out")
+
+
+def append_record(path: Path, rec: dict) -> None:
+    """Append one record whole and fsynced, under the file's exclusive lock, so that
+    processes sharing the file never interleave or lose one (`records.append_line`)."""
+    from .records import append_line
+
+    append_line(Path(path), json.dumps(rec))
 
 
 def _call(fn: Callable[[dict], Any], point: dict) -> dict:
@@ -124,6 +144,9 @@ def run_sweep(fn: Callable[[dict], Any], points: Sequence[dict], *, out: str | P
     path = Path(out) if out is not None else None
     done: dict[str, dict] = {}
     if path is not None:
+        from .records import check_writable
+
+        check_writable(path)  # refused in one line before any point is computed
         for rec in read_records(path):
             if rec["key"] == k:
                 done[canonical(rec["point"])] = rec

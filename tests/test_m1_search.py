@@ -72,3 +72,22 @@ def test_settings_are_checked():
         SearchSettings(popsize=1)
     with pytest.raises(InvalidInput, match="10 M1 entries"):
         search(np.zeros(3), TINY)
+
+
+def test_a_missing_gait_or_a_foreign_record_is_one_line_and_exit_2(tmp_path):
+    """`m1-search --gait /no/such.json`, and an --out that holds JSON that is no m1-search
+    file: one line, exit 2, before any candidate is scored (records after the right header
+    are checked by tests/test_records.py)."""
+    from click.testing import CliRunner
+
+    from stridelab.cli import main
+
+    with pytest.raises(InvalidInput, match="gait file not found: /no/such.json"):
+        search(parse_m1(WALKING_M1), TINY, gait_path="/no/such.json")
+    args = ["m1-search", "--steps", "1", "--popsize", "2", "--generations", "1"]
+    r = CliRunner().invoke(main, [*args, "--gait", "/no/such.json"])
+    assert r.exit_code == 2 and r.stderr.count("\n") == 1 and "/no/such.json" in r.stderr
+    out = tmp_path / "s.jsonl"
+    out.write_text(json.dumps({"m1": [0.0] * 10, "cost": 1.0}) + "\n")
+    r = CliRunner().invoke(main, [*args, "--out", str(out)])
+    assert r.exit_code == 2 and "not an m1-search file" in r.stderr

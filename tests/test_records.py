@@ -1,0 +1,183 @@
+"""Result files (`analysis.records`, `analysis.sweep`): anything that is not a results file is
+refused in one line and left untouched; records are appended whole under a lock, so two real
+processes appending to one file lose nothing and never interleave.
+
+Runtime: about 5 s (two pairs of child processes, each a Python start and 150 appends)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from stridelab.analysis.records import RecordFile, append_line
+from stridelab.analysis.sweep import append_record, read_records, run_sweep
+from stridelab.core.errors import InvalidInput
+from stridelab.testing.sweeps import square
+
+#: files that are not results files: valid JSON that is no record, other text, binary
+FOREIGN = {
+    "object": '{"a": 1}\n',
+    "list": "[1, 2]\n",
+    "number": "5\n",
+    "key_not_a_string": '{"key": 3, "point": 1, "result": {}}\n',
+    "result_not_an_object": '{"key": "k", "point": {"x": 1}, "result": 5}\n',
+    "toml": 'name = "x"\n',
+    "toml_no_newline": 'name = "x"',
+    "pretty_json": '{\n  "a": 1\n}\n',
+}
+
+
+@pytest.mark.parametrize("name", sorted(FOREIGN))
+def test_a_sweep_refuses_a_foreign_file_before_computing_and_leaves_it(tmp_path, name):
+    p = tmp_path / "r.jsonl"
+    p.write_text(FOREIGN[name])
+    seen = []
+    with pytest.raises(InvalidInput, match=r"r\.jsonl:\d+ is not a sweep record") as e:
+        run_sweep(square, [{"x": 1}], out=p, key="k", jobs=1, on_record=seen.append)
+    assert "\n" not in str(e.value) and seen == []  # one line, nothing computed
+    assert p.read_text() == FOREIGN[name]
+
+
+def test_binary_files_are_refused_in_one_line(tmp_path):
+    p = tmp_path / "r.jsonl"
+    p.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(InvalidInput, match="not UTF-8"):
+        read_records(p)
+    log = RecordFile(p, {"a": 1}, key=lambda r: r["k"])
+    with pytest.raises(InvalidInput, match="not UTF-8"):
+        log.open()
+    assert p.read_bytes() == b"\xff\xfe\x00garbage"
+
+
+@pytest.mark.parametrize("name", sorted(FOREIGN))
+def test_a_record_file_refuses_a_foreign_file_and_leaves_it(tmp_path, name):
+    p = tmp_path / "r.jsonl"
+    p.write_text(FOREIGN[name])
+    with pytest.raises(InvalidInput) as e:
+        RecordFile(p, {"kind": "scan"}, key=lambda r: r["k"], what="scan").open()
+    assert "\n" not in str(e.value) and "r.jsonl" in str(e.value)
+    assert p.read_text() == FOREIGN[name]
+
+
+@pytest.mark.parametrize("bad", ["5", "[1]", '{"v": 1}', '{"k": [1], "v": 1}', '{"k": 1}',
+                                 '{"k": 1, "v": true}', "not json"])
+def test_records_after_the_right_header_are_checked(tmp_path, bad):
+    """A record the key cannot be taken of, or without a declared field of its type, is one
+    line naming the file and the line, not a KeyError/TypeError later."""
+    p = tmp_path / "r.jsonl"
+    text = f'{{"a": 1}}\n{{"k": 0, "v": 0.5}}\n{bad}\n{{"k": 2, "v": 1.0}}\n'
+    p.write_text(text)
+    log = RecordFile(p, {"a": 1}, key=lambda r: r["k"], what="scan", fields={"v": float})
+    with pytest.raises(InvalidInput, match=r"r\.jsonl:3 holds no scan record"):
+        log.open()
+    assert p.read_text() == text
+
+
+def test_a_cut_last_record_is_dropped_and_a_whole_one_kept(tmp_path):
+    p = tmp_path / "r.jsonl"
+    p.write_text('{"a": 1}\n{"k": 0}\n{"k": 1, "v"')  # killed mid-record
+    assert sorted(RecordFile(p, {"a": 1}, key=lambda r: r["k"]).open()) == [0]
+    assert p.read_text() == '{"a": 1}\n{"k": 0}\n'  # dropped, so the next one is whole
+    p.write_text('{"a": 1}\n{"k": 0}')  # a whole record without its newline
+    assert sorted(RecordFile(p, {"a": 1}, key=lambda r: r["k"]).open()) == [0]
+    assert p.read_text() == '{"a": 1}\n{"k": 0}\n'
+    p.write_text('{"a"')  # the header itself cut short: a new file
+    assert RecordFile(p, {"a": 1}, key=lambda r: r["k"]).open() == {}
+    assert p.read_text() == '{"a": 1}\n'
+
+
+def test_append_drops_a_cut_line_and_completes_a_whole_one(tmp_path):
+    p = tmp_path / "r.jsonl"
+    p.write_text('{"key": "k", "point": {"x": 0}, "res')
+    append_record(p, {"key": "k", "point": {"x": 1}, "result": {}})
+    assert [r["point"]["x"] for r in read_records(p)] == [1]
+    p.write_text('{"key": "k", "point": {"x": 0}, "result": {}}')
+    append_record(p, {"key": "k", "point": {"x": 1}, "result": {}})
+    assert [r["point"]["x"] for r in read_records(p)] == [0, 1]
+
+
+def test_an_unwritable_results_file_is_refused_before_computing(tmp_path):
+    seen = []
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(InvalidInput, match="cannot"):
+        run_sweep(square, [{"x": 1}], out=blocker / "r.jsonl", key="k", jobs=1,
+                  on_record=seen.append)
+    assert seen == []
+
+
+# ------------------------------------------------------------------ two real processes
+_WRITER = textwrap.dedent("""
+    import json, sys
+    from stridelab.analysis.records import RecordFile
+    path, who, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    for i in range(n):
+        if i % 4 == 0:  # opened again: it reads (and may heal) what the other appends to
+            log = RecordFile(path, {"kind": "test"}, key=lambda r: (r["who"], r["i"]))
+            log.open()
+        # lines of up to 64 kB: many pages each, so that an unlocked writer could be cut
+        log.append({"who": who, "i": i, "pad": "x" * (i * 1357 % 65_536)})
+""")
+
+
+def _run_pair(script: str, path, n: int) -> None:
+    procs = [subprocess.Popen([sys.executable, "-c", script, str(path), who, str(n)],
+                              stderr=subprocess.PIPE) for who in ("a", "b")]
+    for pr in procs:
+        _, err = pr.communicate(timeout=120)
+        assert pr.returncode == 0, err.decode()[-2000:]
+
+
+def test_two_processes_appending_to_one_record_file_lose_nothing(tmp_path):
+    p = tmp_path / "shared.jsonl"
+    n = 150
+    _run_pair(_WRITER, p, n)
+    lines = p.read_text().split("\n")
+    assert lines[-1] == ""  # ends with a newline: no cut line
+    recs = [json.loads(ln) for ln in lines[:-1]]  # every line whole JSON
+    assert recs[0] == {"kind": "test"} and {"kind": "test"} not in recs[1:]  # one header
+    got = sorted((r["who"], r["i"]) for r in recs[1:])
+    assert got == sorted((w, i) for w in "ab" for i in range(n))  # nothing lost, no repeats
+    assert all(len(r["pad"]) == r["i"] * 1357 % 65_536 for r in recs[1:])
+    assert len(RecordFile(p, {"kind": "test"}, key=lambda r: (r["who"], r["i"])).open()) == 2 * n
+
+
+_SWEEPER = textwrap.dedent("""
+    import sys
+    from stridelab.analysis.sweep import run_sweep
+    from stridelab.testing.sweeps import square
+    path, who, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    # each process its own points, some shared: a shared point is at most computed by both
+    pts = [{"x": i, "pad": "y" * (i * 997 % 100_000)} for i in range(n)]
+    if who == "b":
+        pts = pts[::-1]
+    run_sweep(square, pts, out=path, key="shared", jobs=1)
+""")
+
+
+def test_two_sweeps_on_one_results_file_keep_every_record_whole(tmp_path):
+    p = tmp_path / "sweep.jsonl"
+    n = 150
+    _run_pair(_SWEEPER, p, n)
+    text = p.read_text()
+    assert text.endswith("\n")
+    recs = [json.loads(ln) for ln in text.splitlines()]
+    assert recs == read_records(p)
+    assert {r["point"]["x"] for r in recs} == set(range(n))
+    assert all(r["result"]["y"] == r["point"]["x"] ** 2 for r in recs)
+    # a rerun finds every point done
+    new = []
+    run_sweep(square, [{"x": i, "pad": "y" * (i * 997 % 100_000)} for i in range(n)],
+              out=p, key="shared", jobs=1, on_record=new.append)
+    assert new == []
+
+
+def test_append_line_writes_a_whole_line(tmp_path):
+    p = tmp_path / "sub" / "r.jsonl"
+    append_line(p, json.dumps({"x": 1}))
+    append_line(p, json.dumps({"x": 2}))
+    assert p.read_text() == '{"x": 1}\n{"x": 2}\n'
