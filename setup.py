@@ -1,10 +1,10 @@
-"""Build of the compiled kernels — Lemke's pivoting loop (backends/_lemke_kernel.pyx), the
-Pinocchio backend's rigid-ground step around it (backends/_pin_step_kernel.pyx) and the row
+"""Build of the compiled kernels — Lemke's pivoting loop (backends/pinocchio/lemke_kernel.pyx),
+the Pinocchio backend's rigid-ground step around it (backends/pinocchio/step_kernel.pyx) and the row
 assembly of `wang2012` (controllers/_wang2012_kernel.pyx); all other metadata and the
 package layout are in pyproject.toml.
 
 The extensions are optional: where they cannot be compiled (no C compiler) the install still
-succeeds, controllers/wang2012.py assembles its rows with numpy, and backends/lcp.py falls
+succeeds, controllers/wang2012.py assembles its rows with numpy, and backends/pinocchio/lcp.py falls
 back to its numpy pivoting loop (tests/test_lcp_kernel.py and the kernel test of
 tests/test_wang2012.py fail then, unless STRIDELAB_ALLOW_NUMPY_LEMKE=1, so CI notices).
 ``-ffp-contract=off`` keeps ``x - d * xr`` two roundings, as in numpy, so the pivots are
@@ -18,13 +18,13 @@ from setuptools import Extension, setup
 
 args = [] if sys.platform == "win32" else ["-O2", "-ffp-contract=off"]
 kernel = Extension(
-    "stridelab.backends._lemke_kernel",
-    ["backends/_lemke_kernel.pyx"],
+    "stridelab.backends.pinocchio.lemke_kernel",
+    ["backends/pinocchio/lemke_kernel.pyx"],
     extra_compile_args=args,
 )
 step = Extension(
-    "stridelab.backends._pin_step_kernel",
-    ["backends/_pin_step_kernel.pyx"],
+    "stridelab.backends.pinocchio.step_kernel",
+    ["backends/pinocchio/step_kernel.pyx"],
     extra_compile_args=args,
 )
 rows = Extension(

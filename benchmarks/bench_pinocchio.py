@@ -13,10 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from stridelab.backends import lcp
-from stridelab.backends._pin_contact import all_corners_problem
-from stridelab.backends.lcp import ContactProblem, friction_directions, solve_pyramid
-from stridelab.backends.pinocchio import PinocchioPlant
+from stridelab.backends.pinocchio import PinocchioPlant, lcp
+from stridelab.backends.pinocchio.contact import all_corners_problem
+from stridelab.backends.pinocchio.lcp import ContactProblem, friction_directions, solve_pyramid
 from stridelab.core.models import FloatingModel
 from stridelab.core.plant import GroundModel, PlantSettings
 from stridelab.core.robot import JOINT_NAMES, RobotParams
@@ -78,7 +77,7 @@ def cases():
     yield ("pinocchio: LCP 8 contacts, Lemke cold, sliding feet",
            lambda: solve_pyramid(slide, D), 50)
     # the same two cold solves on the numpy path (what runs when the compiled kernel,
-    # backends/_lemke_kernel.pyx, is not built)
+    # backends/pinocchio/lemke_kernel.pyx, is not built)
     yield ("pinocchio: LCP 8 contacts, Lemke cold, resting feet, numpy path",
            _numpy_path(lambda: solve_pyramid(stand, D)), 50)
     yield ("pinocchio: LCP 8 contacts, Lemke cold, sliding feet, numpy path",

@@ -185,7 +185,7 @@ def step_vs_corners():
     of a 2-step walk, grouped by active corners; 0 corners: the robot in the air; the LCP
     alone (warm, as the step solves it) beside it; `pin.constraintDynamics` (4 rigid 3D
     contacts) and ``pin.aba`` in the same run."""
-    from stridelab.backends.lcp import lemke
+    from stridelab.backends.pinocchio.lcp import lemke
 
     plant, snaps = step_snapshots(2)
     groups: dict[int, list] = {}

@@ -1,4 +1,4 @@
-"""The Pinocchio backend (backends/pinocchio.py): stepping, rigid and soft contact, reports,
+"""The Pinocchio backend (backends/pinocchio/): stepping, rigid and soft contact, reports,
 snapshots. Physics facts are checked against closed forms (weight, Coulomb's angle, sink
 depth, free flight) and against the foundation's impact map."""
 
@@ -394,7 +394,7 @@ def test_snapshot_restore_is_bit_for_bit(solver, ground):
 def _walk_states(monkeypatch, impl=None, general=False, steps=1):
     """States of a ``steps``-step `wang2012` walk on the rigid ground, with the rigid step
     implementation ``impl`` (a class), or with the general step of the soft/cone paths."""
-    import stridelab.backends.pinocchio as bp
+    import stridelab.backends.pinocchio.plant as bp
     from stridelab.analysis.walking import walk
 
     if impl is not None:
@@ -413,18 +413,18 @@ def _walk_states(monkeypatch, impl=None, general=False, steps=1):
 
 
 def test_rigid_step_compiled_and_numpy_give_the_same_trajectory(monkeypatch):
-    """The compiled step (backends/_pin_step_kernel.pyx) and its numpy twin make the same
+    """The compiled step (backends/pinocchio/step_kernel.pyx) and its numpy twin make the same
     BLAS/LAPACK calls and the same element-wise operations: one step of walking (~1500
     ticks, impacts included) is the same to the last bit."""
     import os
 
-    import stridelab.backends.pinocchio as bp
-    from stridelab.backends._pin_contact import RigidStepNumpy
+    import stridelab.backends.pinocchio.plant as bp
+    from stridelab.backends.pinocchio.contact import RigidStepNumpy
 
     if bp._RigidStepCompiled is None:
         if os.environ.get("STRIDELAB_ALLOW_NUMPY_LEMKE") == "1":
             pytest.skip("compiled step not built (allowed by STRIDELAB_ALLOW_NUMPY_LEMKE)")
-        pytest.fail("backends/_pin_step_kernel.pyx is not built (pip install -e .)")
+        pytest.fail("backends/pinocchio/step_kernel.pyx is not built (pip install -e .)")
     with monkeypatch.context() as mp:
         a = _walk_states(mp, bp._RigidStepCompiled)
     with monkeypatch.context() as mp:
@@ -450,7 +450,7 @@ def test_rigid_step_agrees_with_the_general_step(monkeypatch):
 def test_psd_solve_on_a_rank_deficient_delassus_block():
     """Four coplanar corners of one sole: G_nn has rank 3; a consistent right-hand side is
     solved exactly (the displacement is that of the least-squares solve)."""
-    from stridelab.backends._pin_contact import psd_solve
+    from stridelab.backends.pinocchio.contact import psd_solve
 
     rng = np.random.default_rng(1)
     J = rng.normal(size=(3, 20))
@@ -467,8 +467,8 @@ def test_psd_solve_on_a_rank_deficient_delassus_block():
 def test_foot_wrenches_compiled_numpy_and_from_points_agree_bit_for_bit():
     """The sole wrenches of foot_contacts (compiled, numpy twin) are the numbers of
     `FootContact.from_points` on the same corners, exactly, on loads of every pattern."""
-    import stridelab.backends.pinocchio as bp
-    from stridelab.backends._pin_contact import foot_wrenches_numpy
+    import stridelab.backends.pinocchio.plant as bp
+    from stridelab.backends.pinocchio.contact import foot_wrenches_numpy
     from stridelab.core.plant import ContactPoint, FootContact
 
     rng = np.random.default_rng(3)
@@ -490,10 +490,10 @@ def test_foot_wrenches_compiled_numpy_and_from_points_agree_bit_for_bit():
 
 
 def test_body_check_shortcuts_give_the_full_answer():
-    """`_pin_body.BodyCheck` skips joints that cannot be near the ground (reach bound): on
-    random poses at heights from below the ground to above standing it answers what the
+    """`backends.pinocchio.body.BodyCheck` skips joints that cannot be near the ground (reach
+    bound): on random poses at heights from below the ground to above standing it answers what the
     full check (FK of every joint, every torso corner) answers."""
-    from stridelab.backends._pin_body import _CORNERS, _LEG_RADIUS, BodyCheck
+    from stridelab.backends.pinocchio.body import _CORNERS, _LEG_RADIUS, BodyCheck
 
     robot = RobotParams()
     fm = FloatingModel(robot)

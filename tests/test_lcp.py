@@ -1,5 +1,5 @@
 """Lemke's method and the friction-pyramid contact LCP (backends/lcp.py), and the agreement
-of Lemke with Pinocchio's cone solvers (backends/_pin_cone.py) on sticking contact."""
+of Lemke with Pinocchio's cone solvers (backends/pinocchio/cone.py) on sticking contact."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from stridelab.backends._pin_cone import PinConeSolver, pgs_relaxation
-from stridelab.backends.lcp import (
+from stridelab.backends.pinocchio.cone import PinConeSolver, pgs_relaxation
+from stridelab.backends.pinocchio.lcp import (
     ContactProblem,
     friction_directions,
     lcp_residuals,
@@ -227,7 +227,7 @@ def test_trivial_and_pivot_cap():
 # ---------------------------------------------------------------------- Lemke vs the cone
 def _standing_problem():
     """The contact problem of the standing robot's first step (8 sole corners, rigid)."""
-    from stridelab.backends._pin_contact import SoleCorners
+    from stridelab.backends.pinocchio.contact import SoleCorners
     from stridelab.core.models import FloatingModel
     from stridelab.core.robot import RobotParams
     from stridelab.core.state import RobotState
@@ -270,7 +270,7 @@ def test_lemke_and_cone_agree_on_resting_feet(kind):
 
 def test_pgs_relaxation_keeps_pinocchio_pgs_convergent():
     """Pinocchio 4.1's PGS steps both tangents of a point by ω / min(G_xx, G_yy); a sole
-    corner's block is anisotropic, and ω = 1 stalls (documented in backends/_pin_cone.py)."""
+    corner's block is anisotropic, and ω = 1 stalls (documented in backends/pinocchio/cone.py)."""
     p, J, Minv, v_free, model, joints = _standing_problem()
     assert pgs_relaxation(p.G) < 1.0
     sol = PinConeSolver(model, "pgs", joints, 0.7, 1e-10, 5000).solve(p, np.arange(8), None)

@@ -1,4 +1,4 @@
-"""The compiled Lemke kernel (backends/_lemke_kernel.pyx) against the numpy path of
+"""The compiled Lemke kernel (backends/pinocchio/lemke_kernel.pyx) against the numpy path of
 backends/lcp.py: the same pivots, bases and answers, on hypothesis-generated contact LCPs
 and on the robot's resting and sliding problems; and the kernel is the one in use.
 
@@ -21,16 +21,16 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_lcp import _problem, contact_cases
 
-from stridelab.backends import lcp
-from stridelab.backends.lcp import friction_directions, lemke, pyramid_lcp, solve_pyramid
+from stridelab.backends.pinocchio import lcp
+from stridelab.backends.pinocchio.lcp import friction_directions, lemke, pyramid_lcp, solve_pyramid
 from stridelab.core.errors import SolverFailure
 
 try:
-    from stridelab.backends import _lemke_kernel
+    from stridelab.backends.pinocchio import lemke_kernel
 except ImportError:  # pragma: no cover - only without a C compiler at install time
-    _lemke_kernel = None
+    lemke_kernel = None
 
-if _lemke_kernel is None:
+if lemke_kernel is None:
     if os.environ.get("STRIDELAB_ALLOW_NUMPY_LEMKE") == "1":
         pytest.skip("compiled Lemke kernel not built (allowed by STRIDELAB_ALLOW_NUMPY_LEMKE)",
                     allow_module_level=True)
@@ -38,18 +38,19 @@ if _lemke_kernel is None:
 REL = 1e-12
 # without the kernel only test_kernel_is_built_and_in_use fails (the build is broken)
 needs_kernel = pytest.mark.skipif(
-    _lemke_kernel is None,
-    reason="backends/_lemke_kernel is not built: test_kernel_is_built_and_in_use fails instead")
+    lemke_kernel is None,
+    reason="backends/pinocchio/lemke_kernel is not built: test_kernel_is_built_and_in_use "
+           "fails instead")
 
 
 def test_kernel_is_built_and_in_use():
-    assert _lemke_kernel is not None, (
-        "stridelab.backends._lemke_kernel is not importable: the extension was not built "
+    assert lemke_kernel is not None, (
+        "stridelab.backends.pinocchio.lemke_kernel is not importable: the extension was not built "
         "(pip install -e . compiles it; set STRIDELAB_ALLOW_NUMPY_LEMKE=1 to accept numpy)")
     assert lcp.PIVOTING == "compiled"
     assert lcp._lemke_run is lcp._lemke_run_compiled
-    assert lcp._try_basis is _lemke_kernel.try_basis
-    assert lcp._cold_start is _lemke_kernel.cold_start
+    assert lcp._try_basis is lemke_kernel.try_basis
+    assert lcp._cold_start is lemke_kernel.cold_start
 
 
 @contextlib.contextmanager
@@ -98,7 +99,7 @@ def _compare_runs(A, c, pivot_tol=1e-12, tol=1e-9):
     cap = 50 * n + 100
     for cover in lcp._covers(n):
         out = []
-        for run, start in ((lcp._lemke_run_compiled, _lemke_kernel.cold_start),
+        for run, start in ((lcp._lemke_run_compiled, lemke_kernel.cold_start),
                            (lcp._lemke_run_numpy, lcp._cold_start_numpy)):
             s = start(c, cover, pivot_tol)
             try:
@@ -126,7 +127,7 @@ def test_cold_start_matches():
         c = rng.normal(size=n)
         c[rng.integers(0, n)] = c.min()  # a tie for the entering row
         for cover in lcp._covers(n):
-            a = _lemke_kernel.cold_start(c, cover, 1e-12)
+            a = lemke_kernel.cold_start(c, cover, 1e-12)
             b = lcp._cold_start_numpy(c, cover, 1e-12)
             assert a[4] == b[4]
             for u, v in zip(a[:4], b[:4], strict=True):
@@ -178,7 +179,7 @@ def test_pivot_cap_and_failure_messages_match():
 
 def _robot_problem(robot, state, dt=1e-3):
     """The contact problem of the first step from ``state`` with all 8 corners."""
-    from stridelab.backends._pin_contact import all_corners_problem
+    from stridelab.backends.pinocchio.contact import all_corners_problem
     from stridelab.core.models import FloatingModel
 
     return all_corners_problem(FloatingModel(robot), state, dt)

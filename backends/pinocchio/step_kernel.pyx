@@ -1,7 +1,7 @@
 # cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True
 # cython: initializedcheck=False, nonecheck=False
 """Compiled rigid-ground step of the Pinocchio backend around the LCP: `RigidStep` is
-`backends._pin_contact.RigidStepNumpy` (read its docstring for the method) without the
+`contact.RigidStepNumpy` (read its docstring for the method) without the
 Python/numpy call overhead, with the same numbers bit for bit:
 
 * every dot product, factorisation and triangular solve calls the very BLAS / LAPACK routine
@@ -56,7 +56,7 @@ _dgesv = <dgesv_t>_capsule(_cython_lapack, "dgesv")
 _dpotrf = <dpotrf_t>_capsule(_cython_lapack, "dpotrf")
 _dpotrs = <dpotrs_t>_capsule(_cython_lapack, "dpotrs")
 
-# the interface backends/pinocchio.py expects; bump it with any change of RigidStep, so that a
+# the interface backends/pinocchio/plant.py expects; bump it with any change of RigidStep, so that a
 # stale build (the .pyx changed, not rebuilt) is not used
 API = 3
 
@@ -73,7 +73,7 @@ cdef void _gemv(char trans, double[::1, :] a, double *x, double beta, double *y)
 
 
 cdef class RigidStep:
-    """See `backends._pin_contact.RigidStepNumpy`: the same interface and numbers."""
+    """See `contact.RigidStepNumpy`: the same interface and numbers."""
 
     cdef public object local, sole_offset, tau, tau_idx, v_free, P, centres, idx, A, c
     cdef public Py_ssize_t nv, m
@@ -222,7 +222,7 @@ cdef class RigidStep:
             if zi > 0.0 and zi + dt * gn >= 0.0:
                 gv[3 * a + 2] = gn + zi / dt
         self._Ja, self._G, self._za, self._dt = Ja, G, za, dt
-        # the pyramid LCP, entry by entry as `_pin_contact._pyramid`
+        # the pyramid LCP, entry by entry as `contact._pyramid`
         K = k + k * mm
         N = K + k
         A = np.zeros((N, N))
@@ -297,7 +297,7 @@ cdef class RigidStep:
             b[idx[i], mm + 1] = s[K + i]
 
     def solve_warm(self, guess, double tol):
-        """What `backends.lcp.lemke` answers without pivoting: (z, basis, warm) when c ≥ 0
+        """What `lcp.lemke` answers without pivoting: (z, basis, warm) when c ≥ 0
         (z = 0) or when the principal system of ``guess`` is feasible (``_try_basis``:
         LAPACK ``dgesv``, the same check); None otherwise, and when the LCP is not finite
         (`lemke` then raises)."""
@@ -450,7 +450,7 @@ cdef class RigidStep:
 
 cdef void _psd_solve(double *a, double *b, double *out, Py_ssize_t n,
                      double rtol) noexcept nogil:
-    """`backends._pin_contact.psd_solve` (a: n × n row-major, overwritten)."""
+    """`contact.psd_solve` (a: n × n row-major, overwritten)."""
     cdef Py_ssize_t piv[NC]
     cdef double y[NC]
     cdef Py_ssize_t i, j, p, c, rank = 0
@@ -508,7 +508,7 @@ cdef void _psd_solve(double *a, double *b, double *out, Py_ssize_t n,
 
 
 def foot_wrenches(P, forces, centres):
-    """`backends._pin_contact.foot_wrenches_numpy`: the wrench of each sole's loaded corners
+    """`contact.foot_wrenches_numpy`: the wrench of each sole's loaded corners
     (f_z > 0) about its centre, with `FootContact.from_points`'s sums (sequential, as numpy
     sums these few terms), and the loaded mask."""
     cdef const double[:, :] Pv = P, Fv = forces, Cv = centres

@@ -38,8 +38,8 @@ the covering vector ``B e`` (B the basis matrix): the artificial variable makes 
 at once and only the part of the basis that changed is pivoted (2–3 pivots on average for
 a perturbed 8-contact problem, against ~17 cold). Speed: numpy calls cost 1–4 µs each on
 the reference machine and a pivot takes about a dozen, so a pivot costs 20–40 µs and a cold
-8-contact solve 0.7–4 ms on the numpy path. The compiled kernel (backends/_lemke_kernel.pyx,
-built by pip install; see setup.py) runs the same pivots, bit for bit, at about 2 µs each
+8-contact solve 0.7–4 ms on the numpy path. The compiled kernel (`lemke_kernel.pyx` beside
+this file, built by pip install; see setup.py) runs the same pivots, bit for bit, at about 2 µs each
 (cold 8-contact solve 0.18–0.37 ms); the numpy path is kept as the fallback when it is not
 built. See benchmarks/bench_pinocchio.py.
 """
@@ -53,10 +53,10 @@ from scipy.linalg.blas import dgemv as _dgemv
 from scipy.linalg.blas import dger as _dger
 from scipy.linalg.lapack import dgesv as _dgesv
 
-from ..core.errors import SolverFailure
+from ...core.errors import SolverFailure
 
-try:  # the compiled pivoting loop (backends/_lemke_kernel.pyx); see `_lemke_run` below
-    from . import _lemke_kernel
+try:  # the compiled pivoting loop (backends/pinocchio/lemke_kernel.pyx); see `_lemke_run` below
+    from . import lemke_kernel as _lemke_kernel
 except ImportError:  # not built (no C compiler at install time): the numpy loop is used
     _lemke_kernel = None
 if getattr(_lemke_kernel, "API", None) != 1:  # not built, or a stale build (pip install -e .)
@@ -307,7 +307,7 @@ def _lemke_run_numpy(A, c, basic, Binv, x, d, r, cap, tol, pivot_tol):
 
 
 def _lemke_run_compiled(A, c, basic, Binv, x, d, r, cap, tol, pivot_tol):
-    """`_lemke_run_numpy` by the compiled kernel (backends/_lemke_kernel.pyx): the same
+    """`_lemke_run_numpy` by the compiled kernel (backends/pinocchio/lemke_kernel.pyx): the same
     pivots, operation for operation (same BLAS calls, same tie and lexicographic rules);
     the terminal checks are `_finish`'s, compiled but for its rare tableau fallback."""
     status, got, pivots = _lemke_kernel.lemke_run(

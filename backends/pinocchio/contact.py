@@ -1,7 +1,7 @@
 """Kinematics of the eight sole corners for the Pinocchio backend: world positions and point
 Jacobians (Pinocchio velocity coordinates) from one kinematics pass; and the lean rigid-ground
 step around the LCP (`RigidStepNumpy`, the numpy twin of the compiled
-backends/_pin_step_kernel.pyx)."""
+backends/pinocchio/step_kernel.pyx)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from ..core.models import FloatingModel
-from ..core.robot import SIDES
+from ...core.models import FloatingModel
+from ...core.robot import SIDES
 
 #: corners per sole (P1..P4, `RobotParams.sole_corners_in_foot` order)
 N_PER_FOOT = 4
@@ -85,7 +85,7 @@ def all_corners_problem(fm: FloatingModel, state, dt: float = 1e-3, friction: fl
 # ---------------------------------------------------------------------- the lean rigid step
 class RigidStepNumpy:
     """The rigid-ground Lemke step of `PinocchioPlant` around the LCP solve, in numpy: the
-    reference of the compiled `_pin_step_kernel.RigidStep` (same interface, same numbers bit
+    reference of the compiled `step_kernel.RigidStep` (same interface, same numbers bit
     for bit: every dot product is the same scipy BLAS/LAPACK call on the same arrays, every
     other operation one IEEE operation per element in the same order).
 
@@ -190,7 +190,7 @@ class RigidStepNumpy:
         had8[self.idx] = True
 
     def solve_warm(self, guess, tol: float):
-        """What `backends.lcp.lemke` answers without pivoting: (z, basis, warm) when c ≥ 0
+        """What `lcp.lemke` answers without pivoting: (z, basis, warm) when c ≥ 0
         (z = 0) or when the principal system of ``guess`` is feasible; None otherwise, and
         when the LCP is not finite (`lemke` then raises)."""
         from .lcp import _try_basis_numpy
@@ -237,7 +237,7 @@ class RigidStepNumpy:
 
 
 def _pyramid(G, g, D, mu, k):
-    """The pyramid LCP (A, c) of `backends.lcp.pyramid_lcp`, entry by entry:
+    """The pyramid LCP (A, c) of `lcp.pyramid_lcp`, entry by entry:
     A = [[T G Tᵀ, E], [μ, −Eᵀ, 0]] with T σ = [σ_n; Dᵀ σ_t]."""
     m = D.shape[1]
     K = k + k * m

@@ -4,7 +4,7 @@ Dynamics: the free-flyer model of `core.models.FloatingModel` (built from the on
 Pinocchio's CRBA, nonlinear effects and frame Jacobians. On the rigid ground with Lemke (the
 default) the step factors M = Uᵀ U once (LAPACK) and works with solves only: v_free, and for
 the active corners only W = U⁻ᵀ Jᵀ, the Delassus matrix G = Wᵀ W and M⁻¹ Jᵀ = U⁻¹ W
-(`_pin_contact.RigidStepNumpy`, compiled as backends/_pin_step_kernel.pyx, the same numbers
+(`contact.RigidStepNumpy`, compiled as backends/step_kernel.pyx, the same numbers
 bit for bit); the soft ground and the cone solvers form M⁻¹ from Pinocchio's tree-sparse
 Cholesky factorisation. Time stepping at the velocity level, semi-implicit (symplectic)
 Euler::
@@ -36,9 +36,9 @@ but not touching simply gets no impulse. Per corner, rows x, y (friction) and z 
   and spring biases (backward-Euler Kelvin–Voigt), or explicit penalty forces.
 
 Solvers (``contact_solver``): ``"lemke"`` — the Stewart–Trinkle/Anitescu LCP on a friction
-pyramid of ``friction_edges`` edges (`backends.lcp`), warm-started from the previous step's
+pyramid of ``friction_edges`` edges (`lcp`), warm-started from the previous step's
 basis; ``"pgs"``/``"admm"`` — Pinocchio's constraint solvers on the exact Coulomb cone
-(`backends._pin_cone`). Reported contact forces are the step's impulses divided by dt, at
+(`cone`). Reported contact forces are the step's impulses divided by dt, at
 the corner positions where the problem was set up (the start of the step).
 """
 
@@ -49,10 +49,10 @@ from typing import Any, ClassVar
 import numpy as np
 import pinocchio as pin
 
-from ..core.errors import InvalidInput, InvalidParameter
-from ..core.hookspecs import hookimpl
-from ..core.models import FloatingModel
-from ..core.plant import (
+from ...core.errors import InvalidInput, InvalidParameter
+from ...core.hookspecs import hookimpl
+from ...core.models import FloatingModel
+from ...core.plant import (
     ContactPoint,
     FootContact,
     FootContacts,
@@ -60,29 +60,29 @@ from ..core.plant import (
     PlantSettings,
     check_torques,
 )
-from ..core.robot import SIDES, RobotParams
-from ..core.state import RobotState
-from ._pin_cone import CONE_SOLVERS, PinConeSolver
-from ._pin_contact import (
+from ...core.robot import SIDES, RobotParams
+from ...core.state import RobotState
+from ..soft_ground import SoftGround, SoftParams
+from .cone import CONE_SOLVERS, PinConeSolver
+from .contact import (
     N_CORNERS,
     N_PER_FOOT,
     RigidStepNumpy,
     SoleCorners,
     foot_wrenches_numpy,
 )
-from ._pin_push import generalized_push
 from .lcp import (
     ContactProblem,
     friction_directions,
     lemke,
     solve_pyramid,
 )
-from .soft_ground import SoftGround, SoftParams
+from .push import generalized_push
 
-try:  # the compiled twins of RigidStepNumpy, foot_wrenches_numpy (_pin_step_kernel.pyx)
-    from ._pin_step_kernel import API as _STEP_API
-    from ._pin_step_kernel import RigidStep as _RigidStepCompiled
-    from ._pin_step_kernel import foot_wrenches as _foot_wrenches_compiled
+try:  # the compiled twins of RigidStepNumpy, foot_wrenches_numpy (step_kernel.pyx)
+    from .step_kernel import API as _STEP_API
+    from .step_kernel import RigidStep as _RigidStepCompiled
+    from .step_kernel import foot_wrenches as _foot_wrenches_compiled
 except ImportError:  # not built: the numpy step is used
     _STEP_API, _RigidStepCompiled, _foot_wrenches_compiled = None, None, None
 if _STEP_API != 3:  # not built, or a stale build
@@ -218,7 +218,7 @@ class PinocchioPlant(Plant):
         self._tau = np.zeros(self._model.nv)
         self._tau_idx = 6 + self._pin_index
         #: the lean step of the default configuration (rigid ground, Lemke), compiled when
-        #: backends/_pin_step_kernel.pyx is built (`RIGID_STEP` says which)
+        #: backends/step_kernel.pyx is built (`RIGID_STEP` says which)
         self._rigid = None
         if self._soft is None and self._cone is None:
             self._rigid = _RigidStep(self._model.nv, self._D, self._mu,
@@ -234,7 +234,7 @@ class PinocchioPlant(Plant):
                 assert F.parentJoint == S.parentJoint  # the sole centre is fixed on the foot
                 off[i] = (F.placement.inverse() * S.placement).translation
             rs.sole_offset = off
-        self._body = None  # `_pin_body.BodyCheck`, made on first use
+        self._body = None  # `body.BodyCheck`, made on first use
         self._closed = False
         self.last_solve: dict[str, Any] = {}
         self.reset(RobotState.standing(robot))
@@ -326,7 +326,7 @@ class PinocchioPlant(Plant):
         self._finish(v_new, P, forces, centres)
 
     def _step_rigid(self, torques) -> None:
-        """The rigid-ground Lemke step (the default): `_pin_contact.RigidStepNumpy` or its
+        """The rigid-ground Lemke step (the default): `contact.RigidStepNumpy` or its
         compiled twin does everything around Pinocchio's dynamics and Lemke (whose pivoting
         runs only when the previous step's basis does not solve this step's LCP)."""
         tau_j = torques  # checked and limited by `Plant.step`
@@ -491,7 +491,7 @@ class PinocchioPlant(Plant):
         their visual cylinders) touching the ground plane."""
         self._check_open()
         if self._body is None:
-            from ._pin_body import BodyCheck
+            from .body import BodyCheck
 
             self._body = BodyCheck(self._fm)
         return self._body(self.state())
@@ -541,7 +541,7 @@ class PinocchioPlant(Plant):
 
     def _check_open(self) -> None:
         if self._closed:
-            from ..core.errors import SimulationFailed
+            from ...core.errors import SimulationFailed
 
             raise SimulationFailed("the pinocchio plant is closed")
 

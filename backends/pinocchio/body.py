@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ..core.models import FloatingModel
-from ..core.robot import SIDES
-from ..core.state import RobotState
+from ...core.models import FloatingModel
+from ...core.robot import SIDES
+from ...core.state import RobotState
 
 #: the torso collision box of `core.robot` (depth x, width y, height z), base at the pelvis
 _TORSO_BOX = (0.15, 0.25, 0.40)

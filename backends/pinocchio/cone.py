@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ..core.errors import InvalidInput, SolverFailure
+from ...core.errors import InvalidInput, SolverFailure
 from .lcp import ContactProblem, sliding_flags
 
 CONE_SOLVERS = ("pgs", "admm")
