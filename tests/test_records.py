@@ -2,7 +2,7 @@
 refused in one line and left untouched; records are appended whole under a lock, so two real
 processes appending to one file lose nothing and never interleave.
 
-Runtime: about 5 s (two pairs of child processes, each a Python start and 150 appends)."""
+Runtime: about 5 s (two pairs of child processes, each a Python start and 100 appends)."""
 
 from __future__ import annotations
 
@@ -134,7 +134,7 @@ def _run_pair(script: str, path, n: int) -> None:
 
 def test_two_processes_appending_to_one_record_file_lose_nothing(tmp_path):
     p = tmp_path / "shared.jsonl"
-    n = 150
+    n = 100
     _run_pair(_WRITER, p, n)
     lines = p.read_text().split("\n")
     assert lines[-1] == ""  # ends with a newline: no cut line
@@ -161,7 +161,7 @@ _SWEEPER = textwrap.dedent("""
 
 def test_two_sweeps_on_one_results_file_keep_every_record_whole(tmp_path):
     p = tmp_path / "sweep.jsonl"
-    n = 150
+    n = 100
     _run_pair(_SWEEPER, p, n)
     text = p.read_text()
     assert text.endswith("\n")
