@@ -159,12 +159,12 @@ class PathController(Controller):
         super().reset(state, stance)
         self._landing_since = None
         c = self.chain.coordinates(state, stance)
-        self._start_step(c.q, c.dq)
+        self._start_step(c.q, self._fit_velocity(c))
 
     def on_touchdown(self, event: StepEvent) -> None:
         super().on_touchdown(event)
         c = self.chain.coordinates(event.state, self.stance)
-        self._start_step(c.q, c.dq)
+        self._start_step(c.q, self._fit_velocity(c))
         self._landing_since = event.time if self.transition == "rest" else None
 
     def _follow_landing(self, state: RobotState, t: float) -> None:
@@ -179,11 +179,17 @@ class PathController(Controller):
         v = c.sole_twist
         speed = float(np.linalg.norm(v[:3]) + np.linalg.norm(v[3:]) * self._sole_radius)
         if speed > self.rest_speed:
-            self._start_step(c.q, c.dq)
+            self._start_step(c.q, self._fit_velocity(c))
         else:
             if t > self._landing_since:  # at rest after the impact: these corrections stay
-                self._start_step(c.q, c.dq)
+                self._start_step(c.q, self._fit_velocity(c))
             self._landing_since = None
+
+    def _fit_velocity(self, c) -> np.ndarray:
+        """The joint rates the per-step corrections are fitted to, from the stance coordinates
+        ``c``: the measured ones (a law that projects them onto its fixed-sole model overrides
+        this, `controllers.wang2012.Wang2012Controller`)."""
+        return c.dq
 
     @abc.abstractmethod
     def _start_step(self, q: np.ndarray, dq: np.ndarray) -> None:

@@ -48,6 +48,17 @@ if getattr(_kernel, "API", None) != 2:  # not built, or a stale build
 
 _XYZQUAT_ID = np.array([0.0, 0, 0, 0, 0, 0, 1])
 
+#: The law this issue adds over the paper's (issue 20), as `Wang2012Controller` parameters
+#: (``--param`` each, or ``controller_params=ROBUST_LAW``): the joint rates projected onto
+#: a resting stance sole (the impact transient), torques scaled by the measured mass ratio
+#: (0.1 s), and the event-based speed correction through ZMP_d (model error). The paper's
+#: law is every one of them at its default.
+ROBUST_LAW = {"velocity": "projected", "mass_feedback": 0.1, "speed_gain": 0.1,
+              "speed_integral": 0.05}
+
+#: the joint rates the law runs on (`Wang2012Controller`'s ``velocity``)
+VELOCITIES = ("measured", "projected")
+
 
 def _orientation_error(R: np.ndarray, Rd: np.ndarray) -> np.ndarray:
     """ξ_xy of eq. (13): ½ Σ_k r_k × r_k^d = ½ vex(R_d Rᵀ − R R_dᵀ), first two components."""
@@ -144,6 +155,16 @@ class _StepMemory:
     xi_c: Correction = field(default_factory=lambda: Correction.zero(2))
     u_s: SteeringCorrection = field(default_factory=lambda: SteeringCorrection.zero(10))
     theta_start: float = 0.0
+    #: the speed correction's ZMP_d shift along the sole's x for this step (m), from θ_s
+    zmp_shift: float = 0.0
+    zmp_shift_from: float = float("inf")
+    #: whether the Poincaré section has been crossed in this step (the speed correction)
+    section_seen: bool = False
+
+
+#: the ramp (rad of θ) over which the speed correction's ZMP shift goes from 0 to its value
+#: (3 s² − 2 s³: ZMP_d, which enters the rows by value only, stays continuous)
+ZMP_SHIFT_RAMP = 0.05
 
 
 class Rows:
@@ -162,20 +183,79 @@ class Wang2012Controller(PathController):
     ``eps_yaw`` replace its ε and ε_yaw (0 for ``eps_yaw``: the paper's single ε).
 
     ``transition``, ``rest_speed``, ``rest_window``: when the impact corrections are fixed
-    (`controllers.reference.PathController`)."""
+    (`controllers.reference.PathController`).
+
+    ``mass_feedback``: None (the paper's law) or a time constant (s). The law then scales its
+    torques by α̂, the ratio of the measured vertical ground force (both soles) to the one its
+    model predicted for the last tick (the root row of eq. 1, M_r q̈ + h_r), each low-passed
+    with that time constant, leaving out the landings (the rest window after a touchdown and
+    any tick with a sole force above 3 m g: impulses). A plant whose masses and inertias
+    are α times the model's needs exactly α times the model's torques for the same q̈, and
+    the ZMP rows (eq. 11), homogeneous in mass, give that same q̈; a payload is carried
+    approximately (every joint scaled alike). ``mass_ratio`` is the current α̂.
+
+    ``velocity``: the joint rates the law runs on. ``"measured"`` (the paper's law): the
+    measured q̇, whatever the stance sole does. ``"projected"``: q̇ projected onto the law's
+    own model, a stance sole at rest — the plastic 6D impact of eq. (7) applied to the
+    measured state in the stance chain, q̇⁺ = q̇ + M_jj⁻¹ M_jr v_sole (the joint rows of
+    M Δv = Jᵀ Λ carry no impulse). While the sole rests (|v_sole| ~ 1e-3 on every engine)
+    this moves q̇ by as little; during an engine's 1–3 tick impact, when the landing sole
+    still turns at 1–5 rad/s and θ̇ reads −0.06 instead of 1.2 (measured, pybullet), it
+    gives the rates the impact is about to produce, to which the corrections of eq. (26–27)
+    are fitted (docs/impact_transient.png, analysis/impact_transient.py)."""
 
     name = "wang2012"
     walks = True
     default_params = {"reference": None, "m1": None, "gains": None, "eps": None,
                       "eps_yaw": None, "correct_impacts": True, "transition": "rest",
-                      "rest_speed": 0.02, "rest_window": 0.01}
+                      "rest_speed": 0.02, "rest_window": 0.01, "velocity": "measured",
+                      "mass_feedback": None, "speed_gain": None, "speed_integral": 0.0,
+                      "zmp_shift_max": 0.01}
 
     def __init__(self, robot: RobotParams, reference: ReferencePath | None = None, m1=None,
                  gains: Wang2012Gains | None = None, correct_impacts: bool = True,
                  transition: str = "rest", rest_speed: float = 0.02,
                  rest_window: float = 0.01, eps: float | None = None,
-                 eps_yaw: float | None = None) -> None:
+                 eps_yaw: float | None = None, velocity: str = "measured",
+                 mass_feedback: float | None = None, speed_gain: float | None = None,
+                 speed_integral: float = 0.0, zmp_shift_max: float = 0.01) -> None:
         super().__init__(robot, transition, rest_speed, rest_window)
+        if velocity not in VELOCITIES:
+            raise InvalidParameter("velocity", velocity, f"valid: {', '.join(VELOCITIES)}")
+        self.velocity = velocity
+        if mass_feedback is not None:
+            try:
+                mass_feedback = float(mass_feedback)
+            except (TypeError, ValueError):
+                raise InvalidParameter("mass_feedback", mass_feedback, "a time constant in s "
+                                       "(> 0), or None for the paper's law") from None
+            if not (mass_feedback > 0 and np.isfinite(mass_feedback)):
+                raise InvalidParameter("mass_feedback", mass_feedback, "a time constant in s "
+                                       "(> 0), or None for the paper's law")
+        #: time constant (s) of the measured mass ratio (None: the paper's law, ratio 1)
+        self.mass_feedback = mass_feedback
+        self._weight_model = robot.total_mass * 9.81
+        self.mass_ratio = 1.0
+        for k, v in (("speed_gain", speed_gain), ("speed_integral", speed_integral),
+                     ("zmp_shift_max", zmp_shift_max)):
+            if v is None and k == "speed_gain":
+                continue
+            try:
+                ok = float(v) >= 0 and np.isfinite(float(v))
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise InvalidParameter(k, v, "a number >= 0 (m per rad/s; zmp_shift_max: m)"
+                                       + (", or None for the paper's law"
+                                          if k == "speed_gain" else ""))
+        #: the event-based speed correction (None: the paper's law): at the section, ZMP_d
+        #: moves along the sole by δ = speed_gain e + speed_integral Σe (m), e the θ̇ error
+        self.speed_gain = None if speed_gain is None else float(speed_gain)
+        self.speed_integral = float(speed_integral)
+        self.zmp_shift_max = float(zmp_shift_max)
+        #: per section crossed: θ̇ error, the shift asked and the one applied (saturated)
+        self.speed_log: list[dict] = []
+        self._speed_sum = 0.0
         if eps is not None or eps_yaw is not None:  # ε, ε_yaw over ``gains`` (default gains)
             base = gains or Wang2012Gains()
             try:
@@ -205,6 +285,8 @@ class Wang2012Controller(PathController):
         self.theta_m = 0.5 * (reference.theta_i + reference.theta_f)
         #: the Poincaré section θ* = 0.4 θ_i + 0.6 θ_f (§5.1), where the steering term starts
         self.theta_section = 0.4 * reference.theta_i + 0.6 * reference.theta_f
+        #: θ̇ of the reference at the section (the speed correction's target)
+        self.dtheta_section = self._reference_rate(self.theta_section)
         self._tick: tuple | None = None
         self._ref_at = getattr(reference, "at", None)
         self._k1 = self.gains.K1 / self.gains.eps
@@ -229,6 +311,27 @@ class Wang2012Controller(PathController):
         xi, dxi = self._ankle_error(q, dq, qd, dqd)
         self.mem.u_c = Correction(th, self.theta_m, y3, dy3 / dth)
         self.mem.xi_c = Correction(th, self.theta_m, xi, dxi / dth)
+
+    def _reference_rate(self, th: float) -> float | None:
+        """θ̇ of the reference motion at θ (None if the reference has no time law)."""
+        f, g = getattr(self.ref, "dq_of_time", None), getattr(self.ref, "time_of_theta", None)
+        if f is None or g is None:
+            return None
+        return float(THETA_WEIGHTS @ np.asarray(f(g(th)), float))
+
+    def _speed_section(self, th: float, dth: float) -> None:
+        """The event-based speed correction, once per step at θ*: set ZMP_d's shift."""
+        self.mem.section_seen = True
+        if self.dtheta_section is None:
+            raise InvalidParameter("speed_gain", self.speed_gain, "needs a reference with a "
+                                   "time law (dq_of_time, time_of_theta) for its target θ̇")
+        e = dth - self.dtheta_section
+        self._speed_sum += e
+        ask = self.speed_gain * e + self.speed_integral * self._speed_sum
+        d = float(np.clip(ask, -self.zmp_shift_max, self.zmp_shift_max))
+        self.mem.zmp_shift, self.mem.zmp_shift_from = d, th
+        self.speed_log.append({"theta": th, "dtheta_error": e, "asked": ask, "shift": d,
+                               "saturated": d != ask})
 
     def set_steering(self, beta, theta_s: float | None = None) -> None:
         """Set β (10 entries, in the stance chain's coordinates: mirrored for left stance like
@@ -294,6 +397,14 @@ class Wang2012Controller(PathController):
             h, dh, ddh = ref.h(th), ref.dh(th), ref.ddh(th)
             p = ref.zmp(th)
             px, py = float(p[0]), float(p[1])
+        mem = self.mem
+        if self.speed_gain is not None:
+            if not mem.section_seen and th >= self.theta_section:
+                self._speed_section(th, dth)
+            if th > mem.zmp_shift_from:
+                s = min(1.0, (th - mem.zmp_shift_from) / ZMP_SHIFT_RAMP)
+                px = px + mem.zmp_shift * s * s * (3.0 - 2.0 * s)
+                p = np.array((px, py))
         r.zmp_d = p
         qp, vp = self._qp, self._vp
         qp[7:] = q
@@ -403,11 +514,62 @@ class Wang2012Controller(PathController):
         tau = pin.rnea(self.chain.model, self.chain.data, self._qp, self._vp, ap)
         return tau[6:].copy(), r, ddq
 
+    def _fit_velocity(self, c) -> np.ndarray:
+        if self.velocity == "projected":
+            return self.project_velocity(c.q, c.dq, c.sole_pose, c.sole_twist)
+        return c.dq
+
+    def project_velocity(self, q: np.ndarray, dq: np.ndarray, sole_pose: pin.SE3,
+                         sole_twist: np.ndarray) -> np.ndarray:
+        """q̇ after a plastic impact that stops the stance sole (eq. 7 in the stance chain):
+        q̇ + M_jj⁻¹ M_jr v_r, with v_r the sole's twist in its own frame (``sole_twist``:
+        world axes, as `StanceCoordinates` has it)."""
+        m, d = self.chain.model, self.chain.data
+        qp = self._qp
+        qp[7:] = q
+        M = pin.crba(m, d, qp)  # upper triangle: M[:6, 6:] is M_rj
+        R = sole_pose.rotation
+        vr = np.concatenate([R.T @ sole_twist[:3], R.T @ sole_twist[3:]])
+        Mjj = np.triu(M[6:, 6:]) + np.triu(M[6:, 6:], 1).T
+        return dq + np.linalg.solve(Mjj, M[:6, 6:].T @ vr)
+
+    def reset(self, state: RobotState, stance) -> None:
+        super().reset(state, stance)
+        self.mass_ratio = 1.0
+        self.speed_log, self._speed_sum = [], 0.0
+        self._fz_meas = self._fz_model = self._weight_model
+        self._fz_last: float | None = None
+        self._t_last: float | None = None
+
+    def _update_mass_ratio(self, contacts: FootContacts | None, t: float) -> None:
+        """α̂ from the ground force the last step produced against what the model predicted
+        for it (`mass_feedback`)."""
+        last, self._fz_last = self._fz_last, None
+        t_last, self._t_last = self._t_last, t
+        if contacts is None or last is None or t_last is None or self._landing_since is not None:
+            return
+        fz = [contacts[s].force[2] for s in ("right", "left") if contacts[s].in_contact]
+        if not fz or max(fz) > 3.0 * self._weight_model or last < 0.3 * self._weight_model:
+            return  # an impulse, a foot in the air, or a model force too small to divide by
+        a = min(1.0, (t - t_last) / self.mass_feedback)
+        self._fz_meas += a * (float(sum(fz)) - self._fz_meas)
+        self._fz_model += a * (last - self._fz_model)
+        self.mass_ratio = self._fz_meas / self._fz_model
+
     def torques(self, state: RobotState, contacts: FootContacts, t: float) -> np.ndarray:
         self._follow_landing(state, t)
-        q, dq = self.chain.joint_coordinates(state, self.stance)
+        if self.mass_feedback is not None:
+            self._update_mass_ratio(contacts, t)
+        if self.velocity == "projected":
+            c = self.chain.coordinates(state, self.stance)
+            q, dq = c.q, self.project_velocity(c.q, c.dq, c.sole_pose, c.sole_twist)
+        else:
+            q, dq = self.chain.joint_coordinates(state, self.stance)
         tau_p, r, ddq = self.paper_torques(q, dq)
         self._tick = (state, q, r, ddq)
+        if self.mass_feedback is not None:
+            self._fz_last = float(r.Mr[2] @ ddq + r.hr[2])
+            tau_p = tau_p * self.mass_ratio
         return self.chain.paper_torques_to_canonical(tau_p, self.stance)
 
     def diagnostics(self) -> dict[str, np.ndarray]:
@@ -417,9 +579,12 @@ class Wang2012Controller(PathController):
         state, q, r, ddq = self._tick
         c = self.chain.coordinates(state, self.stance)
         th = theta(q)
-        return {"zmp_d": r.zmp_d, "zmp_d_world": zmp_world(c, r.zmp_d),
-                "theta": np.array([th]), "q2_error": np.array([q[1] - self.ref.h(th)[1]]),
-                "model_wrench": r.Mr @ ddq + r.hr}
+        out = {"zmp_d": r.zmp_d, "zmp_d_world": zmp_world(c, r.zmp_d),
+               "theta": np.array([th]), "q2_error": np.array([q[1] - self.ref.h(th)[1]]),
+               "model_wrench": r.Mr @ ddq + r.hr}
+        if self.mass_feedback is not None:
+            out["mass_ratio"] = np.array([self.mass_ratio])
+        return out
 
 
 @hookimpl
