@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -26,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.errors import InvalidInput, StridelabError
+from ..core.errors import InvalidInput, InvalidParameter, StridelabError
 
 #: version of `score`: a record file written by another version is not replayed
 SCORE_VERSION = 1
@@ -64,13 +65,38 @@ class SearchSettings:
         from ..core.registry import host
 
         host().backend(self.backend)  # an unknown engine is bad input, before any candidate
-        if self.steps < 1:
-            raise InvalidInput(f"steps must be >= 1, got {self.steps}")
-        if self.popsize < 2 or self.generations < 1:
-            raise InvalidInput(f"popsize must be >= 2 and generations >= 1, got "
-                               f"{self.popsize}, {self.generations}")
-        if not self.sigma > 0:
-            raise InvalidInput(f"sigma must be positive, got {self.sigma}")
+        # ranges: a candidate walks `steps` steps of 0.75 s, so 1000 is already ~10 min each;
+        # M1's entries are of order 1, so a first step of 10 in each is a search of noise
+        _check("steps", self.steps, 1, 1000, integer=True)
+        _check("popsize", self.popsize, 2, 1000, integer=True)
+        _check("generations", self.generations, 1, 10_000, integer=True)
+        _check("sigma", self.sigma, 0.0, 10.0, positive=True)
+        _check("rho_target", self.rho_target, 0.0, 10.0)
+        _check("rho_walk_max", self.rho_walk_max, 0.0, 100.0, positive=True)
+        _check("rho_weight", self.rho_weight, 0.0, 1e3)
+        _check("gain_weight", self.gain_weight, 0.0, 1e3)
+        # cma seeds from the clock for 0 (a rerun would then propose other candidates and
+        # never resume); numpy takes seeds below 2**32
+        _check("seed", self.seed, 1, 2**32 - 1, integer=True)
+        if not isinstance(self.perturb, dict):
+            raise InvalidParameter("perturb", self.perturb, "must be a table of paper "
+                                   "coordinates and their initial errors (rad, rad/s)")
+        for k, v in self.perturb.items():
+            _check(f"perturb.{k}", v, -10.0, 10.0)  # rad, rad/s: past them no start at all
+
+
+def _check(name: str, v: object, lo: float, hi: float, integer: bool = False,
+           positive: bool = False) -> None:
+    """One `InvalidParameter` unless ``v`` is a number (an integer if ``integer``) in
+    [lo, hi] (lo excluded if ``positive``)."""
+    kind = numbers.Integral if integer else numbers.Real
+    ok = isinstance(v, kind) and not isinstance(v, bool) and math.isfinite(v) and \
+        lo <= v <= hi and (v > lo or not positive)
+    if not ok:
+        what, lo_, hi_ = ("an integer", f"{lo:d}", f"{hi:d}") if integer else \
+            ("a number", f"{lo:g}", f"{hi:g}")
+        raise InvalidParameter(name, v, f"must be {what} in {'(' if positive else '['}"
+                                        f"{lo_}, {hi_}]")
 
 
 def score(m1, settings: SearchSettings, gait=None) -> dict[str, Any]:

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import numbers
 import os
 import sys
 import time
@@ -139,6 +140,7 @@ def run_sweep(fn: Callable[[dict], Any], points: Sequence[dict], *, out: str | P
     core; 1: in this process); ``scheduler``: the address of an existing Dask scheduler;
     ``client``: a Dask client to reuse (`sweep_client`), for studies made of many sweeps;
     ``on_record(record)`` is called as each new point finishes."""
+    check_jobs(jobs)
     pts = [json.loads(canonical(p)) for p in points]  # plain data, as it will be stored
     k = key_hash(key)
     path = Path(out) if out is not None else None
@@ -168,8 +170,6 @@ def run_sweep(fn: Callable[[dict], Any], points: Sequence[dict], *, out: str | P
         if progress:
             progress(finished, total)
 
-    if jobs is not None and jobs < 1:
-        raise InvalidInput(f"jobs must be >= 1, got {jobs}")
     try:
         if todo and client is not None:
             _submit_all(client, fn, todo, keep, retries, label)
@@ -185,6 +185,15 @@ def run_sweep(fn: Callable[[dict], Any], points: Sequence[dict], *, out: str | P
     return [done[canonical(p)] for p in pts]
 
 
+def check_jobs(jobs: int | None) -> None:
+    """``jobs``: None (every core) or an integer from 1 to 4 per core; more local workers
+    than that only share the cores (and each holds its own engines in memory)."""
+    top = 4 * (os.cpu_count() or 1)
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, numbers.Integral)
+                             or not 1 <= jobs <= top):
+        raise InvalidInput(f"jobs must be an integer from 1 to {top} (4 per core), got {jobs!r}")
+
+
 class sweep_client:  # noqa: N801 - used as a context manager, like open()
     """``with sweep_client(jobs, scheduler) as client:`` a Dask client on a new local cluster
     (``jobs`` single-threaded worker processes, default every core) or on the ``scheduler``
@@ -192,6 +201,8 @@ class sweep_client:  # noqa: N801 - used as a context manager, like open()
 
     def __init__(self, jobs: int | None = None, scheduler: str | None = None,
                  label: str = "sweep") -> None:
+        if scheduler is None:
+            check_jobs(jobs)
         self.jobs, self.scheduler, self.label = jobs, scheduler, label
         self.client = self.cluster = None
 

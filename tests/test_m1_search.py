@@ -14,7 +14,7 @@ import pytest
 
 from stridelab.analysis.m1_search import SearchSettings, score, search
 from stridelab.controllers.wang2012 import WALKING_M1, parse_m1
-from stridelab.core.errors import InvalidInput
+from stridelab.core.errors import InvalidInput, InvalidParameter
 
 TINY = SearchSettings(steps=1, popsize=2, generations=1, sigma=0.05)
 
@@ -65,6 +65,22 @@ def test_search_writes_as_it_goes_and_a_rerun_replays_it(tmp_path):
     other.write_text(json.dumps({"m1": [0.0] * 10, "cost": 1.0}) + "\n")
     with pytest.raises(InvalidInput, match="not an m1-search file"):
         search(x0, TINY, other)
+
+
+@pytest.mark.parametrize(("change", "field"), [
+    ({"popsize": 1}, "popsize"), ({"steps": 0}, "steps"), ({"steps": 10**9}, "steps"),
+    ({"steps": True}, "steps"), ({"generations": 0}, "generations"),
+    ({"sigma": float("inf")}, "sigma"), ({"sigma": 0.0}, "sigma"),
+    ({"rho_target": float("nan")}, "rho_target"), ({"rho_weight": -1.0}, "rho_weight"),
+    ({"gain_weight": float("inf")}, "gain_weight"), ({"rho_walk_max": 0.0}, "rho_walk_max"),
+    # cma seeds 0 from the clock: such a search could never be resumed
+    ({"seed": 0}, "seed"), ({"seed": -1}, "seed"), ({"seed": 2**32}, "seed"),
+    ({"perturb": {"q2": float("nan")}}, "perturb.q2"), ({"perturb": 5}, "perturb"),
+])
+def test_settings_are_checked_where_they_are_made(change, field):
+    with pytest.raises(InvalidParameter) as e:
+        SearchSettings(**change)
+    assert e.value.field == field and "must be" in str(e.value)
 
 
 def test_settings_are_checked():

@@ -7,7 +7,14 @@ import json
 
 import pytest
 
-from stridelab.analysis.sweep import append_record, key_hash, read_records, run_sweep
+from stridelab.analysis.sweep import (
+    append_record,
+    key_hash,
+    read_records,
+    run_sweep,
+    sweep_client,
+)
+from stridelab.core.errors import InvalidInput
 from stridelab.testing.sweeps import die_once, fail_on, square
 
 POINTS = [{"x": i} for i in range(6)]
@@ -53,6 +60,14 @@ def test_appends_from_several_writers_stay_whole_lines(tmp_path):
     out.write_text('{"key": "k", "point": {"x": 0}, "res')  # a cut last line
     append_record(out, {"key": "k", "point": {"x": 1}, "result": {}})
     assert [r["point"]["x"] for r in read_records(out)] == [1]
+
+
+@pytest.mark.parametrize("jobs", [0, -1, 10**6, 2.5, True])
+def test_jobs_out_of_range_are_refused_before_any_worker_starts(jobs, tmp_path):
+    with pytest.raises(InvalidInput, match="jobs must be an integer from 1 to"):
+        run_sweep(square, POINTS, jobs=jobs)
+    with pytest.raises(InvalidInput, match="jobs must be an integer"):
+        sweep_client(jobs)
 
 
 @pytest.mark.slow
