@@ -65,6 +65,7 @@ from ..core.plant import (
     ContactPoint,
     FootContact,
     FootContacts,
+    OptionSpec,
     Plant,
     PlantSettings,
 )
@@ -219,11 +220,16 @@ class DartPlant(Plant):
         {"rigid_contact", "snapshot", "contact_points", "body_contacts", "forward_dynamics",
          "kinematics", "external_wrench"}
     )
-    default_options: dict[str, Any] = {
-        "lcp_solver": "dantzig",
-        "lcp_failure": "fallback",
-        "collision_detector": "ode",
-    }
+    option_specs: ClassVar[tuple[OptionSpec, ...]] = (
+        OptionSpec("lcp_solver", "choice", "dantzig", "boxed LCP solver: Dantzig's pivoting "
+                   "or projected Gauss-Seidel", choices=LCP_SOLVERS),
+        OptionSpec("lcp_failure", "choice", "fallback", "when Dantzig fails: re-solve the step "
+                   "with PGS (counted) or raise SolverFailure", choices=LCP_FAILURE_POLICIES),
+        OptionSpec("collision_detector", "choice", "ode", "collision detector (see "
+                   "DETECTOR_NOTES)", choices=COLLISION_DETECTORS),
+    )
+    #: DART's own public members a closed plant refuses (its world is released)
+    open_only: ClassVar[tuple[str, ...]] = ("time", "generalized_contact_forces")
     #: Walking the flat-foot laws (`analysis.walking.walk`), measured with `wang2012`,
     #: M1(1,1) = 2: DART reports a contact only for penetrating corners and its
     #: velocity-level step drifts a resting sole's corners by ~5 µm per 1 ms tick, so within
@@ -237,11 +243,7 @@ class DartPlant(Plant):
 
     def __init__(self, robot: RobotParams, settings: PlantSettings, **options: Any) -> None:
         self._closed = True  # until built: close() and __del__ have nothing to release
-        super().__init__(robot, settings, **options)
-        _check_choice("lcp_solver", self.options["lcp_solver"], LCP_SOLVERS)
-        _check_choice("lcp_failure", self.options["lcp_failure"], LCP_FAILURE_POLICIES)
-        _check_choice("collision_detector", self.options["collision_detector"],
-                      COLLISION_DETECTORS)
+        super().__init__(robot, settings, **options)  # checks the options' values too
         self._stderr = _StderrCapture()
         self._closed = False
         try:
@@ -414,12 +416,7 @@ class DartPlant(Plant):
             return owner.get(shape.getID())
 
     # ------------------------------------------------------------------ state
-    def _check_open(self) -> None:
-        if self._closed:
-            raise SimulationFailed("the dart plant is closed")
-
     def reset(self, state: RobotState) -> None:
-        self._check_open()
         if not isinstance(state, RobotState):
             raise InvalidInput(f"reset needs a RobotState, got {type(state).__name__}")
         if not state.is_finite():
@@ -459,7 +456,6 @@ class DartPlant(Plant):
         self._solver.clearLastCollisionResult()
 
     def state(self) -> RobotState:
-        self._check_open()
         pos = self._skel.getPositions()
         vel = self._skel.getVelocities()
         quat = _quat_from_rotvec(pos[0:3])
@@ -472,12 +468,10 @@ class DartPlant(Plant):
 
     @property
     def time(self) -> float:
-        self._check_open()
         return float(self._world.getTime())
 
     # ------------------------------------------------------------------ stepping
     def _step(self, torques: np.ndarray) -> None:
-        self._check_open()
         tau = torques
         self._forces[:] = 0.0
         self._forces[self._dof] = tau
@@ -577,7 +571,6 @@ class DartPlant(Plant):
     # ------------------------------------------------------------------ contacts
     def foot_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Foot link frames from DART's own kinematics (BodyNode world transforms)."""
-        self._check_open()
         out = {}
         for sd in SIDES:
             m = self._feet[sd].getTransform().matrix()
@@ -635,12 +628,10 @@ class DartPlant(Plant):
         self._body_contacts = frozenset(bodies)
 
     def foot_contacts(self) -> FootContacts:
-        self._check_open()
         self._update_contacts()
         return dict(self._contacts)
 
     def body_contacts(self) -> frozenset[str]:
-        self._check_open()
         self._update_contacts()
         return self._body_contacts
 
@@ -649,7 +640,6 @@ class DartPlant(Plant):
         impulses through their Jacobians, over dt; DART does not expose the per-body
         impulses in Python) in `RobotState.generalized_velocity` coordinates: T^T τ_c,
         the 20 numbers that add to the joint torques in ``M ẋ + h = [0, τ] + T^T τ_c``."""
-        self._check_open()
         if self._gen_contact is None:
             self._gen_contact = self._velocity_map().T @ self._skel.getConstraintForces()
         return self._gen_contact.copy()
@@ -658,8 +648,7 @@ class DartPlant(Plant):
     def _key(self) -> tuple:
         return tuple(sorted(self.options.items()))
 
-    def snapshot(self) -> DartSnapshot:
-        self._check_open()
+    def _snapshot(self) -> DartSnapshot:
         self._update_contacts()
         sk = self._skel
         return DartSnapshot(
@@ -675,10 +664,9 @@ class DartPlant(Plant):
             generalized_contact_forces=self.generalized_contact_forces(),
         )
 
-    def restore(self, snapshot: DartSnapshot) -> None:
+    def _restore(self, snapshot: DartSnapshot) -> None:
         """Continue from ``snapshot`` (taken on this plant or on any dart plant with the same
         robot, settings and options)."""
-        self._check_open()
         if not isinstance(snapshot, DartSnapshot):
             raise InvalidInput(
                 f"restore needs a snapshot of a dart plant, got {type(snapshot).__name__}"
@@ -707,7 +695,6 @@ class DartPlant(Plant):
 
     def mass_matrix(self) -> np.ndarray:
         """T^T M T from DART's mass matrix (`RobotState.generalized_velocity` coordinates)."""
-        self._check_open()
         T = self._velocity_map()
         return T.T @ self._skel.getMassMatrix() @ T
 
@@ -716,7 +703,6 @@ class DartPlant(Plant):
         ν̇ = T ẋ + Ṫ x. With world-frame FreeJoint velocities (dartpy 6.20) T is constant
         and Ṫ x = 0; with body-frame ones (older DART) Ṫ x has no angular part
         (d/dt R^T ω = -ω_b × ω_b = 0) and the linear part -ω_b × v_b."""
-        self._check_open()
         T = self._velocity_map()
         h = self._skel.getCoriolisAndGravityForces()
         if not self._body_lin:
@@ -733,9 +719,7 @@ class DartPlant(Plant):
             self.close()
 
     def close(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
+        self._closed = True  # (the base class runs this once)
         try:
             world = getattr(self, "_world", None)
             if world is not None:
@@ -755,14 +739,6 @@ def _collision_shape_nodes(skel) -> list:
             if sn.hasCollisionAspect():
                 out.append(sn)
     return out
-
-
-def _check_choice(option: str, value: Any, valid: tuple[str, ...]) -> None:
-    if value not in valid:
-        raise InvalidInput(
-            f"invalid value {value!r} for option {option!r} of backend 'dart'; "
-            f"valid: {', '.join(valid)}"
-        )
 
 
 def _make_detector(name: str):

@@ -171,6 +171,7 @@ from ..core.plant import (
     ContactPoint,
     FootContact,
     FootContacts,
+    OptionSpec,
     Plant,
     PlantSettings,
 )
@@ -186,23 +187,15 @@ BULLET_MAX_FRICTION = 10.0
 MAX_COORDINATE_VELOCITY = 1e4
 #: ground geometries (option ``ground_shape``), the default first
 GROUND_SHAPES = ("box", "plane")
-#: half the side of the box ground (m): the ground ends this far from the origin
-GROUND_HALF_SIZE = 50.0
+#: half the side of the box ground in x and y (m): the ground ends this far from the origin
+GROUND_HALF_EXTENT = 50.0
+#: thickness of the box ground (m), its top face at z = 0
+GROUND_THICKNESS = 1.0
 #: joint limits are widened to ± this (rad) so that their constraint never acts.
 _NO_LIMIT = 1e30
 #: height (m) the robot is moved to while contact manifolds are cleared.
 _FAR = 1e4
 
-_FLOAT_OPTIONS = {
-    "contact_erp": (0.0, 1.0),
-    "erp": (0.0, 1.0),
-    "friction_erp": (0.0, 1.0),
-    "split_impulse_penetration_threshold": (-math.inf, 0.0),
-    "solver_residual_threshold": (0.0, math.inf),
-    "contact_slop": (0.0, 0.1),
-    "restitution_velocity_threshold": (0.0, math.inf),
-}
-_BOOL_OPTIONS = ("split_impulse", "cone_friction", "friction_anchor")
 
 
 def _qrot(q, v) -> tuple[float, float, float]:
@@ -226,19 +219,6 @@ def _cross(a, b) -> np.ndarray:
 
 def _skew(a: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-
-
-def _validate_options(options: dict[str, Any]) -> None:
-    for k, (lo, hi) in _FLOAT_OPTIONS.items():
-        v = options[k]
-        if isinstance(v, bool) or not isinstance(v, int | float) or not (lo <= v <= hi):
-            raise InvalidParameter(f"options.{k}", v, f"must be a number in [{lo}, {hi}]")
-    for k in _BOOL_OPTIONS:
-        if not isinstance(options[k], bool):
-            raise InvalidParameter(f"options.{k}", options[k], "must be True or False")
-    if options["ground_shape"] not in GROUND_SHAPES:
-        raise InvalidParameter("options.ground_shape", options["ground_shape"],
-                               f"valid: {', '.join(GROUND_SHAPES)}")
 
 
 class PyBulletSnapshot:
@@ -285,19 +265,30 @@ class PyBulletPlant(Plant):
             "kinematics",
         }
     )
-    default_options: dict[str, Any] = {
-        "ground_shape": "box",
-        "contact_erp": 0.08,
-        "contact_slop": 1e-5,
-        "solver_residual_threshold": 1e-10,
-        "cone_friction": True,
-        "friction_anchor": False,
-        "friction_erp": 0.2,
-        "erp": 0.2,
-        "split_impulse": True,
-        "split_impulse_penetration_threshold": -0.04,
-        "restitution_velocity_threshold": 0.2,
-    }
+    option_specs: ClassVar[tuple[OptionSpec, ...]] = (
+        OptionSpec("ground_shape", "choice", "box", "ground geometry: a 100 m box (4 contact "
+                   "points per flat sole at once) or a plane", choices=GROUND_SHAPES),
+        OptionSpec("contact_erp", "float", 0.08, "share of a contact's penetration removed per "
+                   "step", low=0.0, high=1.0),
+        OptionSpec("contact_slop", "float", 1e-5, "penetration (m) allowed without correction",
+                   low=0.0, high=0.1),
+        OptionSpec("solver_residual_threshold", "float", 1e-10, "Bullet stops its sweeps when "
+                   "the squared largest velocity change falls below this", low=0.0),
+        OptionSpec("cone_friction", "bool", True, "friction impulses projected on the cone "
+                   "(off: a box, |f_t| up to sqrt(2) mu f_n)"),
+        OptionSpec("friction_anchor", "bool", False, "pull sticking points back to where they "
+                   "touched down"),
+        OptionSpec("friction_erp", "float", 0.2, "anchor drift corrected per step (with "
+                   "friction_anchor only)", low=0.0, high=1.0),
+        OptionSpec("erp", "float", 0.2, "error reduction of non-contact constraints", low=0.0,
+                   high=1.0),
+        OptionSpec("split_impulse", "bool", True, "Bullet's split impulse (its multibody "
+                   "contacts ignore it)"),
+        OptionSpec("split_impulse_penetration_threshold", "float", -0.04, "penetration (m) "
+                   "beyond which split impulse acts", high=0.0),
+        OptionSpec("restitution_velocity_threshold", "float", 0.2, "impacts slower than this "
+                   "(m/s) are inelastic", low=0.0),
+    )
     #: Walking the flat-foot laws (`analysis.walking.walk`), measured with `wang2012`,
     #: M1(1,1) = 2, 20 steps from 5 starts (the gait's, q2 ± 1e-3, θ̇ + 0.01, q̇2 + 0.01):
     #: at dt = 1 ms the gait's own start fails at the 1st-18th impact for every contact_erp
@@ -313,7 +304,6 @@ class PyBulletPlant(Plant):
     def __init__(self, robot: RobotParams, settings: PlantSettings, **options: Any) -> None:
         super().__init__(robot, settings, **options)
         self._cid = -1
-        _validate_options(self.options)
         if settings.friction > BULLET_MAX_FRICTION:
             raise InvalidParameter(
                 "friction", settings.friction,
@@ -374,10 +364,11 @@ class PyBulletPlant(Plant):
             top = (0.0, 0.0, 0.0)
         else:
             shape = pb.createCollisionShape(
-                pb.GEOM_BOX, halfExtents=[GROUND_HALF_SIZE, GROUND_HALF_SIZE, 0.5],
+                pb.GEOM_BOX,
+                halfExtents=[GROUND_HALF_EXTENT, GROUND_HALF_EXTENT, GROUND_THICKNESS / 2],
                 physicsClientId=cid,
             )
-            top = (0.0, 0.0, -0.5)
+            top = (0.0, 0.0, -GROUND_THICKNESS / 2)
         self._ground = pb.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
                                           basePosition=top, physicsClientId=cid)
         fd, path = tempfile.mkstemp(suffix=".urdf", prefix="stridelab_")
@@ -456,8 +447,7 @@ class PyBulletPlant(Plant):
 
     # ---------------------------------------------------------------- engine access
     def _client(self, what: str) -> int:
-        if self._cid < 0:
-            raise SimulationFailed(f"pybullet plant is closed; cannot {what}")
+        """The physics client id (the base class refuses a closed plant before this)."""
         return self._cid
 
     def _fail(self, what: str, e: Exception) -> SimulationFailed:
@@ -644,7 +634,7 @@ class PyBulletPlant(Plant):
             if c[3] not in self._foot_links and (c[9] > 0.0 or c[8] < 0.0)
         )
 
-    def snapshot(self) -> PyBulletSnapshot:
+    def _snapshot(self) -> PyBulletSnapshot:
         cid = self._client("take a snapshot")
         try:
             sid = pb.saveState(physicsClientId=cid)
@@ -652,10 +642,11 @@ class PyBulletPlant(Plant):
             raise self._fail("saveState", e) from e
         return PyBulletSnapshot(self, sid, self._steps, self._stepped, self._quat_ref)
 
-    def restore(self, snapshot: PyBulletSnapshot) -> None:
+    def _restore(self, snapshot: PyBulletSnapshot) -> None:
         cid = self._client("restore a snapshot")
         if not isinstance(snapshot, PyBulletSnapshot) or snapshot._plant() is not self:
-            raise InvalidInput("restore needs a snapshot taken by this plant's snapshot()")
+            raise InvalidInput("restore: a pybullet snapshot holds a saved state of its own "
+                               "physics client; restore it into the plant that took it")
         try:
             self._clear_contacts(cid)
             pb.restoreState(stateId=snapshot.state_id, physicsClientId=cid)

@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import functools
+import hashlib
+import json
+import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
-from .errors import CapabilityMissing, InvalidInput, InvalidParameter
+from .errors import CapabilityMissing, InvalidInput, InvalidParameter, SimulationFailed
 from .robot import N_JOINTS, SIDES, RobotParams, Side
 from .state import RobotState
 
@@ -209,6 +213,129 @@ class FootContact:
 
 FootContacts = dict[Side, FootContact]
 
+
+# ---------------------------------------------------------------------- options
+#: the kinds of value an `OptionSpec` declares
+OPTION_KINDS = ("float", "int", "bool", "choice", "any")
+
+
+@dataclass(frozen=True)
+class OptionSpec:
+    """One engine option, declared (a row of `Plant.option_specs`): ``name``, ``kind``
+    (``"float"``: a real number, ints accepted, bools not; ``"int"``; ``"bool"``;
+    ``"choice"``: one of ``choices``; ``"any"``: the backend checks it itself), ``default``,
+    the closed range ``low``..``high`` of a number, whether None is allowed (``nullable``) and
+    a one-line ``help``. `Plant.__init__` checks every given value against its row."""
+
+    name: str
+    kind: str
+    default: Any
+    help: str
+    low: float = -math.inf
+    high: float = math.inf
+    choices: tuple = ()
+    nullable: bool = False
+
+    def __post_init__(self) -> None:
+        if self.kind not in OPTION_KINDS:
+            raise ValueError(f"option {self.name}: kind {self.kind!r} not in {OPTION_KINDS}")
+
+    def requirement(self) -> str:
+        """What a valid value is, in words (the error message's tail)."""
+        if self.kind == "choice":
+            out = f"valid: {', '.join(map(str, self.choices))}"
+        elif self.kind == "bool":
+            out = "must be True or False"
+        elif self.kind in ("float", "int"):
+            what = "a number" if self.kind == "float" else "an integer"
+            if self.low == -math.inf and self.high == math.inf:
+                out = f"must be {what}"
+            elif self.high == math.inf:
+                out = f"must be {what} >= {self.low:g}"
+            elif self.low == -math.inf:
+                out = f"must be {what} <= {self.high:g}"
+            else:
+                out = f"must be {what} in [{self.low:g}, {self.high:g}]"
+        else:
+            out = self.help
+        return f"{out} or None" if self.nullable else out
+
+    def check(self, value: Any) -> None:
+        """Raise a one-line `InvalidParameter` (``options.<name>``) unless ``value`` fits."""
+        if value is None and self.nullable or self.kind == "any":
+            return
+        ok = False
+        if self.kind == "choice":
+            ok = isinstance(value, str | int | float | bool) and value in self.choices
+        elif self.kind == "bool":
+            ok = isinstance(value, bool | np.bool_)
+        elif self.kind == "int":
+            ok = (isinstance(value, int | np.integer) and not isinstance(value, bool)
+                  and self.low <= value <= self.high)
+        elif self.kind == "float":
+            ok = (isinstance(value, int | float | np.integer | np.floating)
+                  and not isinstance(value, bool) and math.isfinite(value)
+                  and self.low <= value <= self.high)
+        if not ok:
+            raise InvalidParameter(f"options.{self.name}", value, self.requirement())
+
+
+# ---------------------------------------------------------------------- snapshots
+def robot_hash(robot: RobotParams) -> str:
+    """A short SHA-256 of the robot's parameters (`RobotParams.to_dict`), what a snapshot
+    records of the robot it belongs to."""
+    text = json.dumps(robot.to_dict(), sort_keys=True, default=float)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True, eq=False)
+class Snapshot:
+    """What `Plant.snapshot` returns and `Plant.restore` takes, on every backend: whose it is
+    (``backend`` name, ``robot`` parameters hash, ``dt``, ``ground``) and the engine's own
+    ``payload`` (opaque; `Plant._snapshot`). `restore` refuses one that is not its own."""
+
+    backend: str
+    robot: str
+    dt: float
+    ground: GroundModel
+    payload: Any
+
+    def __repr__(self) -> str:
+        return (f"Snapshot(backend={self.backend!r}, robot={self.robot}, dt={self.dt:g}, "
+                f"ground={self.ground.kind!r})")
+
+
+# ---------------------------------------------------------------------- open/closed
+#: the interface members a closed plant refuses (checked by `Plant` in every subclass that
+#: defines them; a backend adds its own public extras in `Plant.open_only`)
+_OPEN_ONLY = ("reset", "state", "foot_contacts", "body_contacts", "foot_poses",
+              "mass_matrix", "bias_forces")
+
+
+def _open_only(fn, what: str):
+    @functools.wraps(fn)
+    def method(self, *args, **kwargs):
+        if self._closed:
+            raise SimulationFailed(f"the {self.name} plant is closed; cannot {what}")
+        return fn(self, *args, **kwargs)
+
+    method.__stridelab_open_only__ = True
+    return method
+
+
+def _closing(fn):
+    @functools.wraps(fn)
+    def close(self) -> None:
+        if self._closed:
+            return
+        try:
+            fn(self)
+        finally:
+            self._closed = True
+
+    close.__stridelab_open_only__ = True
+    return close
+
 _ZERO_TORQUES = np.zeros(N_JOINTS)
 _ZERO_TORQUES.setflags(write=False)
 _NO_SATURATION = np.zeros(N_JOINTS, bool)
@@ -234,8 +361,16 @@ class Plant(abc.ABC):
     name: ClassVar[str] = "abstract"
     #: what the backend supports (subset of `CAPABILITIES`)
     capabilities: ClassVar[frozenset[str]] = frozenset()
-    #: engine-specific options and their defaults
+    #: engine-specific options, declared: name, kind, default, range or choices, help
+    #: (`OptionSpec`); `Plant.__init__` checks every given value against its row
+    option_specs: ClassVar[tuple[OptionSpec, ...]] = ()
+    #: engine-specific options and their defaults (derived from ``option_specs`` when the
+    #: backend declares them; a backend without a table lists names and defaults here)
     default_options: ClassVar[dict[str, Any]] = {}
+    #: the backend's own public methods that a closed plant refuses, besides the interface's
+    open_only: ClassVar[tuple[str, ...]] = ()
+    #: set by `close` (every backend's `close` is made idempotent and final by the base class)
+    _closed: bool = False
     #: what walking the flat-foot laws on this engine needs, as measured by its backend:
     #: ``dt`` (s), ``sink`` (m: the soles start this deep, so that an engine that detects
     #: contact only once shapes overlap has the stance sole on the first tick) and
@@ -253,6 +388,9 @@ class Plant(abc.ABC):
                 f"valid: {', '.join(sorted(self.default_options)) or '(none)'}"
             )
         self.options = {**self.default_options, **options}
+        for spec in self.option_specs:
+            if spec.name in options:
+                spec.check(options[spec.name])
         if settings.ground.kind == "soft" and "soft_contact" not in self.capabilities:
             raise CapabilityMissing(self.name, "soft_contact", self.capabilities)
         self._pushes: list[Push] = []
@@ -267,6 +405,21 @@ class Plant(abc.ABC):
 
     def __init_subclass__(cls, **kw: Any) -> None:
         super().__init_subclass__(**kw)
+        if "option_specs" in cls.__dict__:
+            cls.default_options = {o.name: o.default for o in cls.option_specs}
+        # the open/closed check, once: every interface member the class defines refuses a
+        # closed plant, and its `close` becomes idempotent and final
+        for name in (*_OPEN_ONLY, *cls.__dict__.get("open_only", ())):
+            member = cls.__dict__.get(name)
+            if isinstance(member, property) and member.fget is not None and not getattr(
+                    member.fget, "__stridelab_open_only__", False):
+                setattr(cls, name, property(_open_only(member.fget, f"read {name}"),
+                                            member.fset, member.fdel, member.__doc__))
+            elif callable(member) and not getattr(member, "__stridelab_open_only__", False):
+                setattr(cls, name, _open_only(member, name.replace("_", " ")))
+        close = cls.__dict__.get("close")
+        if callable(close) and not getattr(close, "__stridelab_open_only__", False):
+            cls.close = _closing(close)
         # the interface before torque limits: an engine that writes `step` itself and no
         # `_step` gets its `step` as `_step`, so that the public `step` still limits
         if "step" in cls.__dict__ and not any("_step" in k.__dict__ for k in cls.__mro__
@@ -280,6 +433,8 @@ class Plant(abc.ABC):
         saturated at `torque_limits` (|τ_j| ≤ limit_j), then the engine's `_step`. After it
         `applied_torques` holds what the engine was given and `saturated` which joints were
         commanded beyond their limit."""
+        if self._closed:
+            raise SimulationFailed(f"the {self.name} plant is closed; cannot step")
         t = check_torques(torques)
         lim = self._uniform_limit
         if lim is not None:
@@ -402,13 +557,54 @@ class Plant(abc.ABC):
         self.require("kinematics")
         raise AssertionError("unreachable: a backend declaring 'kinematics' overrides this")
 
-    def snapshot(self) -> Any:
-        """An opaque object from which `restore` continues the run bit for bit."""
+    @property
+    def robot_hash(self) -> str:
+        """`robot_hash` of this plant's robot (what its snapshots carry)."""
+        h = self.__dict__.get("_robot_hash")
+        if h is None:
+            h = self.__dict__["_robot_hash"] = robot_hash(self.robot)
+        return h
+
+    def snapshot(self) -> Snapshot:
+        """A `Snapshot` from which `restore` continues the run bit for bit (needs
+        ``snapshot``): this plant's backend, robot hash, dt and ground, and the engine's
+        payload (`_snapshot`)."""
         self.require("snapshot")
+        if self._closed:
+            raise SimulationFailed(f"the {self.name} plant is closed; cannot take a snapshot")
+        return Snapshot(self.name, self.robot_hash, self.dt, self.settings.ground,
+                        self._snapshot())
+
+    def restore(self, snapshot: Snapshot) -> None:
+        """Continue from ``snapshot``; one taken on another backend, robot, dt or ground (or
+        not a `Snapshot`) is refused in one line (`InvalidInput`)."""
+        self.require("snapshot")
+        if self._closed:
+            raise SimulationFailed(f"the {self.name} plant is closed; cannot restore")
+        s = snapshot
+        if not isinstance(s, Snapshot):
+            raise InvalidInput(f"restore needs a Snapshot from a {self.name} plant's "
+                               f"snapshot(), got {type(s).__name__}")
+        if s.backend != self.name:
+            why = f"backend {s.backend!r}, this plant is {self.name!r}"
+        elif s.robot != self.robot_hash:
+            why = (f"another robot (parameters hash {s.robot}, this plant's "
+                   f"{self.robot_hash})")
+        elif s.dt != self.dt:
+            why = f"dt = {s.dt:g} s, this plant steps {self.dt:g} s"
+        elif s.ground != self.settings.ground:
+            why = f"ground {s.ground}, this plant's is {self.settings.ground}"
+        else:
+            self._restore(s.payload)
+            return
+        raise InvalidInput(f"restore: the snapshot is of {why}")
+
+    def _snapshot(self) -> Any:
+        """The engine's part of a snapshot (a backend declaring ``snapshot`` writes it)."""
         raise AssertionError("unreachable: a backend declaring 'snapshot' overrides this")
 
-    def restore(self, snapshot: Any) -> None:
-        self.require("snapshot")
+    def _restore(self, payload: Any) -> None:
+        """Continue from the engine's part of a snapshot (checked to be this plant's kind)."""
         raise AssertionError("unreachable: a backend declaring 'snapshot' overrides this")
 
     def mass_matrix(self) -> np.ndarray:
@@ -421,8 +617,11 @@ class Plant(abc.ABC):
         self.require("forward_dynamics")
         raise AssertionError("unreachable")
 
-    def close(self) -> None:  # noqa: B027 - optional hook, engines without resources skip it
-        """Release the engine's resources; the plant is unusable afterwards."""
+    def close(self) -> None:
+        """Release the engine's resources; the plant is unusable afterwards (every interface
+        member then raises `SimulationFailed`). Idempotent: a backend's own ``close`` runs
+        once (the base class wraps it)."""
+        self._closed = True
 
     def __enter__(self) -> Plant:
         return self
@@ -447,10 +646,13 @@ __all__ = [
     "FootContact",
     "FootContacts",
     "GroundModel",
+    "OptionSpec",
     "Plant",
     "PlantSettings",
     "SIDES",
+    "Snapshot",
     "TORQUE_LIMIT_CHOICES",
     "check_torques",
     "resolve_torque_limit",
+    "robot_hash",
 ]

@@ -166,12 +166,32 @@ def _run(plant: Plant, n: int, seed: int) -> np.ndarray:
 
 
 def check_snapshot(make: PlantFactory, n: int = 100) -> None:
-    """snapshot() then restore() reproduces the continuation bit for bit (in contact)."""
+    """snapshot() then restore() reproduces the continuation bit for bit (in contact), and
+    `restore` refuses, in one line (`InvalidInput`), what is not this plant's kind of
+    snapshot: another object, or a `Snapshot` of another backend, robot, dt or ground."""
+    import dataclasses
+
+    from ..core.errors import InvalidInput
+    from ..core.plant import GroundModel, Snapshot
+
     with make() as plant:
         plant.require("snapshot")
         plant.reset(RobotState.standing(plant.robot))
         _run(plant, 50, seed=1)
         snap = plant.snapshot()
+        assert isinstance(snap, Snapshot), f"{plant.name}: snapshot() gave {type(snap)}"
+        other_ground = GroundModel("soft" if plant.settings.ground.kind == "rigid" else "rigid")
+        for what, foreign in (("an object", object()),
+                              ("another backend", dataclasses.replace(snap, backend="other")),
+                              ("another robot", dataclasses.replace(snap, robot="0" * 16)),
+                              ("another dt", dataclasses.replace(snap, dt=2 * snap.dt)),
+                              ("another ground", dataclasses.replace(snap, ground=other_ground))):
+            try:
+                plant.restore(foreign)
+            except InvalidInput as e:
+                assert "\n" not in str(e), f"{plant.name}: restore of {what}: {e}"
+            else:
+                raise AssertionError(f"{plant.name}: restore accepted a snapshot of {what}")
         t0 = plant.time
         a = _run(plant, n, seed=2)
         plant.restore(snap)
@@ -443,7 +463,96 @@ def check_torque_limit(make: PlantFactory) -> dict:
     return out
 
 
+def check_options(make: PlantFactory) -> dict:
+    """The backend's declared options (`Plant.option_specs`) are what it takes: the table's
+    defaults are `default_options` and the plant's options; every default passes its own
+    row; a value outside a row (an unknown choice, a number beyond the range, a non-bool, a
+    string for a number) is refused at construction in one line naming the option; an
+    unknown name is refused naming the valid ones. Returns how many rows were tried."""
+    from ..core.errors import InvalidInput
+
+    probe = make()
+    cls = type(probe)
+    try:
+        assert probe.options == cls.default_options, (
+            f"{cls.name}: plant options {probe.options} != default_options")
+    finally:
+        probe.close()
+    specs = cls.option_specs
+    if specs:
+        assert {o.name: o.default for o in specs} == cls.default_options, (
+            f"{cls.name}: option_specs defaults differ from default_options")
+    bad_values = {"choice": ["no-such-choice"], "bool": ["yes", 1],
+                  "int": ["1", 1.5, True], "float": ["1.0", float("nan"), True]}
+    tried = 0
+    for o in specs:
+        o.check(o.default)
+        bad = list(bad_values.get(o.kind, []))
+        if o.kind in ("int", "float"):
+            if o.low > -np.inf:
+                bad.append(o.low - 1)
+            if o.high < np.inf:
+                bad.append(o.high + 1)
+        for v in bad:
+            try:
+                _construct(make, {o.name: v})
+            except InvalidInput as e:
+                msg = str(e)
+                assert o.name in msg and "\n" not in msg, (
+                    f"{cls.name}: option {o.name}={v!r} refused with {msg!r}")
+                tried += 1
+            else:
+                raise AssertionError(f"{cls.name}: option {o.name}={v!r} was accepted")
+    try:
+        _construct(make, {"no_such_option": 1})
+    except InvalidInput as e:
+        assert "no_such_option" in str(e) and "valid" in str(e)
+    else:
+        raise AssertionError(f"{cls.name}: an unknown option name was accepted")
+    return {"rows": len(specs), "refused": tried}
+
+
+def _construct(make: PlantFactory, options: dict) -> None:
+    """Build a plant of ``make``'s class and settings with ``options`` (closed at once)."""
+    probe = make()
+    cls, robot, settings = type(probe), probe.robot, probe.settings
+    probe.close()
+    cls(robot, settings, **options).close()
+
+
+def check_lifecycle(make: PlantFactory) -> None:
+    """`close` is idempotent and final: after it every interface member raises
+    `SimulationFailed` (one line, saying the plant is closed), a second close does nothing."""
+    from ..core.errors import SimulationFailed
+
+    plant = make()
+    plant.reset(RobotState.standing(plant.robot))
+    plant.step(np.zeros(N_JOINTS))
+    plant.close()
+    plant.close()
+    calls = {"step": lambda: plant.step(np.zeros(N_JOINTS)),
+             "reset": lambda: plant.reset(RobotState.standing(plant.robot)),
+             "state": plant.state, "foot_contacts": plant.foot_contacts}
+    optional = {"body_contacts": ("body_contacts", plant.body_contacts),
+                "foot_poses": ("kinematics", plant.foot_poses),
+                "snapshot": ("snapshot", plant.snapshot),
+                "mass_matrix": ("forward_dynamics", plant.mass_matrix),
+                "bias_forces": ("forward_dynamics", plant.bias_forces)}
+    for name, (cap, fn) in optional.items():
+        if cap in plant.capabilities:
+            calls[name] = fn
+    for name, fn in calls.items():
+        try:
+            fn()
+        except SimulationFailed as e:
+            assert "closed" in str(e) and "\n" not in str(e), f"{plant.name}.{name}: {e}"
+        else:
+            raise AssertionError(f"{plant.name}: {name}() worked on a closed plant")
+
+
 CHECKS = {
+    "options": check_options,
+    "lifecycle": check_lifecycle,
     "external_wrench": check_external_wrench,
     "torque_limit": check_torque_limit,
     "walk_grade": check_walk_grade,

@@ -28,7 +28,7 @@ from stridelab.core.errors import (
     SolverFailure,
 )
 from stridelab.core.models import FloatingModel
-from stridelab.core.plant import GroundModel, PlantSettings
+from stridelab.core.plant import GroundModel, PlantSettings, Snapshot
 from stridelab.core.registry import make_plant
 from stridelab.core.robot import FOOT_LINKS, JOINT_NAMES, N_JOINTS, SIDES, RobotParams
 from stridelab.core.state import RobotState
@@ -554,8 +554,8 @@ def test_snapshot_restores_bit_for_bit(solver, scenario):
 def test_snapshot_is_a_value_and_restore_rejects_strangers():
     with make_plant("dart") as p:
         snap = p.snapshot()
-        assert isinstance(snap, DartSnapshot)
-        with pytest.raises(InvalidInput, match="snapshot of a dart plant"):
+        assert isinstance(snap, Snapshot) and isinstance(snap.payload, DartSnapshot)
+        with pytest.raises(InvalidInput, match="needs a Snapshot from a dart plant"):
             p.restore(object())
 
 
@@ -651,10 +651,12 @@ def test_dantzig_failure_falls_back_to_pgs(capfd):
 
 
 def _snapshot_as(src, dst):
-    s = src.snapshot()
-    return DartSnapshot(dst.robot, dst.settings, dst._key(), s.positions, s.velocities,
-                        s.accelerations, s.time, s.foot_contacts, s.body_contacts,
-                        s.generalized_contact_forces)
+    """``src``'s state as a snapshot of ``dst`` (other options)."""
+    s = src.snapshot().payload
+    return Snapshot("dart", dst.robot_hash, dst.dt, dst.settings.ground,
+                    DartSnapshot(dst.robot, dst.settings, dst._key(), s.positions,
+                                 s.velocities, s.accelerations, s.time, s.foot_contacts,
+                                 s.body_contacts, s.generalized_contact_forces))
 
 
 def test_dantzig_failure_raises_when_asked_and_keeps_the_state():

@@ -476,10 +476,11 @@ def test_reset_gives_a_fresh_plant_run():
 
 def test_snapshots_are_released_and_foreign_ones_refused():
     with PyBulletPlant(ROBOT, PlantSettings()) as p, PyBulletPlant(ROBOT, PlantSettings()) as q:
-        first = p.snapshot().state_id  # dropped at once: removeState on collection
+        first = p.snapshot().payload.state_id  # dropped at once: removeState on collection
         gc.collect()
-        assert p.snapshot().state_id == first  # Bullet re-uses the freed slot
-        with pytest.raises(InvalidInput, match="snapshot"):
+        assert p.snapshot().payload.state_id == first  # Bullet re-uses the freed slot
+        # a saved state belongs to its physics client: another plant refuses it in one line
+        with pytest.raises(InvalidInput, match="restore it into the plant that took it"):
             q.restore(p.snapshot())
 
 

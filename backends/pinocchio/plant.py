@@ -49,13 +49,14 @@ from typing import Any, ClassVar
 import numpy as np
 import pinocchio as pin
 
-from ...core.errors import InvalidInput, InvalidParameter
+from ...core.errors import InvalidParameter
 from ...core.hookspecs import hookimpl
 from ...core.models import FloatingModel
 from ...core.plant import (
     ContactPoint,
     FootContact,
     FootContacts,
+    OptionSpec,
     Plant,
     PlantSettings,
     check_torques,
@@ -131,21 +132,35 @@ class PinocchioPlant(Plant):
         {"rigid_contact", "soft_contact", "snapshot", "contact_points", "forward_dynamics",
          "body_contacts", "kinematics", "external_wrench"}
     )
-    default_options: ClassVar[dict[str, Any]] = {
-        "contact_solver": "lemke",
-        "friction_edges": 4,
-        "contact_threshold": 5e-4,
-        "penetration_correction": 1.0,
-        "lcp_tolerance": 1e-9,
-        "lcp_max_pivots": None,
-        "warm_start": True,
-        "cone_tolerance": 1e-10,
-        "cone_max_iterations": None,
-        "soft_integration": "implicit",
-        "soft_tangential_stiffness": None,
-        "soft_tangential_damping": None,
-        "gravity_direction": None,
-    }
+    option_specs: ClassVar[tuple[OptionSpec, ...]] = (
+        OptionSpec("contact_solver", "choice", "lemke", "contact solver: Lemke on the friction "
+                   "pyramid, or Pinocchio's PGS/ADMM on the exact cone",
+                   choices=("lemke", *CONE_SOLVERS)),
+        OptionSpec("friction_edges", "int", 4, "edges of the friction pyramid (Lemke only)",
+                   low=3),
+        OptionSpec("contact_threshold", "float", 5e-4, "predicted height (m) under which a "
+                   "corner enters the contact problem", low=0.0, high=0.1),
+        OptionSpec("penetration_correction", "float", 1.0, "fraction of the end-of-step height "
+                   "error removed by the position projection (rigid ground)", low=0.0, high=1.0),
+        OptionSpec("lcp_tolerance", "float", 1e-9, "relative feasibility tolerance of Lemke's "
+                   "answer", low=0.0, high=1e-3),
+        OptionSpec("lcp_max_pivots", "int", None, "pivot cap per Lemke run (None: 50 n + 100)",
+                   low=1, nullable=True),
+        OptionSpec("warm_start", "bool", True, "start from the previous step's basis (Lemke) "
+                   "or impulses (cone solvers)"),
+        OptionSpec("cone_tolerance", "float", 1e-10, "tolerance of the cone solvers",
+                   low=0.0, high=1e-3),
+        OptionSpec("cone_max_iterations", "int", None, "iteration cap of the cone solvers "
+                   "(None: max(solver_iterations, 1000))", low=1, nullable=True),
+        OptionSpec("soft_integration", "choice", "implicit", "soft-ground forces: implicit "
+                   "(backward Euler) or explicit", choices=("implicit", "explicit")),
+        OptionSpec("soft_tangential_stiffness", "float", None, "tangential spring of the soft "
+                   "ground per corner, N/m (None: the normal one)", low=0.0, nullable=True),
+        OptionSpec("soft_tangential_damping", "float", None, "tangential damper of the soft "
+                   "ground per corner, N s/m (None: the normal one)", low=0.0, nullable=True),
+        OptionSpec("gravity_direction", "any", None, "unit vector of gravity in world, None for "
+                   "(0, 0, -1): a non-zero 3-vector or None"),
+    )
     #: Walking the flat-foot laws (`analysis.walking.walk`), measured with `wang2012`,
     #: M1(1,1) = 2, 20 steps from 5 starts (the gait's, q2 ± 1e-3, θ̇ + 0.01, q̇2 + 0.01):
     #: dt = 1 ms walks 3 of them (the gait's own start diverges at the 19th impact: the new
@@ -163,25 +178,7 @@ class PinocchioPlant(Plant):
             raise InvalidParameter("restitution", settings.restitution,
                                    "the pinocchio backend models inelastic contact only (0)")
         solver = o["contact_solver"]
-        valid = ("lemke", *CONE_SOLVERS)
-        if solver not in valid:
-            raise InvalidInput(f"unknown contact_solver {solver!r} for backend 'pinocchio'; "
-                               f"valid: {', '.join(valid)}")
-        m_edges = o["friction_edges"]
-        if not (isinstance(m_edges, int | np.integer) and m_edges >= 3):
-            raise InvalidParameter("friction_edges", m_edges, "must be an integer >= 3")
-        if o["soft_integration"] not in ("implicit", "explicit"):
-            raise InvalidInput(f"unknown soft_integration {o['soft_integration']!r}; valid: "
-                               "implicit, explicit")
-        for key in ("lcp_max_pivots", "cone_max_iterations"):
-            val = o[key]
-            if val is not None and not (isinstance(val, int | np.integer) and val >= 1):
-                raise InvalidParameter(key, val, "must be None or an integer >= 1")
-        for key, lo, hi in (("contact_threshold", 0.0, 0.1), ("penetration_correction", 0.0, 1.0),
-                            ("lcp_tolerance", 0.0, 1e-3), ("cone_tolerance", 0.0, 1e-3)):
-            val = o[key]
-            if not (isinstance(val, int | float) and lo <= val <= hi):
-                raise InvalidParameter(key, val, f"must be a number in [{lo}, {hi}]")
+        m_edges = o["friction_edges"]  # values checked against `option_specs` by the base
         self._fm = FloatingModel(robot)
         self._model = self._fm.model
         gdir = o["gravity_direction"]
@@ -235,13 +232,11 @@ class PinocchioPlant(Plant):
                 off[i] = (F.placement.inverse() * S.placement).translation
             rs.sole_offset = off
         self._body = None  # `body.BodyCheck`, made on first use
-        self._closed = False
         self.last_solve: dict[str, Any] = {}
         self.reset(RobotState.standing(robot))
 
     # ------------------------------------------------------------------ state
     def reset(self, state: RobotState) -> None:
-        self._check_open()
         self._q, self._v = self._fm.to_pinocchio(state)
         self._steps = 0
         self._state_cache: RobotState | None = state
@@ -265,7 +260,6 @@ class PinocchioPlant(Plant):
 
     # ------------------------------------------------------------------ stepping
     def _step(self, torques: np.ndarray) -> None:
-        self._check_open()
         if self._rigid is not None:
             self._step_rigid(torques)
             return
@@ -456,7 +450,6 @@ class PinocchioPlant(Plant):
 
     # ------------------------------------------------------------------ contacts
     def foot_contacts(self) -> FootContacts:
-        self._check_open()
         if self._contacts_cache is not None:
             return self._contacts_cache
         out: FootContacts = {}
@@ -477,7 +470,6 @@ class PinocchioPlant(Plant):
 
     def foot_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """World (position, rotation) of each foot link frame at the current state."""
-        self._check_open()
         fm = self._fm
         fm.update(self.state())
         out = {}
@@ -489,7 +481,6 @@ class PinocchioPlant(Plant):
     def body_contacts(self) -> frozenset[str]:
         """Torso box corners, thighs and shins (segments between joint centres, radius of
         their visual cylinders) touching the ground plane."""
-        self._check_open()
         if self._body is None:
             from .body import BodyCheck
 
@@ -497,8 +488,7 @@ class PinocchioPlant(Plant):
         return self._body(self.state())
 
     # ------------------------------------------------------------------ snapshot
-    def snapshot(self) -> Any:
-        self._check_open()
+    def _snapshot(self) -> Any:
         soft = self._soft.get_state() if self._soft is not None else None
         return {
             "q": self._q.copy(),
@@ -512,9 +502,8 @@ class PinocchioPlant(Plant):
             "state": self._state_cache,
         }
 
-    def restore(self, snapshot: Any) -> None:
-        self._check_open()
-        s = snapshot
+    def _restore(self, payload: Any) -> None:
+        s = payload
         self._q = s["q"].copy()
         self._v = s["v"].copy()
         self._steps = s["steps"]
@@ -529,21 +518,13 @@ class PinocchioPlant(Plant):
 
     # ------------------------------------------------------------------ dynamics
     def mass_matrix(self) -> np.ndarray:
-        self._check_open()
         return self._fm.mass_matrix(self.state())
 
     def bias_forces(self) -> np.ndarray:
-        self._check_open()
         return self._fm.bias_forces(self.state())
 
     def close(self) -> None:
-        self._closed = True
-
-    def _check_open(self) -> None:
-        if self._closed:
-            from ...core.errors import SimulationFailed
-
-            raise SimulationFailed("the pinocchio plant is closed")
+        """Nothing to release (the base class marks the plant closed)."""
 
 
 _STATE_FIELDS = ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "q", "dq")
