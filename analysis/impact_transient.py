@@ -2,9 +2,9 @@
 around a landing, and why.
 
 `replay` runs a fresh controller, built as the run built it (its declared parameters and
-its model, from ``meta["spec"]``), through the recorded states and touchdowns of a
-trajectory. The law is a function of the state it reads and of the corrections fixed at
-the touchdowns, so the replay gives the recorded torques bit for bit (checked on every
+its model, from ``meta["spec"]``), through the recorded states, sole wrenches and
+touchdowns of a trajectory. The law is a function of what it reads and of the corrections
+fixed at the touchdowns, so the replay gives the recorded torques bit for bit (checked on every
 tick; a difference raises) and can say, per tick, what the run does not record:
 
 * ``cond``: the 2-norm condition number of A (eq. 30);
@@ -64,6 +64,7 @@ def replay(tr, window: tuple[float, float] | None = None) -> dict[str, np.ndarra
     the whole run). Raises `SimulationFailed` if a replayed torque differs from the
     recorded one."""
     from ..core.controller import StepEvent
+    from ..core.plant import FootContact
     from ..core.stance import THETA_WEIGHTS, theta
 
     c = controller_of(tr)
@@ -82,7 +83,10 @@ def replay(tr, window: tuple[float, float] | None = None) -> dict[str, np.ndarra
         if t in td:
             e = td[t]
             c.on_touchdown(StepEvent(t, int(e["step"]), e["new_stance"], s))
-        tau = c.torques(s, None, t)
+        # the recorded sole wrenches as the law read them (no points: the law reads none)
+        contacts = {side: FootContact(side, bool(tr.in_contact[i, k]), tr.wrenches[i, k],
+                                      np.zeros(3)) for k, side in enumerate(("right", "left"))}
+        tau = c.torques(s, contacts, t)
         if not np.array_equal(tau, tr.torques[i]):
             raise SimulationFailed(f"replay differs from the recording at t = {t:.4f} s "
                                    f"(max |Δτ| {np.abs(tau - tr.torques[i]).max():.3g} N m)")

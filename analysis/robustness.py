@@ -147,3 +147,231 @@ def plot(summary: dict[str, Any], path) -> Any:
                  + (f", mass ±{100 * st['mass_error']:g} %" if st["mass_error"] else ""),
                  fontsize=9)
     return save(fig, path, 130)
+
+
+# ---------------------------------------------------------------------------- the case table
+#: start of the second step of the shipped gait from its own start (s: the first touchdown
+#: comes at 0.752 s on every engine) and the gait's step duration; pushes are placed by the
+#: phase of that step, on the left stance leg
+_STEP2_START, _STEP_T = 0.752, 0.75
+
+
+def _push(fx: float, fy: float, phase: float) -> dict[str, Any]:
+    return {"body": "torso", "force": [float(fx), float(fy), 0.0],
+            "start": round(_STEP2_START + phase * _STEP_T, 4), "duration": 0.1}
+
+
+def case_table() -> list[tuple[str, str, dict[str, Any]]]:
+    """The robustness table's cases: (group, label, run-spec fields; ``params`` there are
+    added to the law's). Every case walks from the gait's own start unless it says."""
+    from . import model_error as me
+
+    push = "push on the trunk, 0.1 s"
+    return [
+        ("nominal", "the gait's own start", {}),
+        ("model", "mass +10 %", {"robot": me.scaled_robot(1.1)}),
+        ("model", "mass −10 %", {"robot": me.scaled_robot(0.9)}),
+        ("model", "3 kg payload at the trunk's centre of mass", {"robot": me.payload_robot(3.0)}),
+        ("model", "3 kg payload on top of the trunk (0.40 m)",
+         {"robot": me.payload_robot(3.0, (0.0, 0.0, 0.40))}),
+        ("model", "3 kg payload 7.5 cm forward", {"robot": me.payload_robot(3.0, (0.075, 0, 0.2))}),
+        ("model", "trunk CoM 2 cm forward", {"robot": me.com_offset_robot((0.02, 0.0, 0.0))}),
+        ("model", "trunk CoM 2 cm sideways", {"robot": me.com_offset_robot((0.0, 0.02, 0.0))}),
+        ("model", "inertias +30 %", {"robot": me.inertia_robot(1.3)}),
+        ("model", "inertias −30 %", {"robot": me.inertia_robot(0.7)}),
+        ("ground", "friction μ 0.4", {"friction": 0.4}),
+        ("ground", "friction μ 0.3", {"friction": 0.3}),
+        ("ground", "friction μ 0.25", {"friction": 0.25}),
+        ("start", "§6.2 perturbation", {"perturb": "paper"}),
+        ("start", "θ̇ − 0.05 rad/s", {"perturb": {"dtheta": -0.05}}),
+        ("start", "q1 + 0.02 rad (stance ankle yaw)", {"perturb": {"q1": 0.02}}),
+        ("push", f"lateral 20 N at 40 % of step 2, {push}", {"pushes": [_push(0, 20, 0.4)]}),
+        ("push", f"lateral 50 N at 10 % of step 2, {push}", {"pushes": [_push(0, 50, 0.1)]}),
+        ("push", f"lateral 50 N at 40 % of step 2, {push}", {"pushes": [_push(0, 50, 0.4)]}),
+        ("push", f"lateral 50 N at 70 % of step 2, {push}", {"pushes": [_push(0, 50, 0.7)]}),
+        ("push", f"lateral 100 N at 40 % of step 2, {push}", {"pushes": [_push(0, 100, 0.4)]}),
+        ("push", f"forward 50 N at 40 % of step 2, {push}", {"pushes": [_push(50, 0, 0.4)]}),
+        ("push", f"backward 50 N at 40 % of step 2, {push}", {"pushes": [_push(-50, 0, 0.4)]}),
+        ("sensor", "joint angles ±1 mrad (uniform, every tick)", {"params": {"joint_noise": 1e-3}}),
+        ("sensor", "joint angles ±3 mrad, rates ±0.03 rad/s",
+         {"params": {"joint_noise": 3e-3, "rate_noise": 0.03}}),
+    ]
+
+
+def table_laws() -> dict[str, dict[str, Any]]:
+    """The laws the table compares: the paper's and `controllers.wang2012.ROBUST_LAW`."""
+    from ..controllers.wang2012 import ROBUST_LAW
+
+    return {"paper": {}, "robust": dict(ROBUST_LAW)}
+
+
+def table_points(backends=("pinocchio", "pybullet", "dart"), laws=("robust", "paper"),
+                 steps: int = 20) -> list[dict[str, Any]]:
+    """One sweep point per case, law and engine (the robust law's first)."""
+    from .runspec import RunSpec
+
+    known = table_laws()
+    for law in laws:
+        if law not in known:
+            raise InvalidInput(f"unknown law {law!r}; valid: {', '.join(known)}")
+    pts = []
+    for law in laws:
+        for i, (group, label, fields) in enumerate(case_table()):
+            for b in backends:
+                f = dict(fields)
+                params = {**known[law], **f.pop("params", {})}
+                spec = RunSpec(backend=b, steps=steps, params=params, **f)
+                pts.append({"case": i, "group": group, "label": label, "law": law,
+                            "spec": spec.to_dict()})
+    return pts
+
+
+def run_table_point(point: dict) -> dict:
+    """One case as a sweep point: how far it walked, where it failed, what it asked of the
+    actuators (saturated ticks and the largest |commanded| / limit) and how fast it went."""
+    from .runspec import RunSpec, run
+
+    r = run(RunSpec.from_dict(point["spec"]))
+    m = r.metrics
+    tr = r.sim.trajectory
+    sat = m.get("saturation") or tr.saturation()
+    out = {"steps_completed": m["steps_completed"], "reason": m["reason"],
+           "detail": m["detail"], "walked": m["reason"] == "steps",
+           "fall_time": m.get("fall_time"), "mean_speed": m.get("mean_speed"),
+           "saturated_ticks": sat["ticks"], "saturated_joints": sat["per_joint"],
+           "max_torque_over_limit": sat["max_torque_over_limit"],
+           "max_torque": float(np.abs(tr.torques).max()) if len(tr) else None,
+           "ticks": len(tr)}
+    secs = m.get("sections") or []
+    if secs:
+        out["last_dtheta_error"] = secs[-1]["dtheta_error"]
+        out["max_abs_q2_error"] = max(abs(s["q2_error"]) for s in secs)
+    if "fall_state" in m:
+        fs = m["fall_state"]
+        out["fall_state"] = {k: fs[k] for k in ("base_pos",) if k in fs}
+    return out
+
+
+def table_key() -> dict[str, Any]:
+    """What a stored table record was made for (records of another key are recomputed)."""
+    import hashlib
+
+    from ..controllers.reference_gait import default_path
+
+    return {"study": "robustness-table", "version": TABLE_VERSION,
+            "gait_sha256": hashlib.sha256(default_path().read_bytes()).hexdigest()}
+
+
+#: bumped when the cases, the laws or what a record holds change
+TABLE_VERSION = 1
+
+
+def summarise_table(records: list[dict]) -> dict[str, Any]:
+    """Per case and law, per engine: the outcome; per law and engine: the fraction that walks
+    (with its 95 % Wilson interval), and the runs that asked more than a limit."""
+    rows: dict[int, dict[str, Any]] = {}
+    frac: dict[str, dict[str, list[int]]] = {}
+    for r in records:
+        p = r["point"]
+        b, law = p["spec"]["backend"], p["law"]
+        row = rows.setdefault(p["case"], {"group": p["group"], "label": p["label"], "runs": {}})
+        res = r.get("result") or {"walked": False, "reason": "error", "detail": r.get("error"),
+                                  "steps_completed": None, "saturated_ticks": None}
+        row["runs"].setdefault(law, {})[b] = res
+        f = frac.setdefault(law, {}).setdefault(b, [0, 0])
+        f[0] += bool(res.get("walked"))
+        f[1] += 1
+    fractions = {law: {b: {"walked": k, "runs": n, "ci95": list(wilson(k, n))}
+                       for b, (k, n) in d.items()} for law, d in frac.items()}
+    return {"rows": [rows[i] for i in sorted(rows)], "fractions": fractions}
+
+
+def _cell(res: dict | None, steps: int) -> str:
+    if res is None:
+        return "not run"
+    if res.get("reason") == "error":
+        return f"error: {res.get('detail')}"
+    sat = res.get("saturated_ticks")
+    s = "" if not sat else f", {sat} sat."
+    if res.get("walked"):
+        v = res.get("mean_speed")
+        return f"{steps}" + (f" ({v:.2f} m/s)" if v else "") + s
+    why = res.get("detail") or res.get("reason")
+    short = ("rotated" if "rotated" in why else "diverged" if "not finite" in why
+             else "body contact" if "non-sole" in why else res.get("reason"))
+    return f"{res['reason']} after {res['steps_completed']} ({short}){s}"
+
+
+def table_markdown(summary: dict[str, Any], steps: int = 20) -> str:
+    """The README table: a row per case, a column per law and engine."""
+    laws = list(summary["fractions"])
+    engines = sorted({b for d in summary["fractions"].values() for b in d},
+                     key=["pinocchio", "pybullet", "dart"].index)
+    head = "| case | " + " | ".join(f"{law}: {b}" for law in laws for b in engines) + " |"
+    lines = [head, "|" + "---|" * (1 + len(laws) * len(engines))]
+    for row in summary["rows"]:
+        cells = [_cell(row["runs"].get(law, {}).get(b), steps) for law in laws for b in engines]
+        lines.append(f"| {row['label']} | " + " | ".join(cells) + " |")
+    cells = []
+    for law in laws:
+        for b in engines:
+            f = summary["fractions"][law].get(b)
+            cells.append("" if f is None else f"**{f['walked']} / {f['runs']}**")
+    lines.append("| walks all steps | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _table_command():
+    import json
+
+    import click
+
+    @click.command("robustness-table")
+    @click.option("--backends", "backends_", default="pinocchio,pybullet,dart", show_default=True)
+    @click.option("--laws", default="robust,paper", show_default=True,
+                  help="paper (the paper's law) and/or robust (wang2012.ROBUST_LAW)")
+    @click.option("--steps", type=int, default=20, show_default=True)
+    @click.option("--jobs", type=int, default=None, help="local workers [default: every core]")
+    @click.option("--scheduler", default=None, help="address of an existing Dask scheduler")
+    @click.option("--out", type=click.Path(dir_okay=False), default=None,
+                  help="results file (JSON lines, written as each run ends; resumes)")
+    @click.option("--markdown", type=click.Path(dir_okay=False), default=None,
+                  help="write the table (Markdown) here")
+    @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+    def robustness_table(backends_, laws, steps, jobs, scheduler, out, markdown,
+                         as_json) -> None:
+        """The robustness table: every case (model error, payload, CoM, inertia, friction,
+        starts, pushes by magnitude and phase, sensor noise) on every engine under the
+        paper's law and the robust one, torque limits enforced, saturation counted."""
+        from ..core.registry import available_backends
+        from .sweep import progress_bar, run_sweep
+
+        chosen = tuple(b.strip() for b in backends_.split(",") if b.strip())
+        for b in chosen:
+            if b not in available_backends():
+                raise InvalidInput(f"unknown backend {b!r}; valid: "
+                                   f"{', '.join(available_backends())}")
+        if steps < 1:
+            raise InvalidInput(f"--steps must be >= 1, got {steps}")
+        pts = table_points(chosen, tuple(x.strip() for x in laws.split(",") if x.strip()),
+                           steps)
+        bar, stop = progress_bar("robustness-table", len(pts)) if not as_json else (
+            None, lambda: None)
+        try:
+            recs = run_sweep(run_table_point, pts, out=out, key=table_key(), jobs=jobs,
+                             scheduler=scheduler, progress=bar, label="robustness-table")
+        finally:
+            stop()
+        summary = summarise_table(recs)
+        md = table_markdown(summary, steps)
+        if markdown:
+            from pathlib import Path
+
+            Path(markdown).write_text(md + "\n")
+        click.echo(json.dumps(summary) if as_json else md)
+
+    return robustness_table
+
+
+#: click commands of this module (`stridelab robustness-table` once cli.py attaches them)
+commands = [_table_command()]

@@ -210,7 +210,8 @@ class Wang2012Controller(PathController):
                       "eps_yaw": None, "correct_impacts": True, "transition": "rest",
                       "rest_speed": 0.02, "rest_window": 0.01, "velocity": "measured",
                       "mass_feedback": None, "speed_gain": None, "speed_integral": 0.0,
-                      "zmp_shift_max": 0.01}
+                      "zmp_shift_max": 0.01, "joint_noise": 0.0, "rate_noise": 0.0,
+                      "noise_seed": 0}
 
     def __init__(self, robot: RobotParams, reference: ReferencePath | None = None, m1=None,
                  gains: Wang2012Gains | None = None, correct_impacts: bool = True,
@@ -218,7 +219,8 @@ class Wang2012Controller(PathController):
                  rest_window: float = 0.01, eps: float | None = None,
                  eps_yaw: float | None = None, velocity: str = "measured",
                  mass_feedback: float | None = None, speed_gain: float | None = None,
-                 speed_integral: float = 0.0, zmp_shift_max: float = 0.01) -> None:
+                 speed_integral: float = 0.0, zmp_shift_max: float = 0.01,
+                 joint_noise: float = 0.0, rate_noise: float = 0.0, noise_seed: int = 0) -> None:
         super().__init__(robot, transition, rest_speed, rest_window)
         if velocity not in VELOCITIES:
             raise InvalidParameter("velocity", velocity, f"valid: {', '.join(VELOCITIES)}")
@@ -256,6 +258,18 @@ class Wang2012Controller(PathController):
         #: per section crossed: θ̇ error, the shift asked and the one applied (saturated)
         self.speed_log: list[dict] = []
         self._speed_sum = 0.0
+        for k, v in (("joint_noise", joint_noise), ("rate_noise", rate_noise)):
+            try:
+                ok = float(v) >= 0 and np.isfinite(float(v))
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise InvalidParameter(k, v, "a number >= 0 (rad, rad/s)")
+        #: sensor noise: each tick the law reads every joint angle and rate off by a uniform
+        #: draw in ±joint_noise (rad) and ±rate_noise (rad/s), seeded by ``noise_seed`` at reset
+        self.joint_noise, self.rate_noise = float(joint_noise), float(rate_noise)
+        self.noise_seed = int(noise_seed)
+        self._rng = np.random.default_rng(self.noise_seed)
         if eps is not None or eps_yaw is not None:  # ε, ε_yaw over ``gains`` (default gains)
             base = gains or Wang2012Gains()
             try:
@@ -537,6 +551,7 @@ class Wang2012Controller(PathController):
         super().reset(state, stance)
         self.mass_ratio = 1.0
         self.speed_log, self._speed_sum = [], 0.0
+        self._rng = np.random.default_rng(self.noise_seed)
         self._fz_meas = self._fz_model = self._weight_model
         self._fz_last: float | None = None
         self._t_last: float | None = None
@@ -557,6 +572,11 @@ class Wang2012Controller(PathController):
         self.mass_ratio = self._fz_meas / self._fz_model
 
     def torques(self, state: RobotState, contacts: FootContacts, t: float) -> np.ndarray:
+        if self.joint_noise or self.rate_noise:  # what the law's sensors read
+            n = state.q.shape[0]
+            state = state.replace(
+                q=state.q + self._rng.uniform(-self.joint_noise, self.joint_noise, n),
+                dq=state.dq + self._rng.uniform(-self.rate_noise, self.rate_noise, n))
         self._follow_landing(state, t)
         if self.mass_feedback is not None:
             self._update_mass_ratio(contacts, t)
