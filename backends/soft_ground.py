@@ -35,8 +35,11 @@ Time integration (``soft_integration`` option):
   implicit default, which stays exact at rest for a 100 times stiffer ground.
 
 The defaults of `GroundModel` (k = 3.4e4 N/m, c = 300 N s/m per corner) make the standing
-robot sink ``m g / (8 k) ≈ 1.0 mm``; the tangential spring and damper default to the same
-values (an isotropic ground), settable through the backend options.
+robot sink ``m g / (8 k) ≈ 1.0 mm``; the registered ``soft`` ground (`core.grounds.soft`, what
+``--ground soft`` builds) is 10 times stiffer, 3.4e5 N/m and 949 N s/m, because on the former
+the one-legged robot is at the edge of static stability (its docstring has the measurement).
+The tangential spring and damper default to the normal ones (an isotropic ground), settable
+through the backend options.
 """
 
 from __future__ import annotations
