@@ -23,6 +23,7 @@ import contextlib
 import fcntl
 import json
 import os
+import stat
 from collections.abc import Callable, Hashable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -31,11 +32,18 @@ from ..core.errors import InvalidInput
 
 
 @contextlib.contextmanager
-def locked(path: Path, exclusive: bool, create: bool = False) -> Iterator[int | None]:
+def locked(path: str | Path, exclusive: bool, create: bool = False) -> Iterator[int | None]:
     """An open descriptor of ``path`` under a shared or exclusive `flock`; None when the file
     does not exist and ``create`` is False. OS errors are one `InvalidInput`."""
+    path = Path(path)
     flags = (os.O_RDWR | os.O_APPEND | (os.O_CREAT if create else 0)) if exclusive \
         else os.O_RDONLY
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        mode = None  # absent (or unreachable): os.open below says which
+    if mode is not None and not stat.S_ISREG(mode):  # a FIFO would block, /dev/zero not end
+        raise InvalidInput(f"results file {path} is not a regular file; use another --out")
     try:
         if create:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -51,6 +59,8 @@ def locked(path: Path, exclusive: bool, create: bool = False) -> Iterator[int | 
     try:
         fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
         yield fd
+    except OSError as e:  # a full disk, an I/O error: what was written before is kept
+        raise InvalidInput(f"cannot write results file {path}: {e.strerror}") from None
     finally:
         os.close(fd)  # releases the lock
 
@@ -107,7 +117,7 @@ def _heal_tail(fd: int) -> None:
         _write_all(fd, b"\n")
 
 
-def append_line(path: Path, line: str) -> None:
+def append_line(path: str | Path, line: str) -> None:
     """Append one line (a JSON record, without its newline) whole, fsynced, under the
     file's exclusive lock (the file and its directory are created if missing)."""
     data = (line + "\n").encode()
@@ -117,13 +127,13 @@ def append_line(path: Path, line: str) -> None:
         os.fsync(fd)
 
 
-def read_locked(path: Path) -> bytes | None:
+def read_locked(path: str | Path) -> bytes | None:
     """The whole file under a shared lock (no half line of a live writer); None if absent."""
     with locked(path, exclusive=False) as fd:
         return None if fd is None else _read_all(fd)
 
 
-def check_writable(path: Path) -> None:
+def check_writable(path: str | Path) -> None:
     """Create ``path`` (and its directory) if missing, or refuse it in one line, before any
     result is computed."""
     with locked(path, exclusive=True, create=True):

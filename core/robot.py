@@ -19,6 +19,7 @@ import dataclasses
 import math
 import numbers
 import re
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -208,7 +209,7 @@ class RobotParams:
     def load_toml(cls, path: str | Path) -> RobotParams:
         p = Path(path)
         try:
-            data = tomllib.loads(p.read_text())
+            data = tomllib.loads(_read_small_file(p, "robot parameter file"))
         except FileNotFoundError:
             raise InvalidInput(f"robot parameter file not found: {p}") from None
         except (OSError, UnicodeDecodeError) as e:
@@ -230,6 +231,21 @@ class RobotParams:
 
 #: the fields of a robot parameter table (TOML), as `RobotParams.from_dict` takes them
 _FIELDS = tuple(f.name for f in dataclasses.fields(RobotParams))
+
+
+#: a robot parameter file is a few kB; a bigger one is not one (and /dev/zero never ends)
+_MAX_FILE = 1 << 20
+
+
+def _read_small_file(p: Path, what: str) -> str:
+    """The text of a regular file of at most `_MAX_FILE` bytes; a directory, device, FIFO or
+    bigger file is one `InvalidInput` (reading one would block, or never end)."""
+    st = p.stat()  # FileNotFoundError and OSError: the caller's messages
+    if not stat.S_ISREG(st.st_mode):
+        raise InvalidInput(f"{what} {p} is not a regular file")
+    if st.st_size > _MAX_FILE:
+        raise InvalidInput(f"{what} {p} is {st.st_size} bytes; at most {_MAX_FILE} are read")
+    return p.read_text()
 
 
 def _side_sign(side: Side) -> float:

@@ -7,6 +7,7 @@ Runtime: about 5 s (two pairs of child processes, each a Python start and 100 ap
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -181,3 +182,47 @@ def test_append_line_writes_a_whole_line(tmp_path):
     append_line(p, json.dumps({"x": 1}))
     append_line(p, json.dumps({"x": 2}))
     assert p.read_text() == '{"x": 1}\n{"x": 2}\n'
+
+
+_FULL_DISK = textwrap.dedent("""
+    import resource, signal, sys
+    from stridelab.analysis.records import append_line
+    from stridelab.core.errors import InvalidInput
+    path = sys.argv[1]
+    append_line(path, '{"key": "a", "n": 1}')
+    # the file may not grow past 100 bytes (as a full disk): the next record is cut short
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (100, 100))
+    try:
+        append_line(path, '{"key": "b", "pad": "' + "x" * 500 + '"}')
+    except InvalidInput as e:
+        print(e)
+""")
+
+
+def test_a_full_disk_is_one_line_and_the_cut_record_is_dropped_next_time(tmp_path):
+    """A real write failure (the file size limit of a child process, EFBIG, standing in for
+    a full disk) mid-record: one `InvalidInput` line; the records before it are kept and the
+    cut one is dropped by the next writer."""
+    p = tmp_path / "r.jsonl"
+    r = subprocess.run([sys.executable, "-c", _FULL_DISK, str(p)], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("cannot write results file") and r.stdout.count("\n") == 1
+    assert p.read_text().startswith('{"key": "a", "n": 1}\n') and p.stat().st_size == 100
+    append_line(p, '{"key": "c"}')
+    assert p.read_text() == '{"key": "a", "n": 1}\n{"key": "c"}\n'
+
+
+@pytest.mark.parametrize("special", ["/dev/zero", "/dev/full", "fifo", "dir"])
+def test_results_files_that_are_not_regular_files_are_refused(tmp_path, special):
+    """A FIFO would block the reader and /dev/zero never end: refused in one line."""
+    if special == "fifo":
+        special = tmp_path / "fifo"
+        os.mkfifo(special)
+    elif special == "dir":
+        special = tmp_path
+    with pytest.raises(InvalidInput, match="not a regular file"):
+        run_sweep(square, [{"x": 1}], out=special, key="k", jobs=1)
+    with pytest.raises(InvalidInput, match="not a regular file"):
+        RecordFile(special, {"a": 1}, key=lambda r: r["k"]).open()

@@ -302,3 +302,15 @@ def test_every_valid_table_loads_and_its_urdf_parses(d):
     robot = RobotParams.from_dict(d)
     assert robot.name == d["name"] and robot.limits.knee == tuple(d["limits"]["knee"])
     _check_urdf(robot)
+
+
+@pytest.mark.parametrize("path", ["/dev/zero", "dir", "big"])
+def test_a_parameter_file_that_is_no_small_regular_file_is_refused(tmp_path, path):
+    """/dev/zero would be read forever, a FIFO would block: one line instead."""
+    if path == "dir":
+        path = tmp_path
+    elif path == "big":
+        path = tmp_path / "big.toml"
+        path.write_text("# " + "x" * (1 << 20) + "\n")
+    with pytest.raises(InvalidInput, match="not a regular file|bytes; at most"):
+        RobotParams.load_toml(path)
