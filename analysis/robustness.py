@@ -208,9 +208,11 @@ def table_laws() -> dict[str, dict[str, Any]]:
 def table_points(backends=("pinocchio", "pybullet", "dart"), laws=("robust", "paper"),
                  steps: int = 20) -> list[dict[str, Any]]:
     """One sweep point per case, law and engine (the robust law's first)."""
+    from ..core.robot import RobotParams
     from .runspec import RunSpec
 
     known = table_laws()
+    nominal = RobotParams().to_dict()
     for law in laws:
         if law not in known:
             raise InvalidInput(f"unknown law {law!r}; valid: {', '.join(known)}")
@@ -219,6 +221,8 @@ def table_points(backends=("pinocchio", "pybullet", "dart"), laws=("robust", "pa
         for i, (group, label, fields) in enumerate(case_table()):
             for b in backends:
                 f = dict(fields)
+                if "robot" in f:  # the plant differs; the controller keeps the nominal model
+                    f["model"] = nominal
                 params = {**known[law], **f.pop("params", {})}
                 spec = RunSpec(backend=b, steps=steps, params=params, **f)
                 pts.append({"case": i, "group": group, "label": label, "law": law,

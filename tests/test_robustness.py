@@ -52,3 +52,36 @@ def test_settings_are_checked():
         rb.RobustnessSettings(friction=(0.9, 0.5))
     with pytest.raises(InvalidInput, match="mass_error"):
         rb.RobustnessSettings(mass_error=1.5)
+
+
+def test_the_case_table_poses_every_case_on_every_engine_and_law():
+    pts = rb.table_points(("pinocchio", "dart"), ("robust", "paper"), steps=20)
+    n = len(rb.case_table())
+    assert len(pts) == 2 * 2 * n
+    for p in pts:
+        RunSpec.from_dict(p["spec"])  # valid specs
+    robust = [p for p in pts if p["law"] == "robust"]
+    paper = [p for p in pts if p["law"] == "paper"]
+    assert all(p["spec"]["params"].get("velocity") == "projected" for p in robust)
+    # the paper's law gets no parameter but a case's own (sensor noise)
+    assert all(set(p["spec"]["params"]) <= {"joint_noise", "rate_noise"} for p in paper)
+    # the plant differs from the model in the model-error cases; the model stays nominal
+    heavy = next(p for p in pts if p["label"] == "mass +10 %")
+    assert RobotParams.from_dict(heavy["spec"]["robot"]).total_mass == pytest.approx(
+        1.1 * RobotParams().total_mass)
+    assert RobotParams.from_dict(heavy["spec"]["model"]) == RobotParams()
+    nominal = next(p for p in pts if p["label"] == "the gait's own start")
+    assert nominal["spec"]["robot"] is None and nominal["spec"]["model"] is None
+    with pytest.raises(InvalidInput, match="unknown law 'fast'; valid: paper, robust"):
+        rb.table_points(laws=("fast",))
+
+
+def test_a_table_point_runs_and_the_table_is_written():
+    pt = next(p for p in rb.table_points(("pinocchio",), ("robust",), steps=1)
+              if p["label"] == "mass +10 %")
+    res = rb.run_table_point(pt)
+    assert res["walked"] and res["steps_completed"] == 1
+    assert res["saturated_ticks"] == 0 and res["max_torque"] < RobotParams().limits.effort
+    summary = rb.summarise_table([{"point": pt, "result": res}])
+    md = rb.table_markdown(summary, steps=1)
+    assert "| mass +10 % | 1" in md and "**1 / 1**" in md
