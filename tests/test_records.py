@@ -13,6 +13,8 @@ import sys
 import textwrap
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from stridelab.analysis.records import RecordFile, append_line
 from stridelab.analysis.sweep import append_record, read_records, run_sweep
@@ -226,3 +228,58 @@ def test_results_files_that_are_not_regular_files_are_refused(tmp_path, special)
         run_sweep(square, [{"x": 1}], out=special, key="k", jobs=1)
     with pytest.raises(InvalidInput, match="not a regular file"):
         RecordFile(special, {"a": 1}, key=lambda r: r["k"]).open()
+
+
+# ------------------------------------------------------------------ property: kills mid-write
+_json = st.recursive(st.none() | st.booleans() | st.integers() | st.text(max_size=8)
+                     | st.floats(allow_nan=False, allow_infinity=False),
+                     lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=4),
+                                                                         c, max_size=3),
+                     max_leaves=8)
+_sweep_records = st.lists(st.builds(
+    lambda p, r: {"key": "k", "point": p, "result": r},
+    _json, st.dictionaries(st.text(max_size=4), _json, max_size=3)), min_size=1, max_size=6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(recs=_sweep_records, cut=st.floats(0.0, 1.0), more=_sweep_records)
+def test_a_kill_anywhere_in_the_last_record_loses_only_that_record(tmp_path_factory, recs,
+                                                                   cut, more):
+    """Records appended, then the next one's line cut at any byte (a kill mid-write): the
+    file reads as the whole records, the cut one left out (kept if the cut left all of it
+    but its newline); the next appends come after them, each on its own line."""
+    p = tmp_path_factory.mktemp("sweep") / "r.jsonl"
+    *whole, last = recs
+    for r in whole:
+        append_record(p, r)
+    line = json.dumps(last)
+    n = round(cut * len(line))
+    with p.open("a") as f:
+        f.write(line[:n])
+    kept = whole + ([last] if n == len(line) else [])
+    assert read_records(p) == kept
+    for r in more:
+        append_record(p, r)
+    assert read_records(p) == kept + more
+    assert p.read_text().endswith("\n")
+    assert all(json.loads(ln) for ln in p.read_text().splitlines())
+
+
+@settings(max_examples=25, deadline=None)
+@given(n=st.integers(1, 5), cut=st.floats(0.0, 1.0))
+def test_a_record_file_cut_anywhere_in_its_last_line_resumes(tmp_path_factory, n, cut):
+    p = tmp_path_factory.mktemp("rec") / "r.jsonl"
+    header = {"kind": "test", "n": n}
+    log = RecordFile(p, header, key=lambda r: r["i"])
+    log.open()
+    for i in range(n):
+        log.append({"i": i, "v": "é" * i})
+    text = p.read_text()
+    lines = text.split("\n")[:-1]
+    last = lines[-1]
+    k = round(cut * len(last))
+    p.write_text("\n".join(lines[:-1]) + "\n" + last[:k])  # the header and n - 1 whole
+    stored = RecordFile(p, header, key=lambda r: r["i"]).open()
+    whole = k == len(last)
+    assert sorted(stored) == list(range(n if whole else n - 1))
+    assert p.read_text() == (text if whole else "\n".join(lines[:-1]) + "\n")
