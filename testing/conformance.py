@@ -43,34 +43,42 @@ class Holder:
         return self.ctrl.torques(p.state(), p.foot_contacts(), p.time)
 
 
-def random_state(rng: np.random.Generator, robot: RobotParams) -> RobotState:
-    """A floating state with every component non-trivial (for round-trip checks)."""
+def random_state(rng: np.random.Generator, robot: RobotParams, lin: float = 1.0,
+                 ang: float = 2.0, joint: float = 3.0) -> RobotState:
+    """A floating state with every component non-trivial (for round-trip checks): base
+    velocity up to ``lin`` m/s, angular ``ang`` rad/s, joint rates ``joint`` rad/s."""
     lo, hi = robot.joint_limits()
     quat = rng.normal(size=4)
     quat /= np.linalg.norm(quat)
     return RobotState(
         rng.uniform(-1, 1, 3) + np.array([0, 0, 2.0]),
         quat,
-        rng.uniform(-1, 1, 3),
-        rng.uniform(-2, 2, 3),
+        rng.uniform(-lin, lin, 3),
+        rng.uniform(-ang, ang, 3),
         rng.uniform(lo, hi),
-        rng.uniform(-3, 3, N_JOINTS),
+        rng.uniform(-joint, joint, N_JOINTS),
     )
 
 
-def check_round_trip(make: PlantFactory, n: int = 20, seed: int = 0) -> float:
-    """reset(state) -> state() returns the same numbers. Returns the worst error.
+def check_round_trip(make: PlantFactory, n: int = 60, seed: int = 0) -> float:
+    """reset(state) -> state() returns the same numbers (the quaternion up to its sign), and
+    time restarts at 0. Returns the worst error.
 
-    Tolerance 1e-9: the mappings (inertial frame offsets, rotation vectors, local/world
-    velocities) are a few floating-point operations on O(1) numbers; 1e-9 leaves room for
-    rotation-vector <-> quaternion conversions near pi while catching any convention error,
-    which shows up at O(0.01) or more.
+    ``n`` random states (base speed up to 3 m/s, spin up to 5 rad/s, joint rates up to
+    10 rad/s) plus the rotations where conversions are delicate: the identity, 1e-9 rad,
+    and π about x (w = 0). Tolerance 1e-12: each mapping (inertial-frame offsets, rotation
+    vectors, local/world velocities) is a handful of roundings on O(1..10) numbers
+    (measured worst over 300 states: 0 on pinocchio, 4.4e-16 on pybullet, 5.5e-16 on dart);
+    any convention error shows at O(1e-3) or more.
     """
     rng = np.random.default_rng(seed)
     with make() as plant:
+        plant.step(np.zeros(N_JOINTS))
+        edge = [RobotState((0.1, -0.2, 1.5), q, (0.3, -1.0, 0.2), (1.0, -2.0, 3.0),
+                           np.zeros(N_JOINTS), np.linspace(-2.0, 2.0, N_JOINTS))
+                for q in ((0.0, 0.0, 0.0, 1.0), (5e-10, 0.0, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0))]
         worst = 0.0
-        for _ in range(n):
-            s = random_state(rng, plant.robot)
+        for s in [*edge, *(random_state(rng, plant.robot, 3.0, 5.0, 10.0) for _ in range(n))]:
             plant.reset(s)
             r = plant.state()
             b = r.as_vector()
@@ -78,9 +86,39 @@ def check_round_trip(make: PlantFactory, n: int = 20, seed: int = 0) -> float:
                 b[3:7] *= -1
             err = float(np.max(np.abs(b - s.as_vector())))
             worst = max(worst, err)
-            assert err < 1e-9, f"{plant.name}: round trip error {err:.3e} for {s}"
-        assert plant.time == 0.0, f"{plant.name}: reset must set time to 0, got {plant.time}"
+            assert err < 1e-12, f"{plant.name}: round trip error {err:.3e} for {s}"
+            assert plant.time == 0.0, f"{plant.name}: reset must set time to 0, got {plant.time}"
     return worst
+
+
+def check_interface(make: PlantFactory) -> None:
+    """What every engine's interface promises besides the numbers: declared capabilities
+    are known ones; after `reset` the time is 0 and neither foot reports contact before the
+    first step (the loop's convention, docs/design.md §3); a torque vector that is not 14
+    finite numbers is refused in one line (`InvalidInput`) and the plant does not step."""
+    from ..core.errors import InvalidInput
+    from ..core.plant import CAPABILITIES
+
+    with make() as plant:
+        unknown = set(plant.capabilities) - CAPABILITIES
+        assert not unknown, f"{plant.name}: unknown capabilities {unknown}"
+        plant.step(np.zeros(N_JOINTS))
+        plant.reset(RobotState.standing(plant.robot))
+        assert plant.time == 0.0, f"{plant.name}: time {plant.time} after reset"
+        for side, c in plant.foot_contacts().items():
+            assert not c.in_contact and c.points == () and not np.any(c.wrench), (
+                f"{plant.name}: the {side} foot reports contact before the first step")
+        before = plant.state().as_vector()
+        for bad, word in ((np.zeros(N_JOINTS - 1), "14"), (np.full(N_JOINTS, np.nan), "finite"),
+                          (np.zeros((2, N_JOINTS)), "14")):
+            try:
+                plant.step(bad)
+            except InvalidInput as e:
+                assert word in str(e) and "\n" not in str(e), f"{plant.name}: {e}"
+            else:
+                raise AssertionError(f"{plant.name}: step accepted torques {bad!r}")
+        assert plant.time == 0.0 and np.array_equal(plant.state().as_vector(), before), (
+            f"{plant.name}: a refused step moved the plant")
 
 
 def check_free_fall(make: PlantFactory, duration: float = 0.2) -> dict:
@@ -116,7 +154,18 @@ def check_free_fall(make: PlantFactory, duration: float = 0.2) -> dict:
         assert dq < 1e-6, f"{plant.name}: joints moved {dq:.2e} rad in free fall"
         rot = float(np.max(np.abs(s.base_quat - s0.base_quat)))
         assert rot < 1e-6, f"{plant.name}: base rotated in free fall ({rot:.2e})"
-        return {"z_error": dz, "joint_drift": dq}
+    # the settings are the engine's: gravity 5 m/s² and dt = 2 ms give, after 10 steps of
+    # a first-order stepper, v_z = -5 · 0.02 m/s and t = 0.02 s to round-off (1e-12)
+    with make(gravity=5.0, dt=2e-3) as plant:
+        plant.reset(s0)
+        for _ in range(10):
+            plant.step(np.zeros(N_JOINTS))
+        vz = float(plant.state().base_lin_vel[2])
+        assert plant.dt == 2e-3 and abs(plant.time - 0.02) <= 1e-12 * 0.02, (
+            f"{plant.name}: dt {plant.dt}, time {plant.time} after 10 steps of 2 ms")
+        assert abs(vz + 0.1) <= 1e-12 * 0.1, (
+            f"{plant.name}: v_z {vz} after 10 steps of 2 ms under 5 m/s², expected -0.1")
+    return {"z_error": dz, "joint_drift": dq}
 
 
 def check_standing_force(make: PlantFactory, settle: float = 0.6, measure: float = 0.2) -> float:
@@ -154,14 +203,14 @@ def check_standing_force(make: PlantFactory, settle: float = 0.6, measure: float
         return float(rel)
 
 
-def _run(plant: Plant, n: int, seed: int) -> np.ndarray:
+def _run(plant: Plant, n: int, seed: int, trace: bool = False) -> np.ndarray:
     rng = np.random.default_rng(seed)
     hold = Holder(plant)
     out = []
     for _ in range(n):
         tau = hold() + rng.normal(0, 2.0, N_JOINTS)
         plant.step(tau)
-        out.append(plant.state().as_vector())
+        out.append(_trace(plant) if trace else plant.state().as_vector())
     return np.array(out)
 
 
@@ -193,37 +242,166 @@ def check_snapshot(make: PlantFactory, n: int = 100) -> None:
             else:
                 raise AssertionError(f"{plant.name}: restore accepted a snapshot of {what}")
         t0 = plant.time
-        a = _run(plant, n, seed=2)
-        plant.restore(snap)
-        assert plant.time == t0, f"{plant.name}: restore gave time {plant.time}, expected {t0}"
-        b = _run(plant, n, seed=2)
-        diff = float(np.max(np.abs(a - b)))
-        assert np.array_equal(a, b), f"{plant.name}: restored run differs by {diff:.3e}"
+        a = _run(plant, n, seed=2, trace=True)
+        for _ in range(2):  # a snapshot can be restored again
+            plant.restore(snap)
+            assert plant.time == t0, (f"{plant.name}: restore gave time {plant.time}, "
+                                      f"expected {t0}")
+            b = _run(plant, n, seed=2, trace=True)
+            diff = float(np.max(np.abs(a - b)))
+            assert np.array_equal(a, b), (f"{plant.name}: restored run (state and contact "
+                                          f"reports) differs by {diff:.3e}")
+
+
+def _trace(plant: Plant) -> np.ndarray:
+    """The state and both feet's contact reports, one row (what a run records)."""
+    c = plant.foot_contacts()
+    return np.concatenate([plant.state().as_vector(), c["right"].wrench, c["left"].wrench,
+                           [len(c["right"].points), len(c["left"].points)]])
 
 
 def check_independence(make: PlantFactory, n: int = 100) -> None:
-    """Two plants in one process, stepped in turn, each give what it gives alone."""
+    """Two plants in one process, stepped in turn, each give what it gives alone, bit for
+    bit (state and contact reports), also when the other has other settings (friction 0.3,
+    dt 2 ms) and is closed and replaced halfway; and a used plant `reset` to the start runs
+    as a new one (no contact cache or solver warm start survives a reset)."""
     with make() as alone:
         alone.reset(RobotState.standing(alone.robot))
-        ref = _run(alone, n, seed=3)
-    a, b = make(), make()
+        ref = _run(alone, n, seed=3, trace=True)
+        alone.reset(RobotState.standing(alone.robot))
+        again = _run(alone, n, seed=3, trace=True)
+        diff = float(np.max(np.abs(again - ref)))
+        assert np.array_equal(again, ref), (
+            f"{alone.name}: a used plant reset to the start differs from a new one by "
+            f"{diff:.3e}")
+    a, b = make(), make(friction=0.3, dt=2e-3)
     try:
         a.reset(RobotState.standing(a.robot))
         b.reset(RobotState.standing(b.robot, base_pos=(0.0, 0.0, 1.5)))
         rng_a, rng_b = np.random.default_rng(3), np.random.default_rng(4)
         hold_a, hold_b = Holder(a), Holder(b)
         out = []
-        for _ in range(n):
+        for i in range(n):
             a.step(hold_a() + rng_a.normal(0, 2.0, N_JOINTS))
             b.step(hold_b() + rng_b.normal(0, 2.0, N_JOINTS))
-            out.append(a.state().as_vector())
+            out.append(_trace(a))
+            if i == n // 2:  # closing one leaves the other untouched
+                b.close()
+                b = make()
+                b.reset(RobotState.standing(b.robot))
+                hold_b = Holder(b)
         diff = float(np.max(np.abs(np.array(out) - ref)))
         assert np.array_equal(np.array(out), ref), (
-            f"{a.name}: plant stepped beside another differs from alone by {diff:.3e}"
-        )
+            f"{a.name}: plant stepped beside another differs from alone by {diff:.3e}")
     finally:
         a.close()
         b.close()
+
+
+def check_queries(make: PlantFactory, n: int = 50) -> None:
+    """Reading a plant does not change its run: a plant asked every read-only query it
+    declares (state, contacts, body contacts, foot poses, mass matrix, bias forces) before
+    every step runs bit for bit as one that is only stepped (PyBullet's bias forces, e.g.,
+    change the world's gravity for one call)."""
+    runs = []
+    for query in (False, True):
+        with make() as plant:
+            plant.reset(RobotState.standing(plant.robot))
+            hold = Holder(plant)
+            rng = np.random.default_rng(9)
+            caps = plant.capabilities
+            rows = []
+            for _ in range(n):
+                tau = hold() + rng.normal(0, 2.0, N_JOINTS)
+                if query:
+                    plant.state()
+                    plant.foot_contacts()
+                    if "body_contacts" in caps:
+                        plant.body_contacts()
+                    if "kinematics" in caps:
+                        plant.foot_poses()
+                    if "forward_dynamics" in caps:
+                        plant.bias_forces()
+                        plant.mass_matrix()
+                plant.step(tau)
+                rows.append(plant.state().as_vector())
+            runs.append(np.array(rows))
+    diff = float(np.max(np.abs(runs[0] - runs[1])))
+    assert np.array_equal(runs[0], runs[1]), f"queries changed the run by {diff:.3e}"
+
+
+def check_joint_limits(make: PlantFactory) -> dict:
+    """No engine enforces joint position limits (stridelab's convention: controllers do).
+    In the air, the right knee 0.3 rad below its URDF lower limit and moving further at
+    1 rad/s under −5 N m: one step's joint accelerations are the limit-free dynamics
+    M⁻¹(Sᵀτ − h) (the engine's M and h, core's model without ``forward_dynamics``), and
+    0.2 s later the knee is over 1 rad past the limit; the left knee, driven at 3 rad/s
+    towards its upper limit, passes it by 0.2 rad within 0.1 s.
+
+    Tolerance 1e-6 of the largest acceleration: both sides are the same rigid-body dynamics
+    to round-off (semi-implicit Euler steps velocities by dt times the start-of-step
+    accelerations); a limit constraint acting would add an impulse of order 1e2."""
+    from ..core.models import FloatingModel
+    from ..core.robot import JOINT_NAMES
+
+    with make() as plant:
+        robot = plant.robot
+        lo, hi = robot.joint_limits()
+        k, j = JOINT_NAMES.index("right_knee"), JOINT_NAMES.index("left_knee")
+        q = np.zeros(N_JOINTS)
+        q[k], q[j] = lo[k] - 0.3, hi[j] - 0.05
+        dq = np.zeros(N_JOINTS)
+        dq[k], dq[j] = -1.0, 3.0
+        s = RobotState((0.0, 0.0, 3.0), (0.0, 0.0, 0.0, 1.0), np.zeros(3), np.zeros(3), q, dq)
+        plant.reset(s)
+        if "forward_dynamics" in plant.capabilities:
+            M, h = plant.mass_matrix(), plant.bias_forces()
+        else:
+            fm = FloatingModel(robot)
+            M, h = fm.mass_matrix(s), fm.bias_forces(s)
+        tau = np.zeros(N_JOINTS)
+        tau[k], tau[j] = -5.0, 5.0
+        plant.step(tau)
+        qdd = (plant.state().dq - s.dq) / plant.dt
+        ref = np.linalg.solve(M, np.concatenate([np.zeros(6), tau]) - h)[6:]
+        err = float(np.abs(qdd - ref).max() / np.abs(ref).max())
+        assert err < 1e-6, (f"{plant.name}: beyond its URDF limit the knee's acceleration "
+                            f"differs from the free dynamics by {err:.2e} of the largest")
+        t_upper = None
+        for i in range(int(round(0.2 / plant.dt))):
+            plant.step(tau)
+            st = plant.state()
+            if t_upper is None and st.q[j] > hi[j] + 0.2:
+                t_upper = (i + 2) * plant.dt
+        assert st.q[k] < lo[k] - 1.0, (f"{plant.name}: the right knee stopped at "
+                                       f"{st.q[k]:.3f} rad (lower limit {lo[k]:.3f})")
+        assert t_upper is not None and t_upper <= 0.1 + 1e-9, (
+            f"{plant.name}: the left knee did not pass its upper limit {hi[j]:.3f} by 0.2 rad "
+            f"within 0.1 s (at {st.q[j]:.3f} rad after 0.2 s)")
+        return {"relative_error": err, "upper_passed_after": t_upper}
+
+
+def check_body_contacts(make: PlantFactory) -> None:
+    """`body_contacts` names the links other than the soles that touch the ground, and only
+    those: none while the robot stands, {"torso"} (and no foot contact) for the robot upside
+    down with its torso box 2 mm into the ground after one step."""
+    with make() as plant:
+        plant.require("body_contacts")
+        plant.reset(RobotState.standing(plant.robot))
+        hold = Holder(plant)
+        for _ in range(20):
+            plant.step(hold())
+            got = plant.body_contacts()
+            assert got == frozenset(), f"{plant.name}: standing, body contacts {set(got)}"
+        flip = RobotState((0.0, 0.0, 0.4 - 2e-3), (1.0, 0.0, 0.0, 0.0), np.zeros(3),
+                          np.zeros(3), np.zeros(N_JOINTS), np.zeros(N_JOINTS))
+        plant.reset(flip)  # upside down: the torso box (0.4 m above the pelvis) hangs below
+        plant.step(np.zeros(N_JOINTS))
+        got = plant.body_contacts()
+        assert got == frozenset({"torso"}), f"{plant.name}: upside down, body contacts {got}"
+        c = plant.foot_contacts()
+        assert not c["right"].in_contact and not c["left"].in_contact, (
+            f"{plant.name}: upside down, a foot reports contact")
 
 
 def one_leg_posture(robot: RobotParams) -> np.ndarray:
@@ -472,12 +650,16 @@ def check_options(make: PlantFactory) -> dict:
     from ..core.errors import InvalidInput
 
     probe = make()
-    cls = type(probe)
+    cls, robot, settings = type(probe), probe.robot, probe.settings
     try:
         assert probe.options == cls.default_options, (
             f"{cls.name}: plant options {probe.options} != default_options")
     finally:
         probe.close()
+
+    def construct(options: dict) -> None:
+        cls(robot, settings, **options).close()
+
     specs = cls.option_specs
     if specs:
         assert {o.name: o.default for o in specs} == cls.default_options, (
@@ -495,7 +677,7 @@ def check_options(make: PlantFactory) -> dict:
                 bad.append(o.high + 1)
         for v in bad:
             try:
-                _construct(make, {o.name: v})
+                construct({o.name: v})
             except InvalidInput as e:
                 msg = str(e)
                 assert o.name in msg and "\n" not in msg, (
@@ -504,20 +686,14 @@ def check_options(make: PlantFactory) -> dict:
             else:
                 raise AssertionError(f"{cls.name}: option {o.name}={v!r} was accepted")
     try:
-        _construct(make, {"no_such_option": 1})
+        construct({"no_such_option": 1})
     except InvalidInput as e:
-        assert "no_such_option" in str(e) and "valid" in str(e)
+        msg = str(e)
+        assert "no_such_option" in msg and all(k in msg for k in cls.default_options), (
+            f"{cls.name}: an unknown option's message does not name the valid ones: {msg}")
     else:
         raise AssertionError(f"{cls.name}: an unknown option name was accepted")
     return {"rows": len(specs), "refused": tried}
-
-
-def _construct(make: PlantFactory, options: dict) -> None:
-    """Build a plant of ``make``'s class and settings with ``options`` (closed at once)."""
-    probe = make()
-    cls, robot, settings = type(probe), probe.robot, probe.settings
-    probe.close()
-    cls(robot, settings, **options).close()
 
 
 def check_lifecycle(make: PlantFactory) -> None:
@@ -551,8 +727,12 @@ def check_lifecycle(make: PlantFactory) -> None:
 
 
 CHECKS = {
+    "interface": check_interface,
     "options": check_options,
     "lifecycle": check_lifecycle,
+    "queries": check_queries,
+    "joint_limits": check_joint_limits,
+    "body_contacts": check_body_contacts,
     "external_wrench": check_external_wrench,
     "torque_limit": check_torque_limit,
     "walk_grade": check_walk_grade,

@@ -71,7 +71,12 @@ def check_mass_matrix(make, state: RobotState) -> Measurement:
         Mm, bm = fm.mass_matrix(state), fm.bias_forces(state)
         e = max(np.abs(M - Mm).max() / np.abs(Mm).max(),
                 np.abs(b - bm).max() / (1 + np.abs(bm).max()))
-        return Measurement(float(e), 1e-8, f"state={state}")
+        # 1e-9: two rigid-body codes from the same URDF agree to ~1e-13, except where DART's
+        # second-order exponential map (torso rotation vectors under 1e-3 rad) tilts its
+        # torso by up to 1.35e-10 rad: 7e-9 N m on gravity torques of ~300 N m, 2e-11
+        # relative (measured); a convention slip (body vs world twist, the Ṫx term, joint
+        # order) shows at 1e-2 or more
+        return Measurement(float(e), 1e-9, f"state={state}")
 
 
 def check_one_step(make, example) -> Measurement:
@@ -310,9 +315,11 @@ def _air_states(robot):
 PROPERTIES: dict[str, Property] = {
     p.name: p
     for p in (
-        Property("mass_matrix", check_mass_matrix, _air_states,
+        Property("mass_matrix", check_mass_matrix,
+                 lambda r: sls.robot_states(r, height=(2.0, 3.0), max_lin_vel=2.0,
+                                            max_ang_vel=4.0, max_joint_vel=6.0),
                  "same URDF numbers through different algorithms: only round-off differs",
-                 capability="forward_dynamics", max_examples=10),
+                 capability="forward_dynamics", max_examples=20),
         Property("one_step", check_one_step,
                  lambda r: st.tuples(_air_states(r), sls.torques(10.0)),
                  "a first-order stepper's velocity change matches a(q0, v0) up to O(dt) "

@@ -109,30 +109,11 @@ def test_registered_and_loads_the_urdf_exactly():
         assert not p._world.getDeactivationOptions().mEnabled
 
 
-def test_unknown_option_and_bad_values_name_the_valid_ones():
-    with pytest.raises(InvalidInput) as e:
-        make_plant("dart", solver="x")
-    assert "collision_detector, lcp_failure, lcp_solver" in str(e.value)
-    with pytest.raises(InvalidInput, match="lcp_solver.*valid: dantzig, pgs"):
-        make_plant("dart", lcp_solver="lemke")
-    with pytest.raises(InvalidInput, match="collision_detector.*valid: ode, dart, fcl, bullet"):
-        make_plant("dart", collision_detector="gjk")
-    with pytest.raises(InvalidInput, match="lcp_failure.*valid: fallback, raise"):
-        make_plant("dart", lcp_failure="ignore")
+def test_soft_ground_is_refused():
+    """DART declares no soft_contact (option names and values, bad torques and closing are
+    the conformance suite's `options`, `interface` and `lifecycle`)."""
     with pytest.raises(CapabilityMissing, match="soft_contact"):
         make_plant("dart", settings=PlantSettings(ground=GroundModel("soft")))
-    with make_plant("dart") as p, pytest.raises(InvalidInput, match="14 numbers"):
-        p.step(np.zeros(13))
-
-
-def test_close_releases_and_blocks_use():
-    p = make_plant("dart")
-    p.close()
-    p.close()  # idempotent
-    with pytest.raises(SimulationFailed, match="closed"):
-        p.step(np.zeros(N_JOINTS))
-    with pytest.raises(SimulationFailed, match="closed"):
-        p.state()
 
 
 # ---------------------------------------------------------------------- coordinates
@@ -143,21 +124,6 @@ def air():
     p = DartPlant(ROBOT, PlantSettings(torque_limit="none"))
     yield p
     p.close()
-
-
-@settings(max_examples=60, deadline=None)
-@given(s=sls.robot_states(ROBOT, max_lin_vel=3.0, max_ang_vel=5.0, max_joint_vel=10.0))
-def test_state_round_trip_is_exact(air, s):
-    air.reset(s)
-    r = air.state()
-    b = r.as_vector()
-    if np.dot(r.base_quat, s.base_quat) < 0:
-        b[3:7] *= -1
-    # 1e-12: quaternion -> rotation vector -> quaternion and R^T then R on O(1..10) numbers
-    # are a handful of roundings each (measured worst over 3000 states, angles near 0 and π
-    # included: 4.4e-16)
-    np.testing.assert_allclose(b, s.as_vector(), rtol=0, atol=1e-12)
-    assert air.time == 0.0
 
 
 @settings(max_examples=30, deadline=None)
@@ -187,21 +153,6 @@ def test_dart_frames_match_the_reference_model(air, s):
         assert np.allclose(air.foot_contacts()[side].origin, ref.position, atol=2e-10)
 
 
-@settings(max_examples=40, deadline=None)
-@given(s=sls.robot_states(ROBOT, max_lin_vel=2.0, max_ang_vel=4.0, max_joint_vel=6.0))
-def test_mass_matrix_and_bias_equal_the_reference_model(air, s):
-    air.reset(s)
-    M_ref, h_ref = MODEL.mass_matrix(s), MODEL.bias_forces(s)
-    # 1e-9 of the largest entry (~30 kg m², ~300 N): two rigid-body codes (DART's
-    # articulated bodies, Pinocchio's CRBA/RNEA) from the same URDF agree to ~1e-13, except
-    # where DART's second-order exponential map (torso rotation vectors under 1e-3 rad, see
-    # above) tilts its torso by up to 1.35e-10 rad: 7e-9 N m on the gravity torques
-    # (measured). Any convention slip (body vs world twist, the Ṫx term, joint order)
-    # shows at 1e-2 or more.
-    for mine, ref in ((air.mass_matrix(), M_ref), (air.bias_forces(), h_ref)):
-        assert np.max(np.abs(mine - ref)) <= 1e-9 * np.max(np.abs(ref))
-
-
 @settings(max_examples=25, deadline=None)
 @given(
     s=sls.robot_states(ROBOT, max_lin_vel=2.0, max_ang_vel=4.0, max_joint_vel=15.0,
@@ -229,38 +180,6 @@ def test_one_step_in_the_air_is_the_free_dynamics(air, s, tau):
     # relative, and differencing velocities over dt = 1e-3 loses three digits more
     np.testing.assert_allclose(measured, nudot, rtol=1e-9, atol=1e-6)
     assert not air.foot_contacts()["right"].in_contact
-
-
-def test_joint_pushed_past_its_limit_is_not_stopped():
-    lo, hi = ROBOT.joint_limits()
-    k = JOINT_NAMES.index("left_knee")
-    q = np.zeros(N_JOINTS)
-    q[k] = hi[k] - 0.05
-    dq = np.zeros(N_JOINTS)
-    dq[k] = 3.0
-    with make_plant("dart") as p:
-        p.reset(RobotState.standing(ROBOT, q, base_pos=(0.0, 0.0, 3.0)).replace(dq=dq))
-        tau = np.zeros(N_JOINTS)
-        tau[k] = 5.0
-        for _ in range(100):
-            p.step(tau)
-        s = p.state()
-        # 0.1 s at >= 3 rad/s carries the knee ~0.3 rad past where it started, 0.25 rad
-        # past its URDF limit; a limit constraint would hold it at the limit
-        assert s.q[k] > hi[k] + 0.2
-        assert s.dq[k] > 2.9
-
-
-def test_settings_gravity_and_time():
-    with make_plant("dart", settings=PlantSettings(gravity=5.0, dt=2e-3)) as p:
-        p.reset(RobotState.standing(ROBOT, base_pos=(0.0, 0.0, 3.0)))
-        for _ in range(10):
-            p.step(np.zeros(N_JOINTS))
-        s = p.state()
-        # exact up to round-off: 10 steps of semi-implicit Euler under 5 m/s²
-        assert s.base_lin_vel[2] == pytest.approx(-5.0 * 0.02, rel=1e-12)
-        assert p.time == pytest.approx(0.02, rel=1e-12)
-        assert p.dt == 2e-3
 
 
 # ---------------------------------------------------------------------- standing
@@ -551,53 +470,7 @@ def test_snapshot_restores_bit_for_bit(solver, scenario):
                 q.restore(snap)
 
 
-def test_snapshot_is_a_value_and_restore_rejects_strangers():
-    with make_plant("dart") as p:
-        snap = p.snapshot()
-        assert isinstance(snap, Snapshot) and isinstance(snap.payload, DartSnapshot)
-        with pytest.raises(InvalidInput, match="needs a Snapshot from a dart plant"):
-            p.restore(object())
-
-
-def test_two_worlds_are_independent():
-    with make_plant("dart") as alone:
-        alone.reset(RobotState.standing(ROBOT))
-        ref = _trajectory(alone, 120, seed=5)
-    a, b = make_plant("dart"), make_plant("dart", collision_detector="fcl")
-    try:
-        a.reset(RobotState.standing(ROBOT))
-        b.reset(RobotState.standing(ROBOT, base_pos=(0.3, 0.0, ROBOT.leg_length + 0.05)))
-        rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(6)
-        out = []
-        for i in range(120):
-            a.step(pd(a) + rng_a.normal(0.0, 5.0, N_JOINTS))
-            b.step(pd(b) + rng_b.normal(0.0, 5.0, N_JOINTS))
-            c = a.foot_contacts()
-            out.append(np.concatenate([a.state().as_vector(), c["right"].wrench,
-                                       c["left"].wrench,
-                                       [len(c["right"].points), len(c["left"].points)]]))
-            if i == 60:
-                b.close()  # closing one world leaves the other untouched
-                b = make_plant("dart")
-        assert np.array_equal(np.array(out), ref)
-    finally:
-        a.close()
-        b.close()
-
-
 # ---------------------------------------------------------------------- body contacts
-def test_torso_on_the_ground_is_a_body_contact():
-    # upside down: the torso box (0.4 m above the pelvis) now hangs below it, its far face
-    # 1 mm into the ground
-    flip = np.array([1.0, 0.0, 0.0, 0.0])  # π about x
-    s = RobotState.standing(ROBOT).replace(base_quat=flip, base_pos=(0.0, 0.0, 0.4 - 1e-3))
-    with make_plant("dart") as p:
-        p.reset(s)
-        p.step(np.zeros(N_JOINTS))
-        assert p.body_contacts() == frozenset({"torso"})
-        c = p.foot_contacts()
-        assert not c["right"].in_contact and not c["left"].in_contact
-        assert c["right"].points == () and np.all(c["right"].wrench == 0.0)
 
 
 # ---------------------------------------------------------------------- LCP failures

@@ -9,7 +9,7 @@ import pinocchio as pin
 import pytest
 
 from stridelab.backends.pinocchio import PinocchioPlant
-from stridelab.core.errors import InvalidInput, InvalidParameter
+from stridelab.core.errors import InvalidParameter
 from stridelab.core.impact import impact_map
 from stridelab.core.models import FloatingModel
 from stridelab.core.plant import GroundModel, PlantSettings
@@ -48,18 +48,12 @@ def total_fz(p) -> float:
 
 
 # ---------------------------------------------------------------------- interface
-def test_registered_with_documented_options():
+def test_registered_and_inelastic_only():
     assert host().backend("pinocchio") is PinocchioPlant
     with plant() as p:
         assert {"rigid_contact", "soft_contact", "snapshot", "contact_points",
                 "forward_dynamics"} <= p.capabilities
-        assert p.options == PinocchioPlant.default_options
-    with pytest.raises(InvalidInput, match="valid: .*contact_solver"):
-        plant(bogus=1)
-    with pytest.raises(InvalidInput, match="lemke, pgs, admm"):
-        plant("dantzig")
-    with pytest.raises(InvalidParameter, match="friction_edges"):
-        plant(friction_edges=2)
+    # option names and values: the conformance suite's `options` (every declared row)
     with pytest.raises(InvalidParameter, match="restitution"):
         plant(settings=PlantSettings(restitution=0.5))
 

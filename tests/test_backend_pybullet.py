@@ -19,7 +19,7 @@ from scipy.spatial import ConvexHull
 
 from stridelab.backends.pybullet import PyBulletPlant
 from stridelab.core.contact_geometry import combined_wrench, cop_from_points, zmp_from_wrench
-from stridelab.core.errors import InvalidInput, InvalidParameter, SimulationFailed
+from stridelab.core.errors import InvalidInput, InvalidParameter
 from stridelab.core.models import FloatingModel
 from stridelab.core.plant import FootContact, GroundModel, PlantSettings
 from stridelab.core.registry import make_plant
@@ -91,23 +91,6 @@ def test_registered_and_built_by_name():
                 "body_contacts", "forward_dynamics"} <= p.capabilities
 
 
-def test_unknown_option_names_the_valid_ones():
-    with pytest.raises(InvalidInput) as e:
-        PyBulletPlant(ROBOT, PlantSettings(), contact_erpp=0.1)
-    msg = str(e.value)
-    assert "contact_erpp" in msg
-    for opt in PyBulletPlant.default_options:
-        assert opt in msg
-
-
-@pytest.mark.parametrize("opt,value", [("contact_erp", 1.5), ("split_impulse", 1),
-                                       ("solver_residual_threshold", -1.0),
-                                       ("ground_shape", "mesh")])
-def test_bad_option_value_names_the_option(opt, value):
-    with pytest.raises(InvalidParameter, match=opt):
-        PyBulletPlant(ROBOT, PlantSettings(), **{opt: value})
-
-
 def test_settings_pybullet_cannot_honour_are_refused():
     with pytest.raises(InvalidParameter, match="friction"):
         PyBulletPlant(ROBOT, PlantSettings(friction=12.0))
@@ -115,36 +98,14 @@ def test_settings_pybullet_cannot_honour_are_refused():
         PyBulletPlant(ROBOT, PlantSettings(ground=GroundModel("soft", damping=0.05)))
 
 
-def test_close_is_idempotent_and_final():
-    p = PyBulletPlant(ROBOT, PlantSettings())
-    p.close()
-    p.close()
-    with pytest.raises(SimulationFailed, match="closed"):
-        p.step(np.zeros(N_JOINTS))
-    with pytest.raises(SimulationFailed, match="closed"):
-        p.state()
-
-
-def test_bad_torques_rejected(shared):
-    with pytest.raises(InvalidInput, match="14"):
-        shared.step(np.zeros(3))
-    with pytest.raises(InvalidInput, match="finite"):
-        shared.step(np.full(N_JOINTS, np.nan))
-
-
 # ------------------------------------------------------------------ state mapping
 @settings(max_examples=60, deadline=None)
 @given(sls.robot_states(ROBOT, max_lin_vel=3.0, max_ang_vel=5.0, max_joint_vel=5.0))
-def test_reset_state_round_trip(shared, s):
+def test_reset_keeps_the_quaternion_sign(shared, s):
+    """PyBullet canonicalises quaternions to w >= 0; the plant gives back the sign it was
+    given (the round trip's numbers are the conformance suite's `round_trip`, 1e-12)."""
     shared.reset(s)
-    r = shared.state()
-    # the quaternion keeps the sign it was given (PyBullet canonicalises it to w >= 0)
-    assert float(r.base_quat @ s.base_quat) > 0
-    # tolerance: only rounding acts (R c with |c| = 0.2 m, a quaternion -> matrix ->
-    # quaternion conversion inside Bullet, ω × (R c)); measured 4e-16, 1e-12 leaves margin
-    # for the magnitudes here (velocities up to 5) while any convention error is >= 1e-3
-    np.testing.assert_allclose(r.as_vector(), s.as_vector(), rtol=0, atol=1e-12)
-    assert shared.time == 0.0
+    assert float(shared.state().base_quat @ s.base_quat) > 0
 
 
 def test_state_matches_pinocchio_kinematics(shared):
@@ -182,63 +143,6 @@ def test_quaternion_sign_stays_continuous_through_w_zero():
 
 
 # ------------------------------------------------------------------ free dynamics
-def test_joint_limits_are_not_enforced():
-    """Driven past its URDF limit in the air, a joint goes on, and its acceleration there is
-    the free (limit-less) forward dynamics of the Pinocchio model."""
-    with PyBulletPlant(ROBOT, PlantSettings()) as p:
-        lo, hi = ROBOT.joint_limits()
-        k = 3  # right knee, limits (-0.05, 2.4)
-        q = np.zeros(N_JOINTS)
-        q[k] = lo[k] - 0.3
-        dq = np.zeros(N_JOINTS)
-        dq[k] = -1.0
-        s = RobotState((0, 0, 3.0), (0, 0, 0, 1), np.zeros(3), np.zeros(3), q, dq)
-        p.reset(s)
-        tau = np.zeros(N_JOINTS)
-        tau[k] = -5.0
-        p.step(tau)
-        qdd = (p.state().dq - s.dq) / p.dt
-        ref = MODEL.forward_dynamics(s, tau)[6:]
-        # tolerance: Bullet's semi-implicit Euler makes dq1 = dq0 + dt qdd(q0, dq0) exactly up
-        # to rounding, and both engines compute the same rigid-body dynamics (agreement of
-        # their mass matrices is 1e-15); a limit constraint would add an impulse of order 1e2
-        np.testing.assert_allclose(qdd, ref, rtol=0, atol=1e-6 * np.abs(ref).max())
-        for _ in range(200):
-            p.step(tau)
-        assert p.state().q[k] < lo[k] - 1.0
-
-
-@settings(max_examples=15, deadline=None)
-@given(sls.robot_states(ROBOT, max_lin_vel=2.0, max_ang_vel=3.0, max_joint_vel=3.0))
-def test_mass_matrix_and_bias_forces_match_pinocchio(shared, s):
-    shared.reset(s)
-    s = shared.state()
-    M, h = shared.mass_matrix(), shared.bias_forces()
-    # tolerance: two implementations of CRBA/RNEA (Bullet's inverse-dynamics tree and
-    # Pinocchio) in double precision plus our exact coordinate maps; measured 2e-15 (M) and
-    # 2e-14 (h); 1e-9 relative as required
-    np.testing.assert_allclose(M, MODEL.mass_matrix(s), rtol=0, atol=1e-9 * ROBOT.total_mass)
-    href = MODEL.bias_forces(s)
-    np.testing.assert_allclose(h, href, rtol=0, atol=1e-9 * np.abs(href).max())
-
-
-def test_dynamics_queries_do_not_disturb_the_run():
-    """bias_forces() changes the world's gravity for one call: the run must not notice."""
-    with PyBulletPlant(ROBOT, PlantSettings()) as a, PyBulletPlant(ROBOT, PlantSettings()) as b:
-        for p in (a, b):
-            p.reset(RobotState.standing(ROBOT))
-        out = []
-        for p, query in ((a, False), (b, True)):
-            rng = np.random.default_rng(9)
-            traj = []
-            for _ in range(50):
-                if query:
-                    p.bias_forces()
-                    p.mass_matrix()
-                p.step(hold(p, extra=rng.normal(0, 5.0, N_JOINTS)))
-                traj.append(p.state().as_vector())
-            out.append(np.array(traj))
-        assert np.array_equal(out[0], out[1])
 
 
 # ------------------------------------------------------------------ standing contact
@@ -275,10 +179,6 @@ def test_standing_weight_cop_and_zmp(standing):
     # quasi-static: the ZMP is below the CoM; tolerance 2 mm for the residual sway of the
     # PD-held body (its accelerations of ~1e-2 m/s² times a CoM height of 0.8 m over g)
     np.testing.assert_allclose(cop[:2], MODEL.com(s)[:2], rtol=0, atol=2e-3)
-
-
-def test_standing_reports_no_body_contacts(standing):
-    assert standing.body_contacts() == frozenset()
 
 
 def test_foot_origin_is_the_sole_centre_of_the_reported_state(standing):
@@ -340,16 +240,17 @@ def test_soft_ground_sinks_by_weight_over_eight_springs():
         assert abs(sum(fc[sd].force[2] for sd in SIDES) - MG) / MG < 1e-4
 
 
-def test_body_contacts_names_the_torso():
+def test_body_contacts_only_after_the_first_step():
     with PyBulletPlant(ROBOT, PlantSettings()) as p:
         # upside down: the torso box (0.4 m tall above the pelvis) pushes 2 mm into the ground
         s = RobotState((0.0, 0.0, 0.398), (1.0, 0.0, 0.0, 0.0), np.zeros(3), np.zeros(3),
                        np.zeros(N_JOINTS), np.zeros(N_JOINTS))
         p.reset(s)
-        assert p.body_contacts() == frozenset()  # nothing before the first step
+        # nothing before the first step: Bullet has no contact points until a collision
+        # pass (after it the torso is reported: the conformance suite's `body_contacts`)
+        assert p.body_contacts() == frozenset()
         p.step(np.zeros(N_JOINTS))
         assert p.body_contacts() == frozenset({"torso"})
-        assert not any(c.in_contact for c in p.foot_contacts().values())
 
 
 # ------------------------------------------------------------------ friction
@@ -429,23 +330,6 @@ def test_small_push_does_not_slide(standing):
 
 
 # ------------------------------------------------------------------ snapshots, isolation
-def test_snapshot_restore_is_bit_for_bit_in_contact(standing):
-    with PyBulletPlant(ROBOT, PlantSettings()) as p:
-        p.reset(standing.state())
-        run(p, 30, seed=1)
-        snap = p.snapshot()
-        t0 = p.time
-        c0 = p.foot_contacts()
-        a = run(p, 100, seed=2)
-        p.restore(snap)
-        assert p.time == t0
-        c1 = p.foot_contacts()
-        for side in SIDES:
-            np.testing.assert_array_equal(c0[side].wrench, c1[side].wrench)
-        b = run(p, 100, seed=2)
-        assert np.array_equal(a, b)
-        p.restore(snap)  # a snapshot can be restored again
-        assert np.array_equal(run(p, 100, seed=2), a)
 
 
 def test_snapshot_in_the_air_restored_after_landing():
@@ -461,19 +345,6 @@ def test_snapshot_in_the_air_restored_after_landing():
         assert np.array_equal(run(p, 120, seed=4), a)
 
 
-def test_reset_gives_a_fresh_plant_run():
-    """reset() clears Bullet's contact caches: a used plant reset to a state runs exactly
-    as a new plant reset to it."""
-    s = RobotState.standing(ROBOT)
-    with PyBulletPlant(ROBOT, PlantSettings()) as used, \
-            PyBulletPlant(ROBOT, PlantSettings()) as new:
-        used.reset(s)
-        run(used, 80, seed=7)
-        used.reset(s)
-        new.reset(s)
-        assert np.array_equal(run(used, 80, seed=8), run(new, 80, seed=8))
-
-
 def test_snapshots_are_released_and_foreign_ones_refused():
     with PyBulletPlant(ROBOT, PlantSettings()) as p, PyBulletPlant(ROBOT, PlantSettings()) as q:
         first = p.snapshot().payload.state_id  # dropped at once: removeState on collection
@@ -482,29 +353,6 @@ def test_snapshots_are_released_and_foreign_ones_refused():
         # a saved state belongs to its physics client: another plant refuses it in one line
         with pytest.raises(InvalidInput, match="restore it into the plant that took it"):
             q.restore(p.snapshot())
-
-
-def test_two_plants_do_not_interfere():
-    s = RobotState.standing(ROBOT)
-    with PyBulletPlant(ROBOT, PlantSettings()) as alone:
-        alone.reset(s)
-        ref = run(alone, 100, seed=3)
-    a = PyBulletPlant(ROBOT, PlantSettings())
-    b = PyBulletPlant(ROBOT, PlantSettings(friction=0.3, dt=2e-3), contact_erp=0.2)
-    try:
-        a.reset(s)
-        b.reset(RobotState.standing(ROBOT, base_pos=(0.0, 0.0, 1.5)))
-        ra, rb = np.random.default_rng(3), np.random.default_rng(4)
-        out = []
-        for _ in range(100):
-            a.step(hold(a, extra=ra.normal(0, 5.0, N_JOINTS)))
-            b.step(hold(b, extra=rb.normal(0, 5.0, N_JOINTS)))
-            b.bias_forces()  # changes b's gravity for a moment
-            out.append(a.state().as_vector())
-        assert np.array_equal(np.array(out), ref)
-    finally:
-        a.close()
-        b.close()
 
 
 def test_split_impulse_does_not_change_multibody_contacts(standing):
