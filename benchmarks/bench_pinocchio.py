@@ -106,6 +106,17 @@ def cases():
     air.reset(RobotState.standing(robot, base_pos=(0.0, 0.0, 1e3)))
     yield ("pinocchio: step in the air (no contact)",
            lambda: air.step(np.zeros(len(JOINT_NAMES))), 1000)
+    # what the base class's step template (check, saturate at the torque limit, record)
+    # costs per tick, on a plant whose engine step does nothing
+    bare = PinocchioPlant(robot, PlantSettings())
+    bare._step = lambda torques: None
+    within = np.zeros(len(JOINT_NAMES))
+    over = np.full(len(JOINT_NAMES), 1e3)
+    over[::2] *= -1
+    yield ("plant: Plant.step template alone, torques within the limits",
+           lambda: bare.step(within), 5000)
+    yield ("plant: Plant.step template alone, every joint saturated",
+           lambda: bare.step(over), 5000)
     rigid = _standing(robot, "rigid", "lemke")
     rigid.step(np.zeros(len(JOINT_NAMES)))
 

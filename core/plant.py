@@ -435,17 +435,19 @@ class Plant(abc.ABC):
         commanded beyond their limit."""
         if self._closed:
             raise SimulationFailed(f"the {self.name} plant is closed; cannot step")
-        t = check_torques(torques)
+        t = torques
+        if not (type(t) is np.ndarray and t.dtype == np.float64 and t.shape == (N_JOINTS,)):
+            t = check_torques(torques)
+        a = np.abs(t)
+        peak = float(a.max())  # NaN propagates: one reduction tells finite and within
         lim = self._uniform_limit
-        if lim is not None:
-            if lim == np.inf or float(np.max(np.abs(t))) <= lim:
-                applied, sat = t.copy(), _NO_SATURATION
-            else:
-                sat = np.abs(t) > lim
-                applied = np.clip(t, -lim, lim)
+        if lim is not None and peak <= lim and peak != math.inf:
+            applied, sat = t.copy(), _NO_SATURATION
         else:
+            if not math.isfinite(peak):
+                check_torques(t)  # raises: not finite
             limits = self._torque_limits
-            sat = np.abs(t) > limits
+            sat = a > limits
             applied = np.clip(t, -limits, limits) if sat.any() else t.copy()
         applied.setflags(write=False)
         sat.setflags(write=False)
