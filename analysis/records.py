@@ -127,10 +127,19 @@ def append_line(path: str | Path, line: str) -> None:
         os.fsync(fd)
 
 
-def read_locked(path: str | Path) -> bytes | None:
-    """The whole file under a shared lock (no half line of a live writer); None if absent."""
+def read_locked(path: str | Path, offset: int = 0) -> bytes | None:
+    """The file from byte ``offset`` on, under a shared lock (no half line of a live
+    writer); None if absent."""
     with locked(path, exclusive=False) as fd:
-        return None if fd is None else _read_all(fd)
+        if fd is None:
+            return None
+        if not offset:
+            return _read_all(fd)
+        os.lseek(fd, offset, os.SEEK_SET)
+        chunks = []
+        while chunk := os.read(fd, 1 << 20):
+            chunks.append(chunk)
+        return b"".join(chunks)
 
 
 def check_writable(path: str | Path) -> None:
@@ -228,3 +237,69 @@ class RecordFile:
 
     def __contains__(self, k: Hashable) -> bool:
         return k in self.stored
+
+
+class Claims:
+    """Which process computes which point, between processes sharing a results file: the
+    directory ``<file>.claims`` holds one empty file per point being computed, and the
+    process computing it holds an exclusive `flock` on that file. The kernel drops a lock
+    when its process ends, kill -9 included, so a claim never outlives its process and
+    needs no clean-up to be retaken. ``take(name)`` is True when this process now holds
+    the claim (or did already), False when a live process holds it."""
+
+    def __init__(self, path: str | Path) -> None:
+        path = Path(path)
+        self.dir = path.with_name(path.name + ".claims")
+        self.held: dict[str, int] = {}
+        try:
+            self.dir.mkdir(exist_ok=True)
+            self.usable = True
+        except OSError:  # a directory we may not write in: no sharing, every point ours
+            self.usable = False
+
+    def take(self, name: str) -> bool:
+        if not self.usable or name in self.held:
+            return True
+        try:
+            fd = os.open(self.dir / name, os.O_CREAT | os.O_RDWR, 0o644)
+        except OSError:
+            return True  # the claims directory went away: computed here, at worst twice
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            return False
+        self.held[name] = fd
+        return True
+
+    def release(self, name: str) -> None:
+        fd = self.held.pop(name, None)
+        if fd is not None:
+            os.close(fd)
+
+    def close(self) -> None:
+        """Release every claim, remove the claim files no process holds (and the directory
+        when it is empty). A process that opened a file just before its removal may compute
+        that point too: twice, never not at all."""
+        for name in list(self.held):
+            self.release(name)
+        if not self.usable:
+            return
+        try:
+            names = os.listdir(self.dir)
+        except OSError:
+            return
+        for name in names:
+            try:
+                fd = os.open(self.dir / name, os.O_RDWR)
+            except OSError:
+                continue
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                os.unlink(self.dir / name)
+            except OSError:
+                pass  # held by a live process
+            finally:
+                os.close(fd)
+        with contextlib.suppress(OSError):
+            self.dir.rmdir()

@@ -20,7 +20,12 @@ not yet in the results file and returns one record per point, in point order:
   `analysis.records`) the moment its point finishes. A rerun reads the file and evaluates
   only the missing points. A line cut short by a kill is dropped and its point recomputed.
   A file that is not a sweep's results (JSON that is not a record, other text) is refused
-  in one line before anything is computed, and left as it was. ``key`` is what decides the
+  in one line before anything is computed, and left as it was.
+* **Sharing**: processes running the same sweep on one results file share its points: a
+  point is claimed (`records.Claims`, a lock the kernel drops when its process dies, kill
+  -9 included) just before it is computed; a process skips points that another computes,
+  and at the end waits for them to appear in the file, computing any whose process ended
+  without finishing it. ``key`` is what decides the
   results (gait hash, robot, score version, ...): records made under another key are never
   reused.
 * **Faults**: an evaluation that raises is recorded with its error and the sweep goes on; a
@@ -75,28 +80,42 @@ def read_records(path: Path) -> list[dict]:
     """The complete records of a results file (a line cut short by a kill is left out).
     A file holding anything else — JSON that is not a sweep record, text that is not JSON,
     another computation's record file — is refused in one line (`InvalidInput`)."""
-    from .records import read_locked, split_lines
+    return _Follower(Path(path)).new(with_tail=True)
 
-    path = Path(path)
-    data = read_locked(path)
-    if data is None:
-        return []
-    lines, tail = split_lines(data, path, "sweep results")
-    out = []
-    for n, line in enumerate([*lines, *([tail] if tail else [])], 1):
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            if line.startswith(_RECORD_START) or _RECORD_START.startswith(line):
-                continue  # a record cut short by a kill: its point is recomputed
-            raise _not_a_record(path, n, "not JSON") from None
-        why = _record_problem(rec)
-        if why:
-            raise _not_a_record(path, n, why)
-        out.append(rec)
-    return out
+
+class _Follower:
+    """Reads a results file as it grows: each `new()` returns the records completed since
+    the last (the lines before the last newline; ``with_tail``: a last line without its
+    newline too, if it is a whole record)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.offset, self.lines = path, 0, 0
+
+    def new(self, with_tail: bool = False) -> list[dict]:
+        from .records import read_locked, split_lines
+
+        data = read_locked(self.path, self.offset)
+        if data is None:
+            return []
+        lines, tail = split_lines(data, self.path, "sweep results")
+        out = []
+        for n, line in enumerate([*lines, *([tail] if tail and with_tail else [])],
+                                 self.lines + 1):
+            if not line.strip():
+                continue
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                if line.startswith(_RECORD_START) or _RECORD_START.startswith(line):
+                    continue  # a record cut short by a kill: its point is recomputed
+                raise _not_a_record(self.path, n, "not JSON") from None
+            why = _record_problem(rec)
+            if why:
+                raise _not_a_record(self.path, n, why)
+            out.append(rec)
+        self.offset += len(data) - len(tail.encode()) if tail else len(data)
+        self.lines += len(lines)
+        return out
 
 
 def _record_problem(rec: Any) -> str | None:
@@ -145,11 +164,13 @@ def run_sweep(fn: Callable[[dict], Any], points: Sequence[dict], *, out: str | P
     k = key_hash(key)
     path = Path(out) if out is not None else None
     done: dict[str, dict] = {}
+    follow = claims = None
     if path is not None:
-        from .records import check_writable
+        from .records import Claims, check_writable
 
         check_writable(path)  # refused in one line before any point is computed
-        for rec in read_records(path):
+        follow = _Follower(path)
+        for rec in follow.new(with_tail=True):
             if rec["key"] == k:
                 done[canonical(rec["point"])] = rec
     todo = [p for p in dict.fromkeys(canonical(p) for p in pts) if p not in done]
@@ -157,32 +178,103 @@ def run_sweep(fn: Callable[[dict], Any], points: Sequence[dict], *, out: str | P
     finished = total - len(todo)
     if progress:
         progress(finished, total)
+    if path is not None and todo:
+        claims = Claims(path)
+
+    def claim_name(point_c: str) -> str:
+        return hashlib.sha1(f"{k}:{point_c}".encode()).hexdigest()[:24]
+
+    def refresh() -> None:  # records that other processes on the file finished meanwhile
+        nonlocal finished
+        if follow is None:
+            return
+        for rec in follow.new():
+            pc = canonical(rec["point"])
+            if rec["key"] == k and pc not in done:
+                done[pc] = rec
+                if pc in todo_set:
+                    finished += 1
+                    if progress:
+                        progress(finished, total)
+
+    def mine(point_c: str) -> bool:
+        """Claim a point not finished yet; False when another live process computes it."""
+        if claims is None:
+            return True
+        if not claims.take(claim_name(point_c)):
+            return False
+        refresh()  # it may have been finished just before we got the claim
+        if point_c in done:
+            claims.release(claim_name(point_c))
+            return False
+        return True
 
     def keep(point_c: str, res: dict) -> None:
         nonlocal finished
         rec = {"key": k, "point": json.loads(point_c), **res}
-        done[point_c] = rec
         if path is not None:
             append_record(path, rec)
+        if claims is not None:
+            claims.release(claim_name(point_c))
+        if point_c in done:  # computed here and elsewhere both (a claim race): kept once
+            return
+        done[point_c] = rec
         if on_record is not None:
             on_record(rec)
         finished += 1
         if progress:
             progress(finished, total)
 
+    def in_process(pcs: list[str]) -> None:
+        for pc in pcs:
+            if pc not in done and mine(pc):  # claimed one at a time, just before computing
+                keep(pc, _call(fn, json.loads(pc)))
+
+    def on_dask(c) -> Callable[[list[str]], None]:
+        def evaluate(pcs: list[str]) -> None:
+            ours = [pc for pc in pcs if pc not in done and mine(pc)]
+            if ours:
+                _submit_all(c, fn, ours, keep, retries, label)
+        return evaluate
+
+    todo_set = set(todo)
     try:
         if todo and client is not None:
-            _submit_all(client, fn, todo, keep, retries, label)
+            _share(todo, on_dask(client), done, refresh, claims is not None)
         elif todo and scheduler is None and (jobs == 1 or (jobs is None and
                                                             (os.cpu_count() or 1) == 1)):
-            for pc in todo:
-                keep(pc, _call(fn, json.loads(pc)))
+            _share(todo, in_process, done, refresh, claims is not None)
         elif todo:
             with sweep_client(jobs, scheduler, label) as c:
-                _submit_all(c, fn, todo, keep, retries, label)
+                _share(todo, on_dask(c), done, refresh, claims is not None)
     except KeyboardInterrupt:
         raise SweepInterrupted(finished, total, path) from None
+    finally:
+        if claims is not None:
+            claims.close()
     return [done[canonical(p)] for p in pts]
+
+
+#: how often a sweep looks for the points that another process on its file is computing
+SHARE_POLL = 0.5  # s
+
+
+def _share(todo: list[str], evaluate: Callable[[list[str]], None], done: dict,
+           refresh: Callable[[], None], sharing: bool) -> None:
+    """Evaluate the points of ``todo`` that no other process computes, then wait for those
+    that others do: each is either found finished in the file or, when its process has
+    ended without finishing it (its claim is free again), computed here."""
+    evaluate(todo)
+    if not sharing:  # no results file: every point was ours
+        return
+    while True:
+        refresh()
+        left = [pc for pc in todo if pc not in done]
+        if not left:
+            return
+        evaluate(left)  # those whose claim is free again; the others are still computed
+        if any(pc not in done for pc in left):
+            time.sleep(SHARE_POLL)
 
 
 def check_jobs(jobs: int | None) -> None:

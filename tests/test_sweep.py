@@ -4,6 +4,10 @@ across keys; faults cost a point, not the sweep; in-process and Dask give the sa
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -85,3 +89,61 @@ def test_dask_gives_the_in_process_records_and_survives_a_killed_worker(tmp_path
     assert [r["result"]["y"] for r in recs] == [i * i for i in range(6)]
     assert len(read_records(out)) == 6
     assert all(json.loads(ln) for ln in out.read_text().splitlines())
+
+
+_SHARER = """
+import json, sys
+from stridelab.analysis.sweep import run_sweep
+from stridelab.testing.sweeps import busy
+path, n = sys.argv[1], int(sys.argv[2])
+mine = []
+recs = run_sweep(busy, [{"x": i, "seconds": 0.15} for i in range(n)], out=path, key="share",
+                 jobs=1, on_record=mine.append)
+print(json.dumps({"computed": [r["point"]["x"] for r in mine],
+                  "results": [r["result"]["y"] for r in recs]}))
+"""
+
+
+def _sharers(path, n: int, count: int = 2) -> list[subprocess.Popen]:
+    return [subprocess.Popen([sys.executable, "-c", _SHARER, str(path), str(n)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for _ in range(count)]
+
+
+def test_two_processes_on_one_results_file_share_the_points(tmp_path):
+    """Two real processes run the same 8-point sweep (0.15 s of CPU each) on one file at
+    once: every point is computed by exactly one of them (its claim, `records.Claims`),
+    both return all 8 results, and the file holds each point once."""
+    out, n = tmp_path / "shared.jsonl", 8
+    procs = _sharers(out, n)
+    got = []
+    for pr in procs:
+        so, se = pr.communicate(timeout=300)
+        assert pr.returncode == 0, se[-2000:]
+        got.append(json.loads(so))
+    computed = sorted(x for g in got for x in g["computed"])
+    assert computed == list(range(n))  # nothing twice, nothing left out
+    assert all(g["results"] == [i * i for i in range(n)] for g in got)
+    assert sorted(r["point"]["x"] for r in read_records(out)) == list(range(n))
+    assert not (tmp_path / "shared.jsonl.claims").exists()  # cleaned up
+
+
+def test_a_killed_sharer_leaves_its_points_to_the_other(tmp_path):
+    """One of two sharers killed -9 mid-sweep: its claim dies with it, and the other
+    computes every point the killed one did not finish."""
+    out, n = tmp_path / "shared.jsonl", 8
+    a, b = _sharers(out, n)
+    t_end = time.monotonic() + 120
+    while len(read_records(out)) < 2 and time.monotonic() < t_end:
+        time.sleep(0.02)
+    a.send_signal(signal.SIGKILL)
+    a.communicate(timeout=60)
+    so, se = b.communicate(timeout=300)
+    assert b.returncode == 0, se[-2000:]
+    res = json.loads(so)
+    assert res["results"] == [i * i for i in range(n)]
+    by_a = {r["point"]["x"] for r in read_records(out)} - set(res["computed"])
+    # each point computed once: by the killed process before the kill, or by the other
+    assert sorted(by_a | set(res["computed"])) == list(range(n))
+    assert not by_a & set(res["computed"])
+    assert len(read_records(out)) == n
