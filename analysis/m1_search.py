@@ -17,9 +17,11 @@ resumes where it stopped, and a finished one reproduces its result at once.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import numbers
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -188,7 +190,8 @@ def search(x0, settings: SearchSettings | None = None, out: str | Path | None = 
     every evaluation goes to ``out`` as it finishes, and stored ones are replayed. Each
     generation's new candidates are a sweep (`analysis.sweep`) on ``jobs`` local workers
     (1: in this process) or on the Dask ``scheduler`` given."""
-    from .sweep import run_sweep, sweep_client
+    from .records import Claims
+    from .sweep import SHARE_POLL, run_sweep, sweep_client
 
     try:
         import cma
@@ -219,28 +222,71 @@ def search(x0, settings: SearchSettings | None = None, out: str | Path | None = 
         "popsize": s.popsize, "maxiter": s.generations, "seed": s.seed, "verbose": -9})
     best: dict[str, Any] | None = None
     settings_d = asdict(s)
-    with sweep_client(jobs, scheduler, "m1-search") as client:
-        gen = 0
-        while not es.stop():
-            X = es.ask()
-            todo = [np.asarray(x, float) for x in X if _key(x) not in stored]
+    # processes searching with the same settings on one --out share each generation's
+    # candidates: each is claimed while it is scored (records.Claims), the others wait for it
+    claims = Claims(out) if out else None
 
-            def keep(r: dict, _g: int = gen) -> None:  # each written as it finishes
-                rec = r.get("result") or {"m1": r["point"]["m1"], "cost": FAILED_COST,
-                                          "steps": None, "error": r.get("error")}
-                rec["generation"] = _g
-                log.append(rec)
+    def claim_name(x) -> str:
+        return hashlib.sha1(repr(_key(x)).encode()).hexdigest()[:24]
 
-            run_sweep(score_point, [{"m1": x.tolist(), "settings": settings_d,
-                                     "gait": gait_path} for x in todo],
-                      jobs=1 if client is None else None, client=client, label="m1-search",
-                      on_record=keep)
-            recs = [stored[_key(x)] for x in X]
-            es.tell(X, [r["cost"] for r in recs])
-            for r in recs:
-                if best is None or r["cost"] < best["cost"]:
-                    best = dict(r, generation=gen)
-            if progress is not None:
-                progress(gen, best)
-            gen += 1
+    def mine(x) -> bool:
+        if claims is None:
+            return True
+        if not claims.take(claim_name(x)):
+            return False
+        log.refresh()  # it may have been scored just before we got the claim
+        if _key(x) in stored:
+            claims.release(claim_name(x))
+            return False
+        return True
+
+    try:
+        with sweep_client(jobs, scheduler, "m1-search") as client:
+            gen = 0
+            while not es.stop():
+                X = es.ask()
+
+                def keep(r: dict, _g: int = gen) -> None:  # each written as it finishes
+                    rec = r.get("result") or {"m1": r["point"]["m1"], "cost": FAILED_COST,
+                                              "steps": None, "error": r.get("error")}
+                    rec["generation"] = _g
+                    log.append(rec)
+                    if claims is not None:
+                        claims.release(claim_name(rec["m1"]))
+
+                def score_ours(xs) -> None:
+                    pts = [{"m1": np.asarray(x, float).tolist(), "settings": settings_d,
+                            "gait": gait_path} for x in xs]
+                    if client is None:  # one at a time, each claimed just before
+                        for x, p in zip(xs, pts, strict=True):
+                            if _key(x) not in stored and mine(x):
+                                run_sweep(score_point, [p], jobs=1, label="m1-search",
+                                          on_record=keep)
+                    else:
+                        ours = [p for x, p in zip(xs, pts, strict=True)
+                                if _key(x) not in stored and mine(x)]
+                        if ours:
+                            run_sweep(score_point, ours, client=client, label="m1-search",
+                                      on_record=keep)
+
+                score_ours(X)
+                while claims is not None:  # candidates other processes score: wait
+                    log.refresh()
+                    left = [x for x in X if _key(x) not in stored]
+                    if not left:
+                        break
+                    score_ours(left)  # those whose process ended without scoring them
+                    if any(_key(x) not in stored for x in left):
+                        time.sleep(SHARE_POLL)
+                recs = [stored[_key(x)] for x in X]
+                es.tell(X, [r["cost"] for r in recs])
+                for r in recs:
+                    if best is None or r["cost"] < best["cost"]:
+                        best = dict(r, generation=gen)
+                if progress is not None:
+                    progress(gen, best)
+                gen += 1
+    finally:
+        if claims is not None:
+            claims.close()
     return best

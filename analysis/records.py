@@ -201,6 +201,7 @@ class RecordFile:
                 os.ftruncate(fd, 0)  # empty, or a header cut short
                 _write_all(fd, (head + "\n").encode())
                 os.fsync(fd)
+                self._offset, self._lines = len(head) + 1, 1
                 return self.stored
             if recs[0][1] != self.header:
                 if self.mismatch is not None:
@@ -212,8 +213,31 @@ class RecordFile:
             for n, r in recs[1:]:
                 stored[self._check(n, r)] = r
             _heal_tail(fd)
+            self._offset, self._lines = os.fstat(fd).st_size, len(lines) + (tail is not None)
         self.stored = stored
         return self.stored
+
+    def refresh(self) -> int:
+        """Add the records that other processes appended since `open` (or the last refresh)
+        to ``stored``, in place; returns how many."""
+        if self.path is None or not hasattr(self, "_offset"):
+            return 0
+        data = read_locked(self.path, self._offset) or b""
+        cut = data.rfind(b"\n") + 1  # whole lines only: a line being cut is not read
+        lines, _ = split_lines(data[:cut], self.path, self.what)
+        n_new = 0
+        for n, ln in enumerate(lines, self._lines + 1):
+            if not ln.strip():
+                continue
+            try:
+                r = json.loads(ln)
+            except json.JSONDecodeError:
+                raise self._refuse(n, "not JSON") from None
+            self.stored[self._check(n, r)] = r
+            n_new += 1
+        self._offset += cut
+        self._lines += len(lines)
+        return n_new
 
     def _check(self, n: int, r: Any) -> Hashable:
         if not isinstance(r, dict):

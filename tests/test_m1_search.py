@@ -107,3 +107,38 @@ def test_a_missing_gait_or_a_foreign_record_is_one_line_and_exit_2(tmp_path):
     out.write_text(json.dumps({"m1": [0.0] * 10, "cost": 1.0}) + "\n")
     r = CliRunner().invoke(main, [*args, "--out", str(out)])
     assert r.exit_code == 2 and "not an m1-search file" in r.stderr
+
+
+_SEARCHER = """
+import json, sys
+import numpy as np
+from stridelab.analysis.m1_search import SearchSettings, search
+from stridelab.controllers.wang2012 import WALKING_M1, parse_m1
+best = search(parse_m1(WALKING_M1), SearchSettings(steps=1, popsize=4, generations=1,
+                                                   sigma=0.05), sys.argv[1])
+print(json.dumps(best))
+"""
+
+
+@pytest.mark.slow
+def test_two_searches_on_one_out_score_each_candidate_once(tmp_path):
+    """Two real `search` processes with the same settings on one --out (one generation of
+    4 candidates, each an ideal map and a 1-step walk, ~5 s): each candidate is scored by
+    one of them (the file holds 4 records, not 8) and both report the same best. ~30 s."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "s.jsonl"
+    procs = [subprocess.Popen([sys.executable, "-c", _SEARCHER, str(out)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    bests = []
+    for pr in procs:
+        so, se = pr.communicate(timeout=600)
+        assert pr.returncode == 0, se[-2000:]
+        bests.append(json.loads(so))
+    lines = out.read_text().splitlines()
+    assert len(lines) == 1 + 4  # the header, then each candidate once
+    assert len({tuple(json.loads(ln)["m1"]) for ln in lines[1:]}) == 4
+    assert bests[0]["m1"] == bests[1]["m1"] and bests[0]["cost"] == bests[1]["cost"]
+    assert not (tmp_path / "s.jsonl.claims").exists()
