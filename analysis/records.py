@@ -171,7 +171,8 @@ class RecordFile:
         self.stored: dict[Hashable, dict[str, Any]] = {}
 
     def _refuse(self, n: int, why: str) -> InvalidInput:
-        return InvalidInput(f"{self.path}:{n} holds no {self.what} record ({why}); use "
+        noun = self.what if self.what.endswith("record") else f"{self.what} record"
+        return InvalidInput(f"{self.path}:{n} holds no {noun} ({why}); use "
                             "another --out")
 
     def open(self) -> dict[Hashable, dict[str, Any]]:

@@ -283,3 +283,37 @@ def test_a_record_file_cut_anywhere_in_its_last_line_resumes(tmp_path_factory, n
     whole = k == len(last)
     assert sorted(stored) == list(range(n if whole else n - 1))
     assert p.read_text() == (text if whole else "\n".join(lines[:-1]) + "\n")
+
+
+def test_claims_exclude_each_other_and_are_cleaned_up(tmp_path):
+    """Two holders (as two processes: flock locks belong to open file descriptions)."""
+    from stridelab.analysis.records import Claims
+
+    p = tmp_path / "r.jsonl"
+    a, b = Claims(p), Claims(p)
+    assert a.take("x") and a.take("x")  # taken, and taking it again is a no-op
+    assert not b.take("x") and b.take("y")
+    a.release("x")
+    assert b.take("x")
+    b.close()
+    a.close()
+    assert not (tmp_path / "r.jsonl.claims").exists()
+
+
+def test_refresh_reads_what_another_writer_appended(tmp_path):
+    p = tmp_path / "r.jsonl"
+    mine = RecordFile(p, {"a": 1}, key=lambda r: r["k"], fields={"v": float})
+    stored = mine.open()
+    other = RecordFile(p, {"a": 1}, key=lambda r: r["k"], fields={"v": float})
+    other.open()
+    other.append({"k": 1, "v": 0.5})
+    with p.open("a") as f:
+        f.write('{"k": 2, "v"')  # another writer mid-line: not read yet
+    assert mine.refresh() == 1 and stored == {1: {"k": 1, "v": 0.5}}
+    with p.open("a") as f:
+        f.write(': 1.5}\n')
+    assert mine.refresh() == 1 and sorted(stored) == [1, 2]
+    with p.open("a") as f:
+        f.write('{"k": 3}\n')  # no v
+    with pytest.raises(InvalidInput, match=r"r\.jsonl:4 holds no record \(no 'v'"):
+        mine.refresh()
