@@ -298,8 +298,13 @@ class Claims:
         return True
 
     def release(self, name: str) -> None:
+        """Give the claim up (its point is recorded, or this process stops) and remove its
+        file, so that the directory holds only the points being computed. Whoever opened the
+        file before its removal finds the point recorded once it gets the lock."""
         fd = self.held.pop(name, None)
         if fd is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(self.dir / name)
             os.close(fd)
 
     def close(self) -> None:
