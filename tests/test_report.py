@@ -107,6 +107,7 @@ def test_quick_report_in_a_browser(tmp_path):
         shots = os.environ.get("STRIDELAB_SCREENSHOT_DIR")
         if shots:
             Path(shots).mkdir(parents=True, exist_ok=True)
+            page.set_viewport_size({"width": 1200, "height": 1100})  # the table and a figure
             page.screenshot(path=str(Path(shots) / "report.png"), full_page=False)
         page.goto((out / "runs" / "pinocchio_wang2012_perturbed.html").as_uri())
         br.wait_for_scene(page)

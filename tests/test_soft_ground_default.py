@@ -30,7 +30,7 @@ def test_default_and_old_grounds():
         old.damping / np.sqrt(old.stiffness), rel=1e-3)
 
 
-def _one_leg_tilt(ground: GroundModel, roll_rate: float = 0.05, duration: float = 3.0):
+def _one_leg_tilt(ground: GroundModel, roll_rate: float = 0.05, duration: float = 2.5):
     """Largest tilt (m) across the right sole of the robot standing on it alone under the
     `stand` controller, started with a roll rate ``roll_rate`` (rad/s) on the torso."""
     q = one_leg_posture(ROBOT)
@@ -47,10 +47,10 @@ def _one_leg_tilt(ground: GroundModel, roll_rate: float = 0.05, duration: float 
 
 
 def test_one_legged_robot_stands_on_the_default_but_not_on_the_old():
-    """A 0.05 rad/s roll kick: on the default ground the sole tilts 0.155 mm (measured), a
-    tenth of the 1.5 mm at which the loop calls a stance foot rotated
-    (`LoopSettings.max_stance_lift`); on the old one 2.08 mm, past it (its roll stiffness
-    under one sole, 4 k (w/2)² = 218 N m/rad, is the robot's m g h)."""
+    """A 0.05 rad/s roll kick, 2.5 s: on the default ground the sole tilts 0.146 mm
+    (measured), a tenth of the 1.5 mm at which the loop calls a stance foot rotated
+    (`LoopSettings.max_stance_lift`); on the old one it passes that at 1.9 s, 1.76 mm at 2.4 s
+    (its roll stiffness under one sole, 4 k (w/2)² = 218 N m/rad, is the robot's m g h)."""
     limit = LoopSettings().max_stance_lift
     res, tilt = _one_leg_tilt(make_ground("soft"))
     assert res.reason == "duration"

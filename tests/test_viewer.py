@@ -7,7 +7,6 @@ Set ``STRIDELAB_SCREENSHOT_DIR`` to keep the screenshots (the README's are made 
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -58,6 +57,15 @@ def walk_file(tmp_path_factory) -> Path:
     w = run(RunSpec(backend="pinocchio", steps=2, perturb="paper"))
     assert w.metrics["steps_completed"] == 2
     return w.sim.trajectory.save(tmp_path_factory.mktemp("viewer") / "walk.npz")
+
+
+@pytest.fixture(scope="module")
+def pybullet_file(tmp_path_factory) -> Path:
+    """The same walk on pybullet, to be drawn beside the first."""
+    from stridelab.analysis.runspec import RunSpec, run
+
+    w = run(RunSpec(backend="pybullet", steps=2, perturb="paper"))
+    return w.sim.trajectory.save(tmp_path_factory.mktemp("viewer") / "walk_pybullet.npz")
 
 
 @pytest.fixture(scope="module")
@@ -217,9 +225,8 @@ def test_served_viewer_draws_the_robot_and_its_slider_moves_it(walk_file):
 
 
 @needs_browser
-def test_exported_file_opens_without_a_server(walk_file, tmp_path):
-    two = tmp_path / "walk2.npz"
-    shutil.copy(walk_file, two)
+def test_exported_file_opens_without_a_server(walk_file, pybullet_file, tmp_path):
+    two = pybullet_file
     out = tmp_path / "run.html"
     r = _cli("view", str(walk_file), str(two), "--export", str(out), timeout=120)
     assert r.returncode == 0, r.stderr

@@ -22,7 +22,11 @@ from .scene import RUN_COLORS
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 CHROMIUM_ARGS = ("--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox",
                  "--disable-gpu-sandbox", "--disable-dev-shm-usage")
-VIEWPORT = {"width": 1000, "height": 700}
+VIEWPORT = {"width": 960, "height": 640}
+#: a screenshot of a live WebGL page waits for a frame: SwiftShader on a machine whose cores
+#: are shared by several jobs took over 30 s (Playwright's default) for one (measured under a
+#: load of 8 on 2 cores), so the page's timeouts are raised to this
+TIMEOUT_MS = 180_000
 
 
 def chromium_path() -> str | None:
@@ -59,6 +63,7 @@ def browser_page() -> Iterator:
                                args=list(CHROMIUM_ARGS))
         try:
             page = b.new_page(viewport=VIEWPORT)
+            page.set_default_timeout(TIMEOUT_MS)
             page.console_messages_seen = []
             page.on("console", lambda m: page.console_messages_seen.append(m.text))
             yield page
@@ -90,7 +95,7 @@ def grab(page, path: str | Path | None = None) -> np.ndarray:
 
     from PIL import Image
 
-    png = page.screenshot(path=str(path) if path else None)
+    png = page.screenshot(path=str(path) if path else None, timeout=TIMEOUT_MS)
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
 
 
@@ -127,7 +132,7 @@ def changed_fraction(a: np.ndarray, b: np.ndarray, threshold: int = 30) -> float
     return float((d > threshold).mean())
 
 
-def settled(page, still: float = 0.005, timeout_s: float = 15.0,
+def settled(page, still: float = 0.005, timeout_s: float = 60.0,
             interval_s: float = 0.7) -> np.ndarray | None:
     """Wait until two screenshots ``interval_s`` apart differ in less than ``still`` of their
     pixels (software WebGL draws a queued frame or two after a pause or a slider move); the

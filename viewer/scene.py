@@ -127,8 +127,12 @@ class RunData:
         self.robot = robot_of(tr)
         self.time = np.asarray(tr.time, float)
         m = tr.meta
-        self.label = " · ".join(str(x) for x in (m.get("backend"), m.get("controller"),
-                                                  m.get("reason")) if x) or name
+        steps = sum(e.get("kind") == "touchdown" for e in tr.events)
+        reason = m.get("reason")
+        end = f"{steps} steps" if reason in (None, "steps", "duration", "done") else \
+            f"{reason} at {float(self.time[-1]):.2f} s"
+        self.label = " · ".join(str(x) for x in (m.get("backend"), m.get("controller"), end)
+                                if x) or name
         self.footprints = self._footprints()
         self.midpoints = self._midpoints()
 
@@ -219,9 +223,9 @@ class RobotScene:
                                  position=(3.0, 4.0, 6.0))
         self.world = sc.add_frame("/world", show_axes=False)
         x0, x1 = self._x_range()
-        length = max(4.0, x1 - x0 + 4.0)
-        width = 2.0 + SIDE_GAP * (len(runs) - 1 if layout == "side" else 0)
-        sc.add_grid("/world/ground", width=length, height=width + 2.0, cell_size=0.1,
+        length = max(10.0, x1 - x0 + 10.0)
+        width = 8.0 + SIDE_GAP * (len(runs) - 1 if layout == "side" else 0)
+        sc.add_grid("/world/ground", width=length, height=width, cell_size=0.1,
                     section_size=1.0, plane_color=(235, 235, 228), plane_opacity=1.0,
                     position=((x0 + x1) / 2, self._offset(len(runs) - 1)[1] / 2, 0.0))
         self._robots = []
@@ -251,7 +255,7 @@ class RobotScene:
                                           color=rgb, thickness=0.006)
                 sc.add_point_cloud(f"{root}/midpoint_dots", run.midpoints + [0, 0, 1e-3],
                                    colors=rgb, point_size=0.025, point_shape="circle")
-            sc.add_label(f"{root}/base/label", run.label, position=(0.0, 0.0, 0.45))
+            sc.add_label(f"{root}/base/label", run.label, position=(0.0, 0.0, 0.45 + 0.1 * k))
         self.show(0.0)
         if camera:  # (an export sets it once its recording has started)
             self.set_camera()
@@ -271,8 +275,12 @@ class RobotScene:
         x = 0.0 if self.follow else float(f0.base_pos[0])
         target = np.array([x, f0.base_pos[1] + mid_y, 0.5])
         cam = self.server.initial_camera
-        span = 1.0 + 0.5 * SIDE_GAP * (len(self.runs) - 1 if self.layout == "side" else 0)
-        cam.position = tuple(target + np.array([1.3, 2.6, 0.45]) * span)
+        side = self.layout == "side" and len(self.runs) > 1
+        span = 1.0 + 0.5 * SIDE_GAP * (len(self.runs) - 1 if side else 0)
+        # one run: from its left front; side by side: more from the front, so that runs
+        # placed along −y appear next to each other, not behind one another
+        view = np.array([2.6, 1.3, 0.45]) if side else np.array([1.3, 2.6, 0.45])
+        cam.position = tuple(target + view * span)
         cam.look_at = tuple(target)
         cam.up = (0.0, 0.0, 1.0)
         cam.fov = np.deg2rad(50.0)
