@@ -336,6 +336,7 @@ def _closing(fn):
     close.__stridelab_open_only__ = True
     return close
 
+
 _ZERO_TORQUES = np.zeros(N_JOINTS)
 _ZERO_TORQUES.setflags(write=False)
 _NO_SATURATION = np.zeros(N_JOINTS, bool)
@@ -457,7 +458,7 @@ class Plant(abc.ABC):
     @abc.abstractmethod
     def _step(self, torques: np.ndarray) -> None:
         """The engine's step: apply ``torques`` (14 finite float64, canonical order, already
-        within `torque_limits`; do not keep a reference) for one time step ``dt``."""
+        within `torque_limits`, read-only) for one time step ``dt``."""
 
     @property
     def torque_limits(self) -> np.ndarray:
