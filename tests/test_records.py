@@ -317,3 +317,25 @@ def test_refresh_reads_what_another_writer_appended(tmp_path):
         f.write('{"k": 3}\n')  # no v
     with pytest.raises(InvalidInput, match=r"r\.jsonl:4 holds no record \(no 'v'"):
         mine.refresh()
+
+
+@pytest.mark.parametrize("args", [
+    ["poincare", "--m1", "6=1"],
+    ["poincare", "--scan", "6=0:1:2", "--jobs", "1"],
+    ["robustness", "--backends", "pinocchio", "--samples", "1", "--steps", "1", "--jobs", "1"],
+    ["m1-search", "--steps", "1", "--popsize", "2", "--generations", "1"],
+])
+@pytest.mark.parametrize("content", ['{"a": 1}\n', "[1, 2]\n", "5\n", 'name = "x"\n'])
+def test_cli_result_files_that_hold_no_records_are_one_line_exit_2(tmp_path, args, content):
+    """The --out of every command that keeps records, given a file that holds other JSON or
+    text: exit 2, one line naming the file, nothing computed, the file untouched."""
+    from click.testing import CliRunner
+
+    from stridelab.cli import main
+
+    out = tmp_path / "res.jsonl"
+    out.write_text(content)
+    r = CliRunner().invoke(main, [*args, "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    assert r.stderr.count("\n") == 1 and "res.jsonl" in r.stderr and "Traceback" not in r.stderr
+    assert r.stdout == "" and out.read_text() == content
