@@ -11,9 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from stridelab.core.errors import InvalidParameter
-from stridelab.core.plant import FootContact, PlantSettings, resolve_torque_limit
+from stridelab.core.plant import FootContact, OptionSpec, PlantSettings, resolve_torque_limit
 from stridelab.core.registry import host, make_plant
 from stridelab.core.robot import RobotParams
 from stridelab.core.state import RobotState
@@ -155,3 +156,40 @@ def test_step_applies_the_clip_and_records_it(limited_plants, setting, cmd):
     if not p.saturated.any():
         assert np.array_equal(p.applied_torques, cmd)
     assert not p.applied_torques.flags.writeable and not p.saturated.flags.writeable
+
+
+# ---------------------------------------------------------------------- the options table
+@settings(max_examples=60, deadline=None)
+@given(low=st.floats(-1e3, 1e3), width=st.floats(0.0, 1e3),
+       value=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-2000, 2000),
+                       st.booleans(), st.text(max_size=3), st.none()))
+def test_option_spec_accepts_exactly_its_range(low, width, value):
+    """A "float" row accepts a finite real number (not a bool) in [low, high], and None only
+    when nullable; anything else is one line naming the option and the range."""
+    high = low + width
+    for nullable in (False, True):
+        spec = OptionSpec("knob", "float", low, "a knob", low=low, high=high, nullable=nullable)
+        ok = (value is None and nullable) or (
+            isinstance(value, int | float) and not isinstance(value, bool)
+            and np.isfinite(value) and low <= value <= high)
+        if ok:
+            spec.check(value)
+        else:
+            with pytest.raises(InvalidParameter) as e:
+                spec.check(value)
+            msg = str(e.value)
+            assert "options.knob" in msg and "\n" not in msg and f"{low:g}" in msg
+
+
+def test_option_spec_choices_and_bools():
+    c = OptionSpec("mode", "choice", "a", "a mode", choices=("a", "b"))
+    c.check("b")
+    with pytest.raises(InvalidParameter, match="options.mode=.*valid: a, b"):
+        c.check("c")
+    b = OptionSpec("flag", "bool", True, "a flag")
+    b.check(False)
+    for bad in (1, "True", None):
+        with pytest.raises(InvalidParameter, match="options.flag.*True or False"):
+            b.check(bad)
+    with pytest.raises(ValueError):
+        OptionSpec("x", "vector", None, "no such kind")
