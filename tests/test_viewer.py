@@ -30,8 +30,9 @@ needs_browser = pytest.mark.skipif(NO_BROWSER is not None, reason=f"browser test
 # the first robot's base (viewer.scene.RobotScene.set_camera); this box is the middle half in
 # width and the top 90 % in height (the ground and the playback bar below)
 ROBOT_BOX = (0.25, 0.0, 0.75, 0.9)
-#: robot pixels expected in that box: measured 8 000–18 000 at 1000 × 700 (the robot is about
-#: 450 px tall and 60 px wide); 2 000 is a torso alone, far above the footprints' outlines
+#: robot pixels expected in that box: measured at 960 × 640 12 000 for one run and 5 400 for
+#: each of two side by side (the camera farther back); 2 000 is about a torso alone, and far
+#: more than the footprints' and midpoints' outlines in the run's colour (under 500)
 MIN_ROBOT_PIXELS = 2000
 #: a picture "changed" when at least 1 % of its pixels moved by more than 30/255 in a channel
 #: (the legs swinging, the ground sliding under a followed robot: 3–6 % measured); a paused
@@ -241,8 +242,9 @@ def test_exported_file_opens_without_a_server(walk_file, pybullet_file, tmp_path
         if shots:
             br.grab(page, shots / "viewer_export.png")
         # both runs, side by side: the second (blue) to the first's (orange) side
-        orange = br.robot_mask(a, RUN_COLORS[0])
-        blue = br.robot_mask(a, RUN_COLORS[1])
+        scene_rows = int(0.9 * a.shape[0])  # above the playback bar (blue, like run 2)
+        orange = br.robot_mask(a[:scene_rows], RUN_COLORS[0])
+        blue = br.robot_mask(a[:scene_rows], RUN_COLORS[1])
         assert orange.sum() >= MIN_ROBOT_PIXELS and blue.sum() >= MIN_ROBOT_PIXELS / 2
         assert abs(np.nonzero(orange)[1].mean() - np.nonzero(blue)[1].mean()) > 50
         bar = page.locator(".mantine-Slider-root").last.bounding_box()
@@ -252,3 +254,37 @@ def test_exported_file_opens_without_a_server(walk_file, pybullet_file, tmp_path
         assert float(page.locator("input").first.input_value()) > 1.0  # the time shown
         assert br.robot_mask(b, RUN_COLORS[0]).sum() >= MIN_ROBOT_PIXELS
         assert br.changed_fraction(a, b) > CHANGED
+
+
+# ---------------------------------------------------------------------------------- fuzz
+_FILES = st.sampled_from(["missing", "corrupt", "valid"])
+_VIEW_OPTS = st.lists(st.sampled_from([
+    ("--port", "-1"), ("--port", "70000"), ("--port", "abc"), ("--port", "1"),
+    ("--fps", "0"), ("--fps", "nan"), ("--fps", "1e9"), ("--fps", "-3"), ("--fps", "x"),
+    ("--host", "999.1.1.1"), ("--overlay",), ("--no-follow",), ("--paused",),
+    ("--export", "x.png"), ("--export", "x.html"), ("--export", "nodir/x.html"),
+]), max_size=4)
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(_FILES, _VIEW_OPTS)
+def test_view_bad_input_contract(walk_file, tmp_path_factory, which, opts):
+    """Whatever the options, a bad input is one line and exit 2, a good export exit 0; never
+    a traceback. (A valid file without --export would serve: not generated here.)"""
+    from click.testing import CliRunner
+
+    from stridelab.cli import main
+
+    d = tmp_path_factory.mktemp("fuzz")
+    f = {"missing": d / "none.npz", "corrupt": d / "bad.npz", "valid": walk_file}[which]
+    if which == "corrupt":
+        f.write_bytes(b"PK\x03\x04 truncated")
+    args = [x.replace("x.", f"{d}/x.") if x.endswith((".png", ".html")) else x
+            for kv in opts for x in kv]
+    if which == "valid" and "--export" not in args:
+        args += ["--port", "-1"]  # rejected by click before anything is served
+    r = CliRunner().invoke(main, ["view", str(f), *args])
+    assert "Traceback" not in r.stderr + r.stdout, r.stderr
+    assert r.exit_code in (0, 2), (args, r.exit_code, r.stderr, r.exception)
+    if r.exit_code == 2:
+        assert len([ln for ln in r.stderr.splitlines() if ln.strip()]) == 1, r.stderr

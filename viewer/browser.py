@@ -99,20 +99,28 @@ def grab(page, path: str | Path | None = None) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
 
 
+def _hsv(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hue (degrees), saturation and value (0..1) of RGB values in 0..255."""
+    x = x.astype(float) / 255.0
+    mx, mn = x.max(axis=-1), x.min(axis=-1)
+    d = np.where(mx > mn, mx - mn, 1.0)
+    r, g, b = x[..., 0], x[..., 1], x[..., 2]
+    h = np.where(mx == r, (g - b) / d % 6.0, np.where(mx == g, (b - r) / d + 2.0,
+                                                      (r - g) / d + 4.0)) * 60.0
+    s = np.where(mx > 0, (mx - mn) / np.where(mx > 0, mx, 1.0), 0.0)
+    return h, s, mx
+
+
 def robot_mask(img: np.ndarray, rgb: tuple[int, int, int] = RUN_COLORS[0]) -> np.ndarray:
-    """Pixels of a run's colour as the renderer shades it: the hue of ``rgb`` (orange for the
-    first run) lit between 45 % and 130 % of its value. The ground (near grey, 235/235/228),
-    the grid lines (grey) and the page (white) have channel spreads under 20, far from the
-    orange's 204 (232 − 28)."""
-    x = img.astype(float)
-    ref = np.asarray(rgb, float)
-    bright = x.max(axis=2)
-    scale = bright / ref.max()
-    ok = (scale > 0.45) & (scale < 1.3)
-    target = ref[None, None, :] * scale[..., None]
-    close = np.abs(x - target).max(axis=2) < 45
-    spread = x.max(axis=2) - x.min(axis=2)
-    return ok & close & (spread > 0.5 * (ref.max() - ref.min()) * np.minimum(scale, 1.0))
+    """Pixels of a run's colour as the renderer shades it: its hue within 12° (orange 26°,
+    blue 217°; the ZMP's red is 0° and the support polygon's teal 174°), a saturation of at
+    least 0.25 (a face turned to the light pales the orange to about 0.4) and a value of at
+    least 0.3. The ground (235/235/228: saturation 0.03), the grid lines and the page are
+    grey or white, and the labels black."""
+    h, s, v = _hsv(img)
+    h0, _, _ = _hsv(np.asarray(rgb, float))
+    dh = np.abs((h - float(h0) + 180.0) % 360.0 - 180.0)
+    return (dh < 12.0) & (s > 0.25) & (v > 0.3)
 
 
 def robot_pixel_count(img: np.ndarray, box: tuple[float, float, float, float] | None = None,

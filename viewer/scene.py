@@ -218,8 +218,8 @@ class RobotScene:
         sc = server.scene
         sc.set_up_direction("+z")
         # no shadows: a plain scene that software WebGL (headless browsers) draws fast
-        sc.add_light_hemisphere("/light_sky", intensity=0.8)
-        sc.add_light_directional("/light_sun", intensity=1.6, cast_shadow=False,
+        sc.add_light_hemisphere("/light_sky", intensity=0.7)
+        sc.add_light_directional("/light_sun", intensity=1.2, cast_shadow=False,
                                  position=(3.0, 4.0, 6.0))
         self.world = sc.add_frame("/world", show_axes=False)
         x0, x1 = self._x_range()
