@@ -29,14 +29,23 @@ EXPERIMENT_VERSION = 1
 KEEP_EVERY_S = 0.01
 
 
+#: files of the report and the viewer that do not decide a result: the page and the figures
+#: are redrawn from the records on every run, and the command lines and the browser harness
+#: run no experiment
+_NOT_RESULTS = {"report/html.py", "report/cli.py", "viewer/cli.py", "viewer/browser.py"}
+
+
 def source_digest() -> str:
     """SHA-256 of every source file that decides a result (the package's Python and Cython
-    sources and its data files, the report and viewer included): a report reuses a result
-    only when none of them changed."""
+    sources and its data files, the experiments and the viewer's export included): a report
+    reuses a result only when none of them changed."""
     root = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
     for sub in ("core", "backends", "controllers", "analysis", "report", "viewer"):
         for p in sorted((root / sub).rglob("*")):
+            rel = p.relative_to(root).as_posix()
+            if rel in _NOT_RESULTS:
+                continue
             if p.suffix in (".py", ".pyx", ".json", ".toml") and "__pycache__" not in p.parts:
                 h.update(str(p.relative_to(root)).encode())
                 h.update(p.read_bytes())

@@ -65,8 +65,13 @@ def _cell(recs, rid, fn) -> Cell:
     return c
 
 
+def _n_steps(n: int) -> str:
+    return f"{n} step" if n == 1 else f"{n} steps"
+
+
 def _steps(r) -> str:
-    return f"{r['steps_completed']} steps, {r['reason']}"
+    n = _n_steps(r["steps_completed"])
+    return f"{n} completed" if r["reason"] == "steps" else f"{n}, {r['reason']}"
 
 
 def _engines(fn_id: str, fn, backends, recs, need: str | None = None) -> dict[str, Cell]:
@@ -140,8 +145,8 @@ def _force(r) -> Cell:
 def _ct_falls(r) -> Cell:
     failed = r["reason"] in ("fell", "diverged", "error")
     t = r.get("fall_time")
-    return Cell(f"{r['reason']} after {r['steps_completed']} steps"
-                + (f" at {t * 1e3:.1f} ms" if t is not None else "") + f" ({r['detail'][:60]})",
+    return Cell(f"{r['reason']} after {_n_steps(r['steps_completed'])}"
+                + (f" at {t * 1e3:.1f} ms" if t is not None else "") + f" ({r['detail'][:90]})",
                 "reproduced" if failed else "differs")
 
 
@@ -153,26 +158,24 @@ def _walks(r) -> Cell:
 def _goal(r) -> Cell:
     d = r.get("goal_distance")
     ok = r.get("reason") == "done" and d is not None and d <= 0.2
-    return Cell(f"{r['steps_completed']} steps, {r['reason']}, closest {d:.3f} m"
-                if d is not None else f"{r['steps_completed']} steps, {r['reason']}",
+    return Cell(f"{_steps(r)}, closest {d:.3f} m" if d is not None else _steps(r),
                 "reproduced" if ok else "differs")
 
 
 def _turn(r) -> Cell:
     h = r.get("final_heading_deg")
     if h is None:
-        return Cell(f"{r['steps_completed']} steps, {r['reason']}", "differs")
+        return Cell(_steps(r), "differs")
     err = abs((h - 180.0 + 180.0) % 360.0 - 180.0)
     ok = err <= HEADING_TOL_DEG and not r["fell"]
-    return Cell(f"{r['steps_completed']} steps, final heading {h:.1f}°",
+    return Cell(f"{_steps(r)}, final heading {h:.1f}°",
                 "reproduced" if ok else "differs")
 
 
 def _door(r) -> Cell:
     e = r.get("lateral_error")
     ok = e is not None and abs(e) <= DOOR_TOL and not r["fell"]
-    return Cell(f"{r['steps_completed']} steps, {r['reason']}"
-                + (f", y − y_d = {e:+.3f} m" if e is not None else ""),
+    return Cell(_steps(r) + (f", y − y_d = {e:+.3f} m" if e is not None else ""),
                 "reproduced" if ok else "differs")
 
 
