@@ -131,8 +131,9 @@ class LiveViewer:
 
         @self.slider.on_update
         def _(event) -> None:
-            if event.client is not None:  # the user moved it: stop there
-                self.play.value = False
+            if event.client is None:  # our own playback loop moved it, and drew the frame
+                return
+            self.play.value = False  # the user moved it: stop there
             with self._lock:
                 self._t = float(self.slider.value)
                 self.scene.show(self._t)
