@@ -325,8 +325,9 @@ def _write_output(option: str, write) -> None:
         write()
     except OSError as e:
         _WRITE_FAILED.append(option)
-        click.echo(f"stridelab: error: {option}: could not write: "
-                   f"{e.strerror or e} ({e.filename or ''})", err=True)
+        where = f" ({e.filename})" if e.filename else ""
+        click.echo(f"stridelab: error: {option}: could not write: {e.strerror or e}{where}",
+                   err=True)
 
 
 def _walk_spec(backend, controller, steps, duration, ground, stiffness, damping, friction, m1,
@@ -588,10 +589,11 @@ def _file_digest(path: str | None) -> str:
     import hashlib
 
     from .controllers.reference_gait import default_path
+    from .core.files import read_small_bytes
 
     p = Path(path) if path else default_path()
     try:
-        return hashlib.sha256(p.read_bytes()).hexdigest()
+        return hashlib.sha256(read_small_bytes(p, "gait file")).hexdigest()
     except OSError as e:
         raise InvalidInput(f"cannot read gait file {str(p)!r}: {e.strerror}") from None
 

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from ..core.errors import InvalidInput, StridelabError, reject_unknown_fields
+from ..core.files import read_small_file
 from ..core.plant import Push
 
 #: the §6.2 perturbation, as ``perturb="paper"`` spells it
@@ -165,7 +166,7 @@ class RunSpec:
     def load(cls, path: str | Path) -> RunSpec:
         p = Path(path)
         try:
-            text = p.read_text()
+            text = read_small_file(p, "run spec")
         except OSError as e:
             raise InvalidInput(f"cannot read run spec {str(p)!r}: {e.strerror}") from None
         try:

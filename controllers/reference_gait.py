@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InvalidInput
+from ..core.files import read_small_file
 from ..core.stance import THETA_WEIGHTS
 
 FORMAT = "stridelab.reference_gait/1"
@@ -150,7 +151,7 @@ class ReferenceGait:
     def load(cls, path: str | Path | None = None) -> ReferenceGait:
         p = default_path() if path is None else Path(path)
         try:
-            d = json.loads(p.read_text())
+            d = json.loads(read_small_file(p, "reference gait file"))
         except FileNotFoundError:
             raise InvalidInput(f"reference gait file not found: {p}") from None
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:

@@ -19,7 +19,6 @@ import dataclasses
 import math
 import numbers
 import re
-import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +29,7 @@ import numpy as np
 import tomli_w
 
 from .errors import InvalidInput, InvalidParameter
+from .files import read_small_file
 
 Side = Literal["right", "left"]
 SIDES: tuple[Side, Side] = ("right", "left")
@@ -209,7 +209,7 @@ class RobotParams:
     def load_toml(cls, path: str | Path) -> RobotParams:
         p = Path(path)
         try:
-            data = tomllib.loads(_read_small_file(p, "robot parameter file"))
+            data = tomllib.loads(read_small_file(p, "robot parameter file", _MAX_FILE))
         except FileNotFoundError:
             raise InvalidInput(f"robot parameter file not found: {p}") from None
         except (OSError, UnicodeDecodeError) as e:
@@ -235,17 +235,6 @@ _FIELDS = tuple(f.name for f in dataclasses.fields(RobotParams))
 
 #: a robot parameter file is a few kB; a bigger one is not one (and /dev/zero never ends)
 _MAX_FILE = 1 << 20
-
-
-def _read_small_file(p: Path, what: str) -> str:
-    """The text of a regular file of at most `_MAX_FILE` bytes; a directory, device, FIFO or
-    bigger file is one `InvalidInput` (reading one would block, or never end)."""
-    st = p.stat()  # FileNotFoundError and OSError: the caller's messages
-    if not stat.S_ISREG(st.st_mode):
-        raise InvalidInput(f"{what} {p} is not a regular file")
-    if st.st_size > _MAX_FILE:
-        raise InvalidInput(f"{what} {p} is {st.st_size} bytes; at most {_MAX_FILE} are read")
-    return p.read_text()
 
 
 def _side_sign(side: Side) -> float:

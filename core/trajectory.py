@@ -100,9 +100,15 @@ class Trajectory:
 
     def save(self, path: str | Path) -> Path:
         p = Path(path)
+        # a device or directory given as the path (`--out /dev/full`) is refused, not turned
+        # into a file beside it by the suffix rule
+        for q in (p, p.with_suffix(p.suffix + ".npz") if p.suffix != ".npz" else p):
+            if q.exists() and not q.is_file():
+                raise InvalidInput(f"cannot write the trajectory to {q}: not a regular file")
         if p.suffix != ".npz":
             p = p.with_suffix(p.suffix + ".npz") if p.suffix else p.with_suffix(".npz")
         p.parent.mkdir(parents=True, exist_ok=True)
+        _remove_stale_temporaries(p)
         # written to a temporary file beside it, then renamed: a kill mid-write leaves either
         # no file or the previous one, never a truncated archive
         tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
@@ -125,7 +131,10 @@ class Trajectory:
 
     @classmethod
     def load(cls, path: str | Path) -> Trajectory:
+        from .files import check_regular_file
+
         try:
+            check_regular_file(path, "trajectory file")
             with np.load(path, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in _ARRAYS if k != "saturated"}
                 arrays["saturated"] = z["saturated"] if "saturated" in z.files else None
@@ -137,6 +146,21 @@ class Trajectory:
         except (KeyError, ValueError, OSError) as e:
             raise InvalidInput(f"not a stridelab trajectory file: {path}: {e}") from None
         return cls(**arrays, events=events, meta=meta, extras=extras)
+
+
+def _remove_stale_temporaries(p: Path) -> None:
+    """Temporary files of earlier saves to ``p`` whose process no longer runs (a kill -9
+    mid-save leaves ``.NAME.PID.tmp``): removed."""
+    for tmp in p.parent.glob(f".{p.name}.*.tmp"):
+        pid = tmp.name[len(p.name) + 2 : -4]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            tmp.unlink(missing_ok=True)
+        except OSError:  # another user's live process
+            pass
 
 
 def _jsonable(o: Any) -> Any:

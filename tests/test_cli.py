@@ -31,6 +31,12 @@ def run(*args):
         (("walk", "--ground", "soft", "--damping", "-1"), "ground.damping"),
         (("validate", "--checks", "nope"), "valid: mass_matrix"),
         (("poincare", "--scan", "6=a:b"), "ROW=START:STOP:N"),
+        # devices are refused before they are read (/dev/zero never ends) or written to
+        (("walk", "--steps", "1", "--gait", "/dev/zero"), "/dev/zero is not a regular file"),
+        (("walk", "--spec", "/dev/zero"), "run spec /dev/zero is not a regular file"),
+        (("poincare", "--gait", "/dev/zero"), "/dev/zero is not a regular file"),
+        (("simulate", "--duration", "0.01", "--out", "/dev/full"),
+         "/dev/full: not a regular file"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, needle):
@@ -166,3 +172,22 @@ def _ticking(p) -> bool:
         return (int(fields[11]) + int(fields[12])) / 100.0 > 6.0
     except (OSError, IndexError, ValueError):
         return False
+
+
+def test_a_save_removes_the_temporaries_of_killed_saves_only(tmp_path):
+    """A kill -9 mid-save leaves ``.NAME.PID.tmp``; the next save to that name removes it
+    when PID no longer runs, and leaves a live process's temporary alone."""
+    import os
+
+    from stridelab.core.trajectory import Recorder
+
+    tr = Recorder(1).freeze({})
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f".run.npz.{dead.pid}.tmp"
+    live = tmp_path / f".run.npz.{os.getppid()}.tmp"
+    stale.write_bytes(b"cut")
+    live.write_bytes(b"in progress")
+    tr.save(tmp_path / "run.npz")
+    assert not stale.exists() and live.exists()
+    assert len(Trajectory.load(tmp_path / "run.npz")) == 0
