@@ -225,7 +225,8 @@ def test_served_viewer_draws_the_robot_and_its_slider_moves_it(walk_file):
     assert rc == 0, proc.stderr.read()
 
 
-@needs_browser
+@pytest.mark.slow  # 24 s, most of it the browser drawing in software: the default suite
+@needs_browser     # keeps the served viewer's browser test
 def test_exported_file_opens_without_a_server(walk_file, pybullet_file, tmp_path):
     two = pybullet_file
     out = tmp_path / "run.html"

@@ -71,7 +71,7 @@ def browser_page() -> Iterator:
             b.close()
 
 
-def wait_for_scene(page, timeout_s: float = 60.0, settle_s: float = 2.0) -> None:
+def wait_for_scene(page, timeout_s: float = 60.0, settle_s: float = 1.0) -> None:
     """Wait for viser's canvas, then for the robot's colour to appear in it."""
     page.wait_for_selector("canvas", timeout=timeout_s * 1000)
     end = time.monotonic() + timeout_s
@@ -141,7 +141,7 @@ def changed_fraction(a: np.ndarray, b: np.ndarray, threshold: int = 30) -> float
 
 
 def settled(page, still: float = 0.005, timeout_s: float = 60.0,
-            interval_s: float = 0.7) -> np.ndarray | None:
+            interval_s: float = 0.5) -> np.ndarray | None:
     """Wait until two screenshots ``interval_s`` apart differ in less than ``still`` of their
     pixels (software WebGL draws a queued frame or two after a pause or a slider move); the
     last screenshot, or None when the picture never settles within ``timeout_s``."""
