@@ -163,6 +163,9 @@ def test_corrupted_and_truncated_files_on_the_cli(tmp_path, walk_file):
     _one_line_exit_2(_cli("view", str(walk_file), "--export", str(tmp_path / "x.png")),
                      "must end in .html")
     _one_line_exit_2(_cli("view", "--no-browser"), "at least one run file")
+    (tmp_path / "afile").write_text("")
+    _one_line_exit_2(_cli("view", str(walk_file), "--export", str(tmp_path / "afile" / "x.html")),
+                     "cannot write")
 
 
 def test_port_in_use(walk_file):

@@ -73,16 +73,17 @@ def export_html(paths: Sequence[str | Path], out: str | Path, *, fps: float = DE
         html = ser.as_html()
     finally:
         _stop(server)
-    out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
+        out.parent.mkdir(parents=True, exist_ok=True)
         tmp.write_text(html)
         os.replace(tmp, out)
     except OSError as e:
         raise InvalidInput(f"cannot write {out}: {e.strerror or e}") from None
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        with contextlib.suppress(OSError):
+            if tmp.exists():
+                tmp.unlink()
     return {"file": str(out), "frames": n, "duration": scene.duration, "bytes": len(html)}
 
 
