@@ -12,7 +12,9 @@ per engine with its 95 % Wilson interval.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -205,9 +207,22 @@ def table_laws() -> dict[str, dict[str, Any]]:
     return {"paper": {}, "robust": dict(ROBUST_LAW)}
 
 
+#: the cases of the issue's own table (`case_table` labels); the table runs them first
+ISSUE_CASES = ("the gait's own start", "mass +10 %", "mass −10 %",
+               "3 kg payload at the trunk's centre of mass", "friction μ 0.4",
+               "θ̇ − 0.05 rad/s", "q1 + 0.02 rad (stance ankle yaw)",
+               "lateral 20 N at 40 % of step 2, push on the trunk, 0.1 s",
+               "lateral 50 N at 40 % of step 2, push on the trunk, 0.1 s",
+               "lateral 100 N at 40 % of step 2, push on the trunk, 0.1 s",
+               "forward 50 N at 40 % of step 2, push on the trunk, 0.1 s",
+               "joint angles ±1 mrad (uniform, every tick)")
+
+
 def table_points(backends=("pinocchio", "pybullet", "dart"), laws=("robust", "paper"),
                  steps: int = 20) -> list[dict[str, Any]]:
-    """One sweep point per case, law and engine (the robust law's first)."""
+    """One sweep point per case, law and engine, law by law (the first law's issue cases,
+    then its other cases, then the next law's), so that a study cut short has the issue's
+    table for the first law."""
     from ..core.robot import RobotParams
     from .runspec import RunSpec
 
@@ -217,16 +232,18 @@ def table_points(backends=("pinocchio", "pybullet", "dart"), laws=("robust", "pa
         if law not in known:
             raise InvalidInput(f"unknown law {law!r}; valid: {', '.join(known)}")
     pts = []
-    for law in laws:
-        for i, (group, label, fields) in enumerate(case_table()):
-            for b in backends:
-                f = dict(fields)
-                if "robot" in f:  # the plant differs; the controller keeps the nominal model
-                    f["model"] = nominal
-                params = {**known[law], **f.pop("params", {})}
-                spec = RunSpec(backend=b, steps=steps, params=params, **f)
-                pts.append({"case": i, "group": group, "label": label, "law": law,
-                            "spec": spec.to_dict()})
+    table = list(enumerate(case_table()))
+    order = [(law, c) for law in laws for first in (True, False) for c in table
+             if (c[1][1] in ISSUE_CASES) == first]
+    for law, (i, (group, label, fields)) in order:
+        for b in backends:
+            f = dict(fields)
+            if "robot" in f:  # the plant differs; the controller keeps the nominal model
+                f["model"] = nominal
+            params = {**known[law], **f.pop("params", {})}
+            spec = RunSpec(backend=b, steps=steps, params=params, **f)
+            pts.append({"case": i, "group": group, "label": label, "law": law,
+                        "spec": spec.to_dict()})
     return pts
 
 
@@ -268,6 +285,21 @@ def table_key() -> dict[str, Any]:
 
 #: bumped when the cases, the laws or what a record holds change
 TABLE_VERSION = 1
+
+
+def table_records(path) -> list[dict]:
+    """The records of the current `table_key` in a results file (a study still running or
+    cut short: the table then says "not run" for the rest)."""
+    from .sweep import key_hash, read_records
+
+    k = key_hash(table_key())
+    want = {json.dumps(p, sort_keys=True) for p in table_points()}
+    out = {}
+    for r in read_records(Path(path)):
+        c = json.dumps(r["point"], sort_keys=True)
+        if r["key"] == k and c in want:
+            out[c] = r
+    return list(out.values())
 
 
 def summarise_table(records: list[dict]) -> dict[str, Any]:
