@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import os
 import socket
@@ -95,8 +96,11 @@ def check_port_free(host: str, port: int) -> None:
         try:
             s.bind((host, port))
         except OSError as e:
-            raise InvalidInput(f"port {port} on {host} is not free ({e.strerror}); choose "
-                               "another with --port") from None
+            if e.errno == errno.EADDRINUSE:
+                raise InvalidInput(f"port {port} on {host} is not free (in use); choose "
+                                   "another with --port") from None
+            raise InvalidInput(f"cannot serve on {host}:{port} ({e.strerror or e}); choose "
+                               "another --host or --port") from None
 
 
 class LiveViewer:
