@@ -122,7 +122,7 @@ def _foot(side: str, fz: float, n_points: int) -> FootContact:
     return FootContact(side, fz > 0, np.array([0.0, 0.0, fz, 0, 0, 0]), np.zeros(3), pts)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(air=st.integers(0, 120), wait=st.integers(0, 60), points=st.integers(1, 4))
 def test_touchdown_fires_once_after_lift_off_and_a_flat_or_long_enough_landing(air, wait,
                                                                                 points):
@@ -142,8 +142,10 @@ def test_touchdown_fires_once_after_lift_off_and_a_flat_or_long_enough_landing(a
         hit = g.check(Tick(k * 1e-3, state, state.as_vector(), contacts, "right", 0, True))
         if hit is not None:
             fired.append((k, hit))
-    k0 = max(air, 50)
-    expect = k0 if points >= 3 else k0 + 30
+    # the same comparisons in the same floats (t = k * 1e-3): 0.088 - 0.058 < 0.03 in binary
+    k0 = next(k for k in range(air, 10**4) if k * 1e-3 - 0.0 >= 0.05)
+    expect = k0 if points >= 3 else next(k for k in range(k0, 10**4)
+                                         if k * 1e-3 - k0 * 1e-3 >= 0.03)
     if air == 0 or expect >= air + wait:
         assert fired == []
         return
@@ -151,4 +153,4 @@ def test_touchdown_fires_once_after_lift_off_and_a_flat_or_long_enough_landing(a
     k, hit = fired[0]
     assert k == expect and hit.new_stance == "left" and hit.points == points
     assert hit.flat == (points >= 3)
-    assert hit.wait == pytest.approx((expect - k0) * 1e-3, abs=1e-12)
+    assert hit.wait == expect * 1e-3 - k0 * 1e-3
