@@ -221,7 +221,7 @@ def test_served_viewer_draws_the_robot_and_its_slider_moves_it(walk_file):
     finally:
         proc.send_signal(signal.SIGINT)
         try:
-            rc = proc.wait(timeout=20)
+            rc = proc.wait(timeout=60)
         except subprocess.TimeoutExpired:
             proc.kill()
             raise

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import sys
+
 import click
 
 from ..core.errors import InvalidInput
@@ -48,3 +51,9 @@ def view(runs, port, host, no_browser, export, overlay, no_follow, paused, fps):
               follow=not no_follow, paused=paused, on_ready=ready)
     except KeyboardInterrupt:
         click.echo("stridelab view: stopped", err=True)
+    # the server is stopped and nothing is left to write; viser's worker threads are joined
+    # at interpreter exit, and one still busy with a browser's last message kept a stopped
+    # viewer alive for over 20 s once (machine under load): end the process here
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
