@@ -221,6 +221,11 @@ def _command():
         cases, under the paper's law and the projected one (figure)."""
         if steps < 1:
             raise InvalidInput(f"--steps must be >= 1, got {steps}")
+        from pathlib import Path
+
+        from ..analysis.records import check_writable
+
+        check_writable(Path(plot_path))  # refused in one line before any run
         rows = cases(steps, progress=None if as_json else
                      (lambda s: click.echo(f"running {s}", err=True)))
         plot(rows, plot_path)

@@ -391,6 +391,10 @@ def _table_command():
             raise InvalidInput(f"--steps must be >= 1, got {steps}")
         pts = table_points(chosen, tuple(x.strip() for x in laws.split(",") if x.strip()),
                            steps)
+        if markdown:
+            from .records import check_writable
+
+            check_writable(Path(markdown))  # refused in one line before any run
         bar, stop = progress_bar("robustness-table", len(pts)) if not as_json else (
             None, lambda: None)
         try:
@@ -401,8 +405,6 @@ def _table_command():
         summary = summarise_table(recs)
         md = table_markdown(summary, steps)
         if markdown:
-            from pathlib import Path
-
             Path(markdown).write_text(md + "\n")
         click.echo(json.dumps(summary) if as_json else md)
 

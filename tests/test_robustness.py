@@ -85,3 +85,15 @@ def test_a_table_point_runs_and_the_table_is_written():
     summary = rb.summarise_table([{"point": pt, "result": res}])
     md = rb.table_markdown(summary, steps=1)
     assert "| mass +10 % | 1" in md and "**1 / 1**" in md
+
+
+def test_the_table_command_refuses_bad_input_in_one_line():
+    from click.testing import CliRunner
+
+    cmd = rb.commands[0]
+    for args, msg in ((["--laws", "fast"], "unknown law 'fast'; valid: paper, robust"),
+                      (["--backends", "nope"], "unknown backend 'nope'; valid: "),
+                      (["--steps", "0"], "--steps must be >= 1")):
+        r = CliRunner().invoke(cmd, args)
+        assert isinstance(r.exception, InvalidInput), (args, r.output)
+        assert msg in str(r.exception) and "\n" not in str(r.exception)
