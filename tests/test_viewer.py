@@ -11,6 +11,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -192,14 +193,19 @@ def _check_robot_drawn(img):
 
 
 @needs_browser
-def test_served_viewer_draws_the_robot_and_its_slider_moves_it(walk_file):
+def test_served_viewer_draws_the_robot_and_its_slider_moves_it(walk_file, tmp_path):
     port = _free_port()
-    proc = subprocess.Popen([STRIDELAB, "view", str(walk_file), "--port", str(port),
-                             "--no-browser", "--paused"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    out, err = tmp_path / "stdout", tmp_path / "stderr"
+    # the server's output goes to files: a pipe nobody drains can fill and block it
+    with open(out, "w") as fo, open(err, "w") as fe:
+        proc = subprocess.Popen([STRIDELAB, "view", str(walk_file), "--port", str(port),
+                                 "--no-browser", "--paused"], stdout=fo, stderr=fe)
     try:
-        line = proc.stdout.readline()
-        assert f"http://127.0.0.1:{port}" in line, (line, proc.poll())
+        url = f"http://127.0.0.1:{port}"
+        end = time.monotonic() + 120
+        while url not in out.read_text() and proc.poll() is None and time.monotonic() < end:
+            time.sleep(0.2)
+        assert url in out.read_text(), (out.read_text(), err.read_text(), proc.poll())
         with br.browser_page() as page:
             page.goto(f"http://127.0.0.1:{port}")
             br.wait_for_scene(page)
@@ -224,8 +230,9 @@ def test_served_viewer_draws_the_robot_and_its_slider_moves_it(walk_file):
             rc = proc.wait(timeout=60)
         except subprocess.TimeoutExpired:
             proc.kill()
-            raise
-    assert rc == 0, proc.stderr.read()
+            tail = err.read_text()[-2000:]
+            raise AssertionError(f"the viewer did not stop on SIGINT: {tail}") from None
+    assert rc == 0, err.read_text()[-2000:]
 
 
 @pytest.mark.slow  # 24 s, most of it the browser drawing in software: the default suite
