@@ -211,25 +211,55 @@ def test_wang2012_walks_three_steps_on_pinocchio(short_walk, gait):
 STABLE_M1 = WALKING_M1
 
 
+#: The law's parameters per engine for the 20-step walks. Every plant applies the robot's
+#: 150 N m actuator limit; on DART the paper's law asks up to 357 N m on the stance hip roll
+#: on the tick after DART reports the resting stance sole on 2 corners with no load (57 ticks
+#: in 20 steps without the limit), and with the limit it saturates and the stance foot
+#: rotates (`test_the_papers_law_on_dart_saturates_and_falls`). With the joint rates
+#: projected onto the resting sole (``velocity="projected"``, the impact-transient fix of
+#: issue 20) it walks both starts with nothing saturated (at most 0.25-0.28 of the limit).
+LAW = {"pinocchio": {}, "pybullet": {}, "dart": {"velocity": "projected"}}
+
+
 @pytest.fixture(scope="module", params=["pinocchio", "pybullet", "dart"])
 def long_walk(request):
     """20 steps with the default M1 and gains from the gait's start on each engine, at the
     engine's walk defaults (`Plant.walk_defaults`: dt, initial sink, options, each with its
     measured reason)."""
-    return request.param, walk(request.param, "wang2012", steps=20, m1=STABLE_M1)
+    return request.param, walk(request.param, "wang2012", steps=20, m1=STABLE_M1,
+                               controller_params=LAW[request.param])
 
 
 @pytest.fixture(scope="module", params=["pinocchio", "pybullet", "dart"])
 def perturbed_walk(request):
     """The same from the paper's perturbation (§6.2: 0.01 rad on q2, 0.01 rad/s on q̇2, θ̇)."""
     return request.param, walk(request.param, "wang2012", steps=20, m1=STABLE_M1,
-                               perturb=PAPER)
+                               perturb=PAPER, controller_params=LAW[request.param])
+
+
+@pytest.mark.slow
+def test_the_papers_law_on_dart_saturates_and_falls():
+    """The paper's law (measured joint rates) on DART with the robot's 150 N m limit, from
+    the paper's perturbation: the saturation is recorded, and the run ends as a fall with the
+    stance foot rotated (measured: after 7 steps, 41 ticks saturated, the command up to 133
+    times the limit once the foot turns). A fact of this engine's contact reports, not hidden
+    by lifting the limit."""
+    run = walk("dart", "wang2012", steps=20, m1=STABLE_M1, perturb=PAPER)
+    m = run.metrics
+    assert m["reason"] == "fell" and "stance foot rotated" in m["detail"]
+    assert m["steps_completed"] < 20
+    sat = m["saturation"]
+    assert sat["ticks"] > 0 and sat["max_torque_over_limit"] > 1.0
+    assert run.sim.trajectory.saturated.any(axis=1).sum() == sat["ticks"]
 
 
 def _check_twenty_steps(backend, run, gait):
     m = run.metrics
     assert m["reason"] == "steps" and m["steps_completed"] == 20, m["detail"]
     assert len(m["sections"]) == 20
+    # within the actuators: measured at most 110 N m (pinocchio), 61 (pybullet), 42 (dart)
+    # against the 150 N m limit, so no tick saturated
+    assert m["saturation"]["ticks"] == 0
     # Figs. 6-7: the stance sole stays flat (issue 8: corners within 1 mm of the ground)
     assert m["max_stance_corner_height"] < 1e-3
     # ...and the ZMP tracks ZMP_d within 5 mm (issue 8) once an impact is over
