@@ -89,7 +89,9 @@ def main() -> None:
 
 
 @main.command()
-def backends() -> None:
+@click.option("--options", "show_options", is_flag=True,
+              help="also list each backend's own options (--option KEY=VALUE)")
+def backends(show_options) -> None:
     """List the registered physics backends and their capabilities."""
     from .core.registry import host
 
@@ -97,6 +99,10 @@ def backends() -> None:
     for name in h.names("backend"):
         cls = h.backend(name)
         click.echo(f"{name:12s} {', '.join(sorted(cls.capabilities))}")
+        if show_options:
+            for spec in getattr(cls, "option_specs", ()) or ():
+                click.echo(f"{'':12s}   {spec.name}={spec.default!r}: {spec.help} "
+                           f"({spec.requirement()})")
     for plugin, err in sorted(h.failures.items()):
         click.echo(f"{plugin:12s} FAILED TO LOAD: {err}", err=True)
 

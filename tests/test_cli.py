@@ -191,3 +191,15 @@ def test_a_save_removes_the_temporaries_of_killed_saves_only(tmp_path):
     tr.save(tmp_path / "run.npz")
     assert not stale.exists() and live.exists()
     assert len(Trajectory.load(tmp_path / "run.npz")) == 0
+
+
+def test_backends_lists_each_engines_options_from_its_table():
+    """`backends --options`: every declared option row of every built-in engine, with its
+    default and what is valid (the table `Plant.__init__` checks against)."""
+    import stridelab as sl
+
+    r = run("backends", "--options")
+    assert r.returncode == 0, r.stderr
+    for name in ("pinocchio", "pybullet", "dart"):
+        for spec in sl.core.registry.host().backend(name).option_specs:
+            assert f"{spec.name}={spec.default!r}: " in r.stdout
