@@ -915,8 +915,13 @@ def _attach_subcommands() -> None:
     main.add_command(gait)
     for command in engine_poincare_commands:
         main.add_command(command)
+    from .analysis.impact_transient import commands as impact_transient_commands
+    from .analysis.robustness import commands as robustness_table_commands
     from .report.cli import report
     from .viewer.cli import view
+
+    for command in (*impact_transient_commands, *robustness_table_commands):
+        main.add_command(command)
 
     main.add_command(view)
     main.add_command(report)

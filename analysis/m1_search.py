@@ -111,7 +111,7 @@ def score(m1, settings: SearchSettings, gait=None) -> dict[str, Any]:
     """
     from ..controllers.reference_gait import ReferenceGait
     from .poincare import RestrictedPoincareMap
-    from .walking import walk
+    from .runspec import RunSpec, run
 
     m1 = np.asarray(m1, float).reshape(-1)
     if m1.shape != (10,):
@@ -135,7 +135,9 @@ def score(m1, settings: SearchSettings, gait=None) -> dict[str, Any]:
         out.update(cost=50.0 + penalty, steps=None)
         return out
     try:
-        r = walk(s.backend, "wang2012", s.steps, m1=m1, perturb=s.perturb, gait=gait)
+        r = run(RunSpec(backend=s.backend, controller="wang2012",
+                        params={"m1": [float(v) for v in m1]}, steps=s.steps,
+                        perturb=dict(s.perturb)), gait=gait)
     except StridelabError as e:
         out.update(cost=FAILED_COST, steps=None, error=str(e))
         return out

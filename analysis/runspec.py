@@ -215,9 +215,10 @@ def _from_toml(d: dict[str, Any]) -> dict[str, Any]:
     return d
 
 
-def run(spec: RunSpec, progress=None):
+def run(spec: RunSpec, progress=None, gait=None):
     """Run ``spec``: the `analysis.walking.WalkResult` (its trajectory's ``meta["spec"]`` is
-    the spec)."""
+    the spec). ``gait``: the `ReferenceGait` already loaded from ``spec.gait`` (a study that
+    runs many specs on one gait loads it once); by default it is loaded here."""
     from ..controllers.reference_gait import ReferenceGait
     from ..core.registry import make_ground
     from ..core.robot import RobotParams
@@ -229,7 +230,8 @@ def run(spec: RunSpec, progress=None):
         ground = make_ground(spec.ground, **spec.ground_params)
     except StridelabError as e:
         raise InvalidInput(str(e)) from None
-    gait = ReferenceGait.load(spec.gait) if spec.gait else None
+    if gait is None:
+        gait = ReferenceGait.load(spec.gait) if spec.gait else None
     params = dict(spec.params)
     m1 = params.pop("m1", "default")
     return walk(spec.backend, spec.controller, spec.steps, ground=ground, m1=m1,
