@@ -54,8 +54,11 @@ class _Group(click.Group):
         except Exception as e:  # noqa: BLE001 - a bug of ours or a plugin's: one line
             if debug:
                 raise
-            click.echo(f"stridelab: internal error: {type(e).__name__}: {e} (run with "
-                       f"STRIDELAB_DEBUG=1 for the traceback)", err=True)
+            click.echo(
+                f"stridelab: internal error: {type(e).__name__}: {e} (run with "
+                f"STRIDELAB_DEBUG=1 for the traceback)",
+                err=True,
+            )
             ctx.exit(1)
 
 
@@ -89,8 +92,12 @@ def main() -> None:
 
 
 @main.command()
-@click.option("--options", "show_options", is_flag=True,
-              help="also list each backend's own options (--option KEY=VALUE)")
+@click.option(
+    "--options",
+    "show_options",
+    is_flag=True,
+    help="also list each backend's own options (--option KEY=VALUE)",
+)
 def backends(show_options) -> None:
     """List the registered physics backends and their capabilities."""
     from .core.registry import host
@@ -101,8 +108,9 @@ def backends(show_options) -> None:
         click.echo(f"{name:12s} {', '.join(sorted(cls.capabilities))}")
         if show_options:
             for spec in getattr(cls, "option_specs", ()) or ():
-                click.echo(f"{'':12s}   {spec.name}={spec.default!r}: {spec.help} "
-                           f"({spec.requirement()})")
+                click.echo(
+                    f"{'':12s}   {spec.name}={spec.default!r}: {spec.help} ({spec.requirement()})"
+                )
     for plugin, err in sorted(h.failures.items()):
         click.echo(f"{plugin:12s} FAILED TO LOAD: {err}", err=True)
 
@@ -119,8 +127,10 @@ def controllers() -> None:
         click.echo(f"{name:16s} {doc[0] if doc else ''}")
         declared = getattr(f, "default_params", None)
         if declared:
-            click.echo(f"{'':16s} parameters (--param KEY=VALUE): "
-                       + ", ".join(f"{k}={v!r}" for k, v in declared.items()))
+            click.echo(
+                f"{'':16s} parameters (--param KEY=VALUE): "
+                + ", ".join(f"{k}={v!r}" for k, v in declared.items())
+            )
     for plugin, err in sorted(h.failures.items()):
         click.echo(f"{plugin:16s} FAILED TO LOAD: {err}", err=True)
 
@@ -145,13 +155,19 @@ def urdf(params: str | None, out: str | None) -> None:
 @click.option("--ground", default="rigid", show_default=True, help="ground model")
 @click.option("--params", type=str, default=None, help="robot-parameter TOML file")
 @click.option("--option", "options", multiple=True, help="backend option KEY=VALUE")
-@click.option("--param", "param_items", multiple=True,
-              help="controller parameter KEY=VALUE (JSON values), as the controller declares")
-@click.option("--out", type=click.Path(dir_okay=False), default=None,
-              help="save the trajectory (.npz)")
+@click.option(
+    "--param",
+    "param_items",
+    multiple=True,
+    help="controller parameter KEY=VALUE (JSON values), as the controller declares",
+)
+@click.option(
+    "--out", type=click.Path(dir_okay=False), default=None, help="save the trajectory (.npz)"
+)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def simulate(backend, controller, duration, dt, ground, params, options, param_items, out,
-             as_json) -> None:
+def simulate(
+    backend, controller, duration, dt, ground, params, options, param_items, out, as_json
+) -> None:
     """Run a controller on a backend and print the summary."""
     from .core.plant import PlantSettings
     from .core.registry import make_controller, make_ground, make_plant
@@ -186,85 +202,225 @@ def simulate(backend, controller, duration, dt, ground, params, options, param_i
 
 
 #: the walk options that describe the run (a `RunSpec`): not given together with --spec
-_RUN_OPTIONS = ("backend", "controller", "steps", "duration", "ground", "stiffness", "damping",
-                "m1", "eps", "eps_yaw", "sink", "perturb", "dt", "params", "model_params",
-                "gait_file", "options", "param_items", "friction", "pushes")
+_RUN_OPTIONS = (
+    "backend",
+    "controller",
+    "steps",
+    "duration",
+    "ground",
+    "stiffness",
+    "damping",
+    "m1",
+    "eps",
+    "eps_yaw",
+    "sink",
+    "perturb",
+    "dt",
+    "params",
+    "model_params",
+    "gait_file",
+    "options",
+    "param_items",
+    "friction",
+    "pushes",
+)
 
 
 @main.command()
-@click.option("--spec", "spec_file", type=str, default=None,
-              help="run the RunSpec in this TOML/JSON file (instead of the options below)")
+@click.option(
+    "--spec",
+    "spec_file",
+    type=str,
+    default=None,
+    help="run the RunSpec in this TOML/JSON file (instead of the options below)",
+)
 @click.option("--backend", default="pinocchio", show_default=True, help="physics engine")
-@click.option("--controller", default="wang2012", show_default=True,
-              help="a walking controller: wang2012, wang2012-steer, computed-torque or a "
-                   "plugin's")
+@click.option(
+    "--controller",
+    default="wang2012",
+    show_default=True,
+    help="a walking controller: wang2012, wang2012-steer, computed-torque or a plugin's",
+)
 @click.option("--steps", type=int, default=20, show_default=True, help="steps to walk")
-@click.option("--duration", type=float, default=None,
-              help="bound the run (s) [default: 1.6 gait steps per step, plus 0.5 s]")
+@click.option(
+    "--duration",
+    type=float,
+    default=None,
+    help="bound the run (s) [default: 1.6 gait steps per step, plus 0.5 s]",
+)
 @click.option("--ground", default="rigid", show_default=True, help="rigid or soft")
-@click.option("--stiffness", type=float, default=None,
-              help="soft ground: spring per contact point, N/m [default: 3.4e4; the robot sinks "
-                   "1 mm standing, 2 mm on one sole]")
-@click.option("--damping", type=float, default=None,
-              help="soft ground: damper per contact point, N s/m [default: 300]")
-@click.option("--friction", type=float, default=None,
-              help="Coulomb friction coefficient of the ground [default: 0.7]")
-@click.option("--m1", default=None,
-              help="M1 entries, paper indexing: '1=2' or '6=5,7=-1' ('0' for none) [default: "
-                   "wang2012.WALKING_M1, found by simulating the paper's perturbation; on the "
-                   "ideal Poincaré map: spectral radius 0.89, transient gain 1.37]")
-@click.option("--eps", type=float, default=0.03, show_default=True,
-              help="time scale ε of the output dynamics (eq. 16, 21), s")
-@click.option("--eps-yaw", type=float, default=0.2, show_default=True,
-              help="time scale of the stance-ankle-yaw row (the sole resists it by friction "
-                   "only); 0 for the paper's single ε")
-@click.option("--sink", type=float, default=None,
-              help="start the soles this deep in the ground (m) so that engines that detect "
-                   "contact only after overlap have it on the first tick [default: the "
-                   "backend's walk default]")
-@click.option("--perturb", default=None,
-              help="initial error of paper coordinates: 'q2=0.01,dq2=0.01,dtheta=0.01' "
-                   "(keys q1-q7, q14, dq1-dq14, dtheta) or 'paper'")
-@click.option("--dt", type=float, default=None,
-              help="time step (s) [default: the backend's walk default]")
+@click.option(
+    "--stiffness",
+    type=float,
+    default=None,
+    help="soft ground: spring per contact point, N/m [default: 3.4e4; the robot sinks "
+    "1 mm standing, 2 mm on one sole]",
+)
+@click.option(
+    "--damping",
+    type=float,
+    default=None,
+    help="soft ground: damper per contact point, N s/m [default: 300]",
+)
+@click.option(
+    "--friction",
+    type=float,
+    default=None,
+    help="Coulomb friction coefficient of the ground [default: 0.7]",
+)
+@click.option(
+    "--m1",
+    default=None,
+    help="M1 entries, paper indexing: '1=2' or '6=5,7=-1' ('0' for none) [default: "
+    "wang2012.WALKING_M1, found by simulating the paper's perturbation; on the "
+    "ideal Poincaré map: spectral radius 0.89, transient gain 1.37]",
+)
+@click.option(
+    "--eps",
+    type=float,
+    default=0.03,
+    show_default=True,
+    help="time scale ε of the output dynamics (eq. 16, 21), s",
+)
+@click.option(
+    "--eps-yaw",
+    type=float,
+    default=0.2,
+    show_default=True,
+    help="time scale of the stance-ankle-yaw row (the sole resists it by friction "
+    "only); 0 for the paper's single ε",
+)
+@click.option(
+    "--sink",
+    type=float,
+    default=None,
+    help="start the soles this deep in the ground (m) so that engines that detect "
+    "contact only after overlap have it on the first tick [default: the "
+    "backend's walk default]",
+)
+@click.option(
+    "--perturb",
+    default=None,
+    help="initial error of paper coordinates: 'q2=0.01,dq2=0.01,dtheta=0.01' "
+    "(keys q1-q7, q14, dq1-dq14, dtheta) or 'paper'",
+)
+@click.option(
+    "--dt", type=float, default=None, help="time step (s) [default: the backend's walk default]"
+)
 @click.option("--params", type=str, default=None, help="robot-parameter TOML file (the plant)")
-@click.option("--model-params", type=str, default=None,
-              help="robot-parameter TOML file of the controller's model [default: the plant's]")
+@click.option(
+    "--model-params",
+    type=str,
+    default=None,
+    help="robot-parameter TOML file of the controller's model [default: the plant's]",
+)
 @click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
-@click.option("--option", "options", multiple=True,
-              help="backend option KEY=VALUE (merged over the backend's walk options)")
-@click.option("--param", "param_items", multiple=True,
-              help="controller parameter KEY=VALUE (JSON values), as the controller declares "
-                   "them (`stridelab controllers` lists them)")
-@click.option("--push", "pushes", multiple=True,
-              help="external wrench 'BODY:FX,FY,FZ[,TX,TY,TZ]@START+DURATION' (N, N m, s, "
-                   "world axes), e.g. 'torso:0,50,0@1.2+0.1'")
-@click.option("--save-spec", type=click.Path(dir_okay=False), default=None,
-              help="write this run's RunSpec here (TOML or JSON by suffix)")
+@click.option(
+    "--option",
+    "options",
+    multiple=True,
+    help="backend option KEY=VALUE (merged over the backend's walk options)",
+)
+@click.option(
+    "--param",
+    "param_items",
+    multiple=True,
+    help="controller parameter KEY=VALUE (JSON values), as the controller declares "
+    "them (`stridelab controllers` lists them)",
+)
+@click.option(
+    "--push",
+    "pushes",
+    multiple=True,
+    help="external wrench 'BODY:FX,FY,FZ[,TX,TY,TZ]@START+DURATION' (N, N m, s, "
+    "world axes), e.g. 'torso:0,50,0@1.2+0.1'",
+)
+@click.option(
+    "--save-spec",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="write this run's RunSpec here (TOML or JSON by suffix)",
+)
 @click.option("--seed", type=int, default=None, help="unused by deterministic engines; recorded")
-@click.option("--out", type=click.Path(dir_okay=False), default=None,
-              help="save the trajectory (.npz)")
-@click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
-              help="write the paper's figures (PNG) here")
+@click.option(
+    "--out", type=click.Path(dir_okay=False), default=None, help="save the trajectory (.npz)"
+)
+@click.option(
+    "--plot",
+    "plot_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="write the paper's figures (PNG) here",
+)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @click.pass_context
-def walk(ctx, spec_file, backend, controller, steps, duration, ground, stiffness, damping,
-         friction, m1, eps, eps_yaw, sink, perturb, dt, params, model_params, gait_file, options,
-         param_items, pushes, save_spec, seed, out, plot_dir, as_json) -> None:
+def walk(
+    ctx,
+    spec_file,
+    backend,
+    controller,
+    steps,
+    duration,
+    ground,
+    stiffness,
+    damping,
+    friction,
+    m1,
+    eps,
+    eps_yaw,
+    sink,
+    perturb,
+    dt,
+    params,
+    model_params,
+    gait_file,
+    options,
+    param_items,
+    pushes,
+    save_spec,
+    seed,
+    out,
+    plot_dir,
+    as_json,
+) -> None:
     """Walk the robot with a walking controller and report the paper's figures."""
     from .analysis.runspec import RunSpec, run
 
     if spec_file:
-        given = [k for k in _RUN_OPTIONS
-                 if ctx.get_parameter_source(k) is click.core.ParameterSource.COMMANDLINE]
+        given = [
+            k
+            for k in _RUN_OPTIONS
+            if ctx.get_parameter_source(k) is click.core.ParameterSource.COMMANDLINE
+        ]
         if given:
-            _bad(f"--spec describes the whole run; do not also give "
-                 f"{', '.join('--' + k.replace('_', '-') for k in given)}")
+            _bad(
+                f"--spec describes the whole run; do not also give "
+                f"{', '.join('--' + k.replace('_', '-') for k in given)}"
+            )
         spec = RunSpec.load(spec_file)
     else:
-        spec = _walk_spec(backend, controller, steps, duration, ground, stiffness, damping,
-                          friction, m1, eps, eps_yaw, sink, perturb, dt, params, model_params,
-                          gait_file, options, param_items, pushes)
+        spec = _walk_spec(
+            backend,
+            controller,
+            steps,
+            duration,
+            ground,
+            stiffness,
+            damping,
+            friction,
+            m1,
+            eps,
+            eps_yaw,
+            sink,
+            perturb,
+            dt,
+            params,
+            model_params,
+            gait_file,
+            options,
+            param_items,
+            pushes,
+        )
     if save_spec:
         _write_output("--save-spec", lambda: spec.save(save_spec))
     est = (spec.steps or 0) * 0.8 or (spec.duration or 0.0)
@@ -279,21 +435,34 @@ def walk(ctx, spec_file, backend, controller, steps, duration, ground, stiffness
             _write_output("--out", lambda: sim.trajectory.save(out))
             if "--out" not in _WRITE_FAILED:
                 kept = f"the trajectory so far ({len(sim.trajectory)} ticks) is in {out}"
-        click.echo(f"stridelab: interrupted at t={sim.sim_time:.3f} s after "
-                   f"{sim.steps_completed} steps; {kept}", err=True)
+        click.echo(
+            f"stridelab: interrupted at t={sim.sim_time:.3f} s after "
+            f"{sim.steps_completed} steps; {kept}",
+            err=True,
+        )
         sys.exit(130)
     metrics = dict(res.metrics)
     prm = dict(spec.params)
     m1v = prm.pop("m1", None)
     g = res.sim.trajectory.meta.get("settings", {}).get("ground", {})
-    metrics.update({"backend": spec.backend, "controller": spec.controller,
-                    "ground": spec.ground,
-                    "ground_params": ({"stiffness": g.get("stiffness"),
-                                       "damping": g.get("damping")}
-                                      if spec.ground == "soft" else None),
-                    "m1": m1v, "seed": seed, "eps": prm.pop("eps", None),
-                    "eps_yaw": prm.pop("eps_yaw", None), "params": prm,
-                    "spec": spec.to_dict()})
+    metrics.update(
+        {
+            "backend": spec.backend,
+            "controller": spec.controller,
+            "ground": spec.ground,
+            "ground_params": (
+                {"stiffness": g.get("stiffness"), "damping": g.get("damping")}
+                if spec.ground == "soft"
+                else None
+            ),
+            "m1": m1v,
+            "seed": seed,
+            "eps": prm.pop("eps", None),
+            "eps_yaw": prm.pop("eps_yaw", None),
+            "params": prm,
+            "spec": spec.to_dict(),
+        }
+    )
     # results first: the summary, then the files, each failure to write one said in a line
     if as_json:
         click.echo(json.dumps(metrics, default=float))
@@ -307,8 +476,15 @@ def walk(ctx, spec_file, backend, controller, steps, duration, ground, stiffness
 
         def plots():
             ps = [str(p) for p in plot_walk(res.sim.trajectory, plot_dir, res.controller.robot)]
-            ps.append(str(plot_feet(metrics, Path(plot_dir) / "feet_at_impacts.png",
-                                    f"{spec.controller} on {spec.backend}: feet at impacts")))
+            ps.append(
+                str(
+                    plot_feet(
+                        metrics,
+                        Path(plot_dir) / "feet_at_impacts.png",
+                        f"{spec.controller} on {spec.backend}: feet at impacts",
+                    )
+                )
+            )
             if not as_json:
                 for p in ps:
                     click.echo(f"plot: {p}")
@@ -332,13 +508,33 @@ def _write_output(option: str, write) -> None:
     except OSError as e:
         _WRITE_FAILED.append(option)
         where = f" ({e.filename})" if e.filename else ""
-        click.echo(f"stridelab: error: {option}: could not write: {e.strerror or e}{where}",
-                   err=True)
+        click.echo(
+            f"stridelab: error: {option}: could not write: {e.strerror or e}{where}", err=True
+        )
 
 
-def _walk_spec(backend, controller, steps, duration, ground, stiffness, damping, friction, m1,
-               eps, eps_yaw, sink, perturb, dt, params, model_params, gait_file, options,
-               param_items, pushes):
+def _walk_spec(
+    backend,
+    controller,
+    steps,
+    duration,
+    ground,
+    stiffness,
+    damping,
+    friction,
+    m1,
+    eps,
+    eps_yaw,
+    sink,
+    perturb,
+    dt,
+    params,
+    model_params,
+    gait_file,
+    options,
+    param_items,
+    pushes,
+):
     """The `RunSpec` of `stridelab walk`'s options."""
     from .analysis.runspec import RunSpec
     from .analysis.walking import parse_perturbation
@@ -348,8 +544,9 @@ def _walk_spec(backend, controller, steps, duration, ground, stiffness, damping,
     takes_m1 = "m1" in declared
     m1v = _parse_m1(m1)
     if m1v is not None and not takes_m1:
-        _bad(f"--m1 applies to controllers with an M1 (wang2012, wang2012-steer), not "
-             f"{controller!r}")
+        _bad(
+            f"--m1 applies to controllers with an M1 (wang2012, wang2012-steer), not {controller!r}"
+        )
     params_ = _parse_options(param_items, "--param")
     if takes_m1 and "m1" not in params_:
         params_["m1"] = "default" if m1 is None else (None if m1v is None else m1v.tolist())
@@ -357,18 +554,32 @@ def _walk_spec(backend, controller, steps, duration, ground, stiffness, damping,
     for k, v in (("eps", eps), ("eps_yaw", eps_yaw)):
         if k in declared and k not in params_:
             params_[k] = v
-    soft_params = {k: v for k, v in (("stiffness", stiffness), ("damping", damping))
-                   if v is not None}
+    soft_params = {
+        k: v for k, v in (("stiffness", stiffness), ("damping", damping)) if v is not None
+    }
     if soft_params and ground != "soft":
         _bad(f"--stiffness and --damping apply to --ground soft only, not {ground!r}")
     robot = None if params is None else _load_robot(params).to_dict()
     model = None if model_params is None else _load_robot(model_params).to_dict()
     try:
-        return RunSpec(backend=backend, controller=controller, params=params_, steps=steps,
-                       duration=duration, perturb=parse_perturbation(perturb), gait=gait_file,
-                       ground=ground, ground_params=soft_params, friction=friction, dt=dt,
-                       sink=sink, options=_parse_options(options), robot=robot, model=model,
-                       pushes=tuple(_parse_push(p) for p in pushes))
+        return RunSpec(
+            backend=backend,
+            controller=controller,
+            params=params_,
+            steps=steps,
+            duration=duration,
+            perturb=parse_perturbation(perturb),
+            gait=gait_file,
+            ground=ground,
+            ground_params=soft_params,
+            friction=friction,
+            dt=dt,
+            sink=sink,
+            options=_parse_options(options),
+            robot=robot,
+            model=model,
+            pushes=tuple(_parse_push(p) for p in pushes),
+        )
     except StridelabError as e:
         raise InvalidInput(str(e)) from None
 
@@ -383,8 +594,13 @@ def _parse_push(text: str) -> dict:
         v = [float(x) for x in vec.split(",")]
         if len(v) not in (3, 6):
             raise ValueError
-        return {"body": body.strip(), "force": v[:3], "torque": (v[3:] or [0.0, 0.0, 0.0]),
-                "start": float(start), "duration": float(dur)}
+        return {
+            "body": body.strip(),
+            "force": v[:3],
+            "torque": (v[3:] or [0.0, 0.0, 0.0]),
+            "start": float(start),
+            "duration": float(dur),
+        }
     except ValueError:
         _bad(f"{form}; got {text!r}")
 
@@ -415,18 +631,37 @@ def _print_walk(m: dict) -> None:
     from rich.table import Table
 
     t = Table(title="stridelab walk", show_header=False)
-    for k in ("backend", "controller", "ground", "ground_params", "dt", "sink", "m1",
-              "steps_completed", "fell", "reason", "detail", "max_zmp_error",
-              "max_zmp_error_settled", "max_stance_corner_height", "mean_speed", "gait_speed",
-              "lateral_offset", "realtime_factor"):
+    for k in (
+        "backend",
+        "controller",
+        "ground",
+        "ground_params",
+        "dt",
+        "sink",
+        "m1",
+        "steps_completed",
+        "fell",
+        "reason",
+        "detail",
+        "max_zmp_error",
+        "max_zmp_error_settled",
+        "max_stance_corner_height",
+        "mean_speed",
+        "gait_speed",
+        "lateral_offset",
+        "realtime_factor",
+    ):
         if k in m and m[k] is not None:
             v = m[k]
             t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
     sat = m.get("saturation") or {}
     if sat.get("max_torque_over_limit") is not None:
         per = ", ".join(f"{k} {v}" for k, v in sat["per_joint"].items()) or "none"
-        t.add_row("torque saturation", f"{sat['ticks']} ticks (per joint: {per}); max "
-                  f"|commanded|/limit {sat['max_torque_over_limit']:.3g}")
+        t.add_row(
+            "torque saturation",
+            f"{sat['ticks']} ticks (per joint: {per}); max "
+            f"|commanded|/limit {sat['max_torque_over_limit']:.3g}",
+        )
     q2 = m.get("q2_error_at_sections") or []
     if q2:
         t.add_row("q2 error at sections (rad)", " ".join(f"{e:+.2e}" for e in q2))
@@ -436,17 +671,28 @@ def _print_walk(m: dict) -> None:
 
 
 @main.command()
-@click.option("--backends", "backends_", default=None,
-              help="comma-separated backends (default: all registered)")
+@click.option(
+    "--backends",
+    "backends_",
+    default=None,
+    help="comma-separated backends (default: all registered)",
+)
 @click.option("--checks", default=None, help="comma-separated checks (default: all)")
-@click.option("--examples", type=int, default=None,
-              help="examples per check (default: each check's own)")
+@click.option(
+    "--examples", type=int, default=None, help="examples per check (default: each check's own)"
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="hypothesis seed")
-@click.option("--option", "options", multiple=True,
-              help="engine option KEY=VALUE for every chosen backend, or BACKEND:KEY=VALUE "
-                   "for one")
-@click.option("--walk-options", is_flag=True,
-              help="start from each backend's walk-default options (what `walk` runs with)")
+@click.option(
+    "--option",
+    "options",
+    multiple=True,
+    help="engine option KEY=VALUE for every chosen backend, or BACKEND:KEY=VALUE for one",
+)
+@click.option(
+    "--walk-options",
+    is_flag=True,
+    help="start from each backend's walk-default options (what `walk` runs with)",
+)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def validate(backends_, checks, examples, seed, options, walk_options, as_json) -> None:
     """Run the cross-engine checks and print where the engines agree and by how much."""
@@ -470,7 +716,10 @@ def validate(backends_, checks, examples, seed, options, walk_options, as_json) 
 
     per: dict[str, dict[str, Any]] = {
         b: dict((getattr(host().backend(b), "walk_defaults", {}) or {}).get("options", {}))
-        if walk_options else {} for b in chosen}
+        if walk_options
+        else {}
+        for b in chosen
+    }
     for it in options:
         head, _, rest = it.partition("=")
         target, sep, key = head.rpartition(":")
@@ -482,8 +731,10 @@ def validate(backends_, checks, examples, seed, options, walk_options, as_json) 
     for b in chosen:  # unknown options are bad input now, not an error per example
         bad = set(per[b]) - set(host().backend(b).default_options)
         if bad:
-            _bad(f"unknown option(s) {', '.join(sorted(bad))} for backend {b!r}; valid: "
-                 f"{', '.join(sorted(host().backend(b).default_options)) or '(none)'}")
+            _bad(
+                f"unknown option(s) {', '.join(sorted(bad))} for backend {b!r}; valid: "
+                f"{', '.join(sorted(host().backend(b).default_options)) or '(none)'}"
+            )
     reports = []
     for c in names:
         for b in chosen:
@@ -493,42 +744,83 @@ def validate(backends_, checks, examples, seed, options, walk_options, as_json) 
                 click.echo(f"{c:16s} {b:10s} {r.verdict}", err=True)
     failed = [r for r in reports if r.verdict == "FAIL"]
     if as_json:
-        click.echo(json.dumps({"seed": seed, "passed": not failed, "options": per,
-                               "checks": [r.as_dict() for r in reports]}, default=float))
+        click.echo(
+            json.dumps(
+                {
+                    "seed": seed,
+                    "passed": not failed,
+                    "options": per,
+                    "checks": [r.as_dict() for r in reports],
+                },
+                default=float,
+            )
+        )
     else:
         from rich.console import Console
         from rich.table import Table
 
         t = Table(title=f"stridelab validate (seed {seed})")
-        for col in ("check", "backend", "worst", "tolerance", "verdict", "examples",
-                    "worst example"):
+        for col in (
+            "check",
+            "backend",
+            "worst",
+            "tolerance",
+            "verdict",
+            "examples",
+            "worst example",
+        ):
             t.add_column(col)
         for r in reports:
-            t.add_row(r.check, r.backend, "" if r.skipped else f"{r.worst:.3g}",
-                      "" if r.skipped else f"{r.tolerance:.3g}", r.verdict, str(r.examples),
-                      (r.skipped or r.worst_example)[:70])
+            t.add_row(
+                r.check,
+                r.backend,
+                "" if r.skipped else f"{r.worst:.3g}",
+                "" if r.skipped else f"{r.tolerance:.3g}",
+                r.verdict,
+                str(r.examples),
+                (r.skipped or r.worst_example)[:70],
+            )
         Console(width=160).print(t)
     if failed:
         sys.exit(1)
 
 
 @main.command()
-@click.option("--m1", default=None,
-              help="M1 entries, paper indexing: '1=2' or '6=5,7=-1' [default: '0', M1 = 0]")
-@click.option("--scan", default=None,
-              help="scan one entry, others as --m1: 'ROW=START:STOP:N' e.g. '6=-2:10:13'")
+@click.option(
+    "--m1",
+    default=None,
+    help="M1 entries, paper indexing: '1=2' or '6=5,7=-1' [default: '0', M1 = 0]",
+)
+@click.option(
+    "--scan",
+    default=None,
+    help="scan one entry, others as --m1: 'ROW=START:STOP:N' e.g. '6=-2:10:13'",
+)
 @click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
-@click.option("--out", type=click.Path(dir_okay=False), default=None,
-              help="append results here as JSON lines (a scan resumes from it)")
-@click.option("--yaw", is_flag=True,
-              help="the extended map of §7 with the heading: A_e, F, the DLQR gain K and the "
-                   "closed-loop eigenvalues (default M1 unless --m1)")
-@click.option("--r", "r", type=float, default=5.0, show_default=True,
-              help="--yaw: DLQR weight of δβ'δβ")
-@click.option("--jobs", type=int, default=None,
-              help="local worker processes [default: every core for a scan, 1 for one M1]")
-@click.option("--scheduler", default=None,
-              help="address of an existing Dask scheduler to run the points on")
+@click.option(
+    "--out",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="append results here as JSON lines (a scan resumes from it)",
+)
+@click.option(
+    "--yaw",
+    is_flag=True,
+    help="the extended map of §7 with the heading: A_e, F, the DLQR gain K and the "
+    "closed-loop eigenvalues (default M1 unless --m1)",
+)
+@click.option(
+    "--r", "r", type=float, default=5.0, show_default=True, help="--yaw: DLQR weight of δβ'δβ"
+)
+@click.option(
+    "--jobs",
+    type=int,
+    default=None,
+    help="local worker processes [default: every core for a scan, 1 for one M1]",
+)
+@click.option(
+    "--scheduler", default=None, help="address of an existing Dask scheduler to run the points on"
+)
 @click.option("--json", "as_json", is_flag=True, help="print JSON")
 def poincare(m1, scan, gait_file, out, yaw, r, jobs, scheduler, as_json) -> None:
     """Restricted Poincaré map of the HZD on the ideal model: A_z, eigenvalues, stability."""
@@ -566,11 +858,16 @@ def poincare(m1, scan, gait_file, out, yaw, r, jobs, scheduler, as_json) -> None
     digest = _file_digest(gait_file)
     bar, stop = progress_bar("poincare", len(runs)) if not as_json else (None, lambda: None)
     try:
-        recs = run_sweep(linearize_point, [{"m1": m.tolist(), "gait": gait_file} for m in runs],
-                         out=out, key={"study": "poincare-ideal", "gait_sha256": digest,
-                                       "version": 1},
-                         jobs=jobs if jobs is not None else (1 if len(runs) == 1 else None),
-                         scheduler=scheduler, progress=bar, label="poincare")
+        recs = run_sweep(
+            linearize_point,
+            [{"m1": m.tolist(), "gait": gait_file} for m in runs],
+            out=out,
+            key={"study": "poincare-ideal", "gait_sha256": digest, "version": 1},
+            jobs=jobs if jobs is not None else (1 if len(runs) == 1 else None),
+            scheduler=scheduler,
+            progress=bar,
+            label="poincare",
+        )
     finally:
         stop()
     results = []
@@ -580,9 +877,12 @@ def poincare(m1, scan, gait_file, out, yaw, r, jobs, scheduler, as_json) -> None
         results.append(rec)
         if not as_json:
             nz = {i + 1: float(v) for i, v in enumerate(m) if v != 0}
-            msg = (f"rho={rec['spectral_radius']:.4f} {'stable' if rec['stable'] else 'unstable'}"
-                   f", transient gain max_k |A^k| = {rec['transient_gain']:.3g}"
-                   if "error" not in rec else f"failed: {rec['error']}")
+            msg = (
+                f"rho={rec['spectral_radius']:.4f} {'stable' if rec['stable'] else 'unstable'}"
+                f", transient gain max_k |A^k| = {rec['transient_gain']:.3g}"
+                if "error" not in rec
+                else f"failed: {rec['error']}"
+            )
             click.echo(f"M1 {nz or '{}'}: {msg}")
     if as_json:
         click.echo(json.dumps(results[0] if len(results) == 1 and not scan else results))
@@ -617,13 +917,19 @@ def _poincare_yaw(gait, m1, r: float, as_json: bool) -> None:
     def cplx(v):
         return [[complex(e).real, complex(e).imag] for e in v]
 
-    rec = {"x_star": d.x_star.tolist(), "A_e": d.A_e.tolist(), "F": d.F.tolist(),
-           "A_m": d.A_m.tolist(), "K": K.tolist(), "r": r,
-           "open_loop_eigenvalues": cplx(np.linalg.eigvals(d.A_e)),
-           "closed_loop_eigenvalues": cplx(ev),
-           "paper_form_eigenvalues": cplx(pf["eigenvalues"]),
-           "paper_form_mirrored_loop_eigenvalues": cplx(pf["mirrored_loop_eigenvalues"]),
-           "paper_closed_loop_eigenvalues": list(PAPER_CLOSED_LOOP)}
+    rec = {
+        "x_star": d.x_star.tolist(),
+        "A_e": d.A_e.tolist(),
+        "F": d.F.tolist(),
+        "A_m": d.A_m.tolist(),
+        "K": K.tolist(),
+        "r": r,
+        "open_loop_eigenvalues": cplx(np.linalg.eigvals(d.A_e)),
+        "closed_loop_eigenvalues": cplx(ev),
+        "paper_form_eigenvalues": cplx(pf["eigenvalues"]),
+        "paper_form_mirrored_loop_eigenvalues": cplx(pf["mirrored_loop_eigenvalues"]),
+        "paper_closed_loop_eigenvalues": list(PAPER_CLOSED_LOOP),
+    }
     if as_json:
         click.echo(json.dumps(rec))
         return
@@ -632,40 +938,85 @@ def _poincare_yaw(gait, m1, r: float, as_json: bool) -> None:
         click.echo(f"A_e (world heading, one right-stance step; eq. 42):\n{d.A_e}")
         click.echo(f"F = dP/dbeta:\n{d.F}")
         click.echo(f"K (DLQR, r = {r:g}, on the mirrored per-step map D A_e, D F):\n{K}")
-        click.echo("open-loop |eig(A_e)|: " + " ".join(
-            f"{abs(e):.4f}" for e in np.linalg.eigvals(d.A_e)))
+        click.echo(
+            "open-loop |eig(A_e)|: " + " ".join(f"{abs(e):.4f}" for e in np.linalg.eigvals(d.A_e))
+        )
         click.echo("closed-loop eig(A_m - F_m K): " + " ".join(f"{complex(e):.4f}" for e in ev))
-        click.echo("paper's form, eig(A_e - F K_p): " + " ".join(
-            f"{complex(e):.4f}" for e in pf["eigenvalues"]))
-        click.echo("the paper's eq. (48), for its robot and gait: " + " ".join(
-            f"{e:g}" for e in PAPER_CLOSED_LOOP))
+        click.echo(
+            "paper's form, eig(A_e - F K_p): "
+            + " ".join(f"{complex(e):.4f}" for e in pf["eigenvalues"])
+        )
+        click.echo(
+            "the paper's eq. (48), for its robot and gait: "
+            + " ".join(f"{e:g}" for e in PAPER_CLOSED_LOOP)
+        )
 
 
 @main.command("m1-search")
-@click.option("--start", default="default",
-              help="the first mean: 'default' (WALKING_M1), '0', or entries '1=2,7=-1'")
-@click.option("--backend", default="pinocchio", show_default=True,
-              help="engine the candidates walk on")
+@click.option(
+    "--start",
+    default="default",
+    help="the first mean: 'default' (WALKING_M1), '0', or entries '1=2,7=-1'",
+)
+@click.option(
+    "--backend", default="pinocchio", show_default=True, help="engine the candidates walk on"
+)
 @click.option("--steps", type=int, default=6, show_default=True, help="steps per candidate")
-@click.option("--perturb", default="q2=0.015,dq2=0.015,dtheta=0.015", show_default=True,
-              help="initial error of every candidate (as walk --perturb; 1.5x 'paper')")
+@click.option(
+    "--perturb",
+    default="q2=0.015,dq2=0.015,dtheta=0.015",
+    show_default=True,
+    help="initial error of every candidate (as walk --perturb; 1.5x 'paper')",
+)
 @click.option("--generations", type=int, default=25, show_default=True)
 @click.option("--popsize", type=int, default=10, show_default=True)
-@click.option("--sigma", type=float, default=0.3, show_default=True,
-              help="CMA-ES initial step in every entry")
+@click.option(
+    "--sigma", type=float, default=0.3, show_default=True, help="CMA-ES initial step in every entry"
+)
 @click.option("--seed", type=int, default=2, show_default=True)
-@click.option("--rho-target", type=float, default=0.85, show_default=True,
-              help="ideal-map spectral radius above which the score is penalised")
-@click.option("--jobs", type=int, default=1, show_default=True,
-              help="local worker processes (a Dask cluster when more than 1)")
-@click.option("--scheduler", default=None,
-              help="address of an existing Dask scheduler to score the candidates on")
+@click.option(
+    "--rho-target",
+    type=float,
+    default=0.85,
+    show_default=True,
+    help="ideal-map spectral radius above which the score is penalised",
+)
+@click.option(
+    "--jobs",
+    type=int,
+    default=1,
+    show_default=True,
+    help="local worker processes (a Dask cluster when more than 1)",
+)
+@click.option(
+    "--scheduler",
+    default=None,
+    help="address of an existing Dask scheduler to score the candidates on",
+)
 @click.option("--gait", "gait_file", type=str, default=None, help="reference gait file")
-@click.option("--out", type=click.Path(dir_okay=False), default=None,
-              help="append every evaluation here (JSON lines); a rerun resumes from it")
+@click.option(
+    "--out",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="append every evaluation here (JSON lines); a rerun resumes from it",
+)
 @click.option("--json", "as_json", is_flag=True, help="print the best record as JSON")
-def m1_search(start, backend, steps, perturb, generations, popsize, sigma, seed, rho_target,
-              jobs, scheduler, gait_file, out, as_json) -> None:
+def m1_search(
+    start,
+    backend,
+    steps,
+    perturb,
+    generations,
+    popsize,
+    sigma,
+    seed,
+    rho_target,
+    jobs,
+    scheduler,
+    gait_file,
+    out,
+    as_json,
+) -> None:
     """Choose M1 by simulation: CMA-ES over the 10 entries, each candidate walked from the
     perturbation and scored with the ideal Poincaré map (analysis/m1_search.py)."""
     from .analysis.m1_search import SearchSettings, search
@@ -679,60 +1030,124 @@ def m1_search(start, backend, steps, perturb, generations, popsize, sigma, seed,
         x0 = np.zeros(10) if x0 is None else x0
     if jobs < 1:
         _bad(f"--jobs must be >= 1, got {jobs}")
-    settings = SearchSettings(backend=backend, steps=steps, perturb=parse_perturbation(perturb),
-                              rho_target=rho_target, sigma=sigma, popsize=popsize,
-                              generations=generations, seed=seed)
+    settings = SearchSettings(
+        backend=backend,
+        steps=steps,
+        perturb=parse_perturbation(perturb),
+        rho_target=rho_target,
+        sigma=sigma,
+        popsize=popsize,
+        generations=generations,
+        seed=seed,
+    )
 
     def _f(v) -> str:
         return "-" if v is None else f"{v:.3g}"
 
     def prog(gen: int, best: dict) -> None:
         if not as_json:
-            click.echo(f"generation {gen + 1}/{generations}: best cost {best['cost']:.3f}, "
-                       f"rho {_f(best.get('rho'))}, steps {best.get('steps')}", err=True)
+            click.echo(
+                f"generation {gen + 1}/{generations}: best cost {best['cost']:.3f}, "
+                f"rho {_f(best.get('rho'))}, steps {best.get('steps')}",
+                err=True,
+            )
 
     best = search(x0, settings, out, jobs, gait_file, prog, scheduler=scheduler)
     if as_json:
         click.echo(json.dumps(best))
     else:
         m = ", ".join(f"{i + 1}: {v:.4f}" for i, v in enumerate(best["m1"]))
-        click.echo(f"best M1 {{{m}}}\ncost {best['cost']:.3f}, rho {_f(best.get('rho'))}, "
-                   f"transient gain {_f(best.get('gain'))}, steps {best.get('steps')} "
-                   f"(generation {best['generation'] + 1} of this output; 'generation' "
-                   f"{best['generation']} in --out, counted from 0)")
+        click.echo(
+            f"best M1 {{{m}}}\ncost {best['cost']:.3f}, rho {_f(best.get('rho'))}, "
+            f"transient gain {_f(best.get('gain'))}, steps {best.get('steps')} "
+            f"(generation {best['generation'] + 1} of this output; 'generation' "
+            f"{best['generation']} in --out, counted from 0)"
+        )
 
 
 @main.command()
-@click.option("--task", default="direction", show_default=True,
-              help="direction, door, goal or path")
-@click.option("--heading", type=float, default=0.0, show_default=True,
-              help="direction: the wanted walking direction (degrees from +x)")
+@click.option(
+    "--task", default="direction", show_default=True, help="direction, door, goal or path"
+)
+@click.option(
+    "--heading",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="direction: the wanted walking direction (degrees from +x)",
+)
 @click.option("--x", "gx", type=float, default=6.0, show_default=True, help="goal: x (m)")
-@click.option("--y", "gy", type=float, default=None,
-              help="door: y_d of the door (m) [default -0.5]; goal: y (m) [default 1]")
-@click.option("--k1", type=float, default=0.8, show_default=True,
-              help="door: gain of C_k = k1 (y_d - y_k), rad/m")
+@click.option(
+    "--y",
+    "gy",
+    type=float,
+    default=None,
+    help="door: y_d of the door (m) [default -0.5]; goal: y (m) [default 1]",
+)
+@click.option(
+    "--k1",
+    type=float,
+    default=0.8,
+    show_default=True,
+    help="door: gain of C_k = k1 (y_d - y_k), rad/m",
+)
 @click.option("--waypoints", default=None, help="path: 'x,y;x,y;...' (m)")
-@click.option("--radius", type=float, default=0.2, show_default=True,
-              help="goal/path: a goal is reached once passed or this close (m)")
+@click.option(
+    "--radius",
+    type=float,
+    default=0.2,
+    show_default=True,
+    help="goal/path: a goal is reached once passed or this close (m)",
+)
 @click.option("--backend", default="pinocchio", show_default=True, help="physics engine")
 @click.option("--steps", type=int, default=40, show_default=True, help="steps to walk at most")
-@click.option("--r", "r", type=float, default=5.0, show_default=True,
-              help="DLQR weight of δβ'δβ (eq. 47)")
-@click.option("--qsat", type=float, default=9.0, show_default=True,
-              help="saturation of the heading error, degrees (eq. 51)")
-@click.option("--perturb", default=None,
-              help="initial error: 'q2=0.01,dq2=0.01,dtheta=0.01' or 'paper'")
-@click.option("--dt", type=float, default=None,
-              help="time step (s) [default: the backend's walk default]")
+@click.option(
+    "--r", "r", type=float, default=5.0, show_default=True, help="DLQR weight of δβ'δβ (eq. 47)"
+)
+@click.option(
+    "--qsat",
+    type=float,
+    default=9.0,
+    show_default=True,
+    help="saturation of the heading error, degrees (eq. 51)",
+)
+@click.option(
+    "--perturb", default=None, help="initial error: 'q2=0.01,dq2=0.01,dtheta=0.01' or 'paper'"
+)
+@click.option(
+    "--dt", type=float, default=None, help="time step (s) [default: the backend's walk default]"
+)
 @click.option("--option", "options", multiple=True, help="backend option KEY=VALUE")
-@click.option("--out", type=click.Path(dir_okay=False), default=None,
-              help="save the trajectory (.npz)")
-@click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
-              help="write the feet at impacts and the headings (PNG) here")
+@click.option(
+    "--out", type=click.Path(dir_okay=False), default=None, help="save the trajectory (.npz)"
+)
+@click.option(
+    "--plot",
+    "plot_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="write the feet at impacts and the headings (PNG) here",
+)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def steer(task, heading, gx, gy, k1, waypoints, radius, backend, steps, r, qsat, perturb, dt,
-          options, out, plot_dir, as_json) -> None:
+def steer(
+    task,
+    heading,
+    gx,
+    gy,
+    k1,
+    waypoints,
+    radius,
+    backend,
+    steps,
+    r,
+    qsat,
+    perturb,
+    dt,
+    options,
+    out,
+    plot_dir,
+    as_json,
+) -> None:
     """Steer with the event-based DLQR law of §7 (wang2012-steer): walk in a direction,
     pass a door, reach a goal or follow waypoints."""
     from .analysis.steering import default_design
@@ -770,9 +1185,18 @@ def steer(task, heading, gx, gy, k1, waypoints, radius, backend, steps, r, qsat,
     except StridelabError as e:
         raise InvalidInput(str(e)) from None
     design = default_design(progress=None)
-    res = run_steer(t, backend, steps, r, qsat, perturb=parse_perturbation(perturb),
-                    design_=design, dt=dt, options=_parse_options(options),
-                    progress=_progress(steps * 0.8))
+    res = run_steer(
+        t,
+        backend,
+        steps,
+        r,
+        qsat,
+        perturb=parse_perturbation(perturb),
+        design_=design,
+        dt=dt,
+        options=_parse_options(options),
+        progress=_progress(steps * 0.8),
+    )
     m = dict(res.metrics)
     m["backend"] = backend
     m["closed_loop_eigenvalues"] = [[v.real, v.imag] for v in m["closed_loop_eigenvalues"]]
@@ -781,8 +1205,10 @@ def steer(task, heading, gx, gy, k1, waypoints, radius, backend, steps, r, qsat,
     if plot_dir:
         from .analysis.steering_plots import plot_steer
 
-        m["plots"] = [str(p) for p in plot_steer(res, plot_dir, res.walk.controller.robot,
-                                                 f"{task} on {backend}")]
+        m["plots"] = [
+            str(p)
+            for p in plot_steer(res, plot_dir, res.walk.controller.robot, f"{task} on {backend}")
+        ]
     if as_json:
         click.echo(json.dumps(m, default=float))
     else:
@@ -797,40 +1223,89 @@ def _print_steer(m: dict) -> None:
     from rich.table import Table
 
     t = Table(title="stridelab steer", show_header=False)
-    for k in ("backend", "task", "steps_completed", "reason", "detail", "final_heading_deg",
-              "final_command_deg", "final_heading_error_deg", "lateral_error", "goal_distance",
-              "max_cross_track_error", "max_abs_beta"):
+    for k in (
+        "backend",
+        "task",
+        "steps_completed",
+        "reason",
+        "detail",
+        "final_heading_deg",
+        "final_command_deg",
+        "final_heading_error_deg",
+        "lateral_error",
+        "goal_distance",
+        "max_cross_track_error",
+        "max_abs_beta",
+    ):
         if m.get(k) is not None:
             v = m[k]
             t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
     t.add_row("heading at sections (deg)", " ".join(f"{h:.1f}" for h in m["heading_deg"]))
-    t.add_row("closed-loop eigenvalues", " ".join(f"{complex(a, b):.4f}"
-                                                  for a, b in m["closed_loop_eigenvalues"]))
+    t.add_row(
+        "closed-loop eigenvalues",
+        " ".join(f"{complex(a, b):.4f}" for a, b in m["closed_loop_eigenvalues"]),
+    )
     for p in m.get("plots", []):
         t.add_row("plot", p)
     Console().print(t)
 
 
 @main.command()
-@click.option("--backends", "backends_", default="pinocchio,pybullet,dart", show_default=True,
-              help="comma-separated engines")
+@click.option(
+    "--backends",
+    "backends_",
+    default="pinocchio,pybullet,dart",
+    show_default=True,
+    help="comma-separated engines",
+)
 @click.option("--samples", type=int, default=20, show_default=True, help="samples per engine")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--steps", type=int, default=20, show_default=True, help="steps each must walk")
-@click.option("--scale", type=float, default=2.0, show_default=True,
-              help="initial (q2, dq2, dtheta) errors uniform in ±scale x the paper's 0.01")
+@click.option(
+    "--scale",
+    type=float,
+    default=2.0,
+    show_default=True,
+    help="initial (q2, dq2, dtheta) errors uniform in ±scale x the paper's 0.01",
+)
 @click.option("--friction", default=None, help="draw the ground friction in LO:HI")
-@click.option("--mass-error", type=float, default=0.0, show_default=True,
-              help="plant masses and inertias x (1 ± this), the controller's model nominal")
+@click.option(
+    "--mass-error",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="plant masses and inertias x (1 ± this), the controller's model nominal",
+)
 @click.option("--jobs", type=int, default=None, help="local workers [default: every core]")
 @click.option("--scheduler", default=None, help="address of an existing Dask scheduler")
-@click.option("--out", type=click.Path(dir_okay=False), default=None,
-              help="results file (JSON lines, one per run, written as each ends; resumes)")
-@click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
-              help="write the fractions with their intervals (PNG) here")
+@click.option(
+    "--out",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="results file (JSON lines, one per run, written as each ends; resumes)",
+)
+@click.option(
+    "--plot",
+    "plot_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="write the fractions with their intervals (PNG) here",
+)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def robustness(backends_, samples, seed, steps, scale, friction, mass_error, jobs, scheduler,
-               out, plot_dir, as_json) -> None:
+def robustness(
+    backends_,
+    samples,
+    seed,
+    steps,
+    scale,
+    friction,
+    mass_error,
+    jobs,
+    scheduler,
+    out,
+    plot_dir,
+    as_json,
+) -> None:
     """Monte Carlo robustness: the fraction of seeded perturbed starts (and grounds, and
     mass errors) that walk all the steps, per engine, with a 95 % interval."""
     from .analysis import robustness as rb
@@ -852,10 +1327,16 @@ def robustness(backends_, samples, seed, steps, scale, friction, mass_error, job
     pts = rb.samples(s)
     bar, stop = progress_bar("robustness", len(pts)) if not as_json else (None, lambda: None)
     try:
-        recs = run_sweep(rb.run_point, pts, out=out,
-                         key={"study": "robustness", "gait_sha256": _file_digest(None),
-                              "version": 1},
-                         jobs=jobs, scheduler=scheduler, progress=bar, label="robustness")
+        recs = run_sweep(
+            rb.run_point,
+            pts,
+            out=out,
+            key={"study": "robustness", "gait_sha256": _file_digest(None), "version": 1},
+            jobs=jobs,
+            scheduler=scheduler,
+            progress=bar,
+            label="robustness",
+        )
     finally:
         stop()
     summary = rb.summarise(s, recs)
@@ -863,9 +1344,11 @@ def robustness(backends_, samples, seed, steps, scale, friction, mass_error, job
         click.echo(json.dumps(summary))
     else:
         for b, e in summary["engines"].items():
-            click.echo(f"{b:10s} {e['walked']:3d}/{e['samples']:<3d} walk {steps} steps: "
-                       f"{100 * e['fraction']:.0f} % (95 % CI {100 * e['ci95'][0]:.0f}-"
-                       f"{100 * e['ci95'][1]:.0f} %)")
+            click.echo(
+                f"{b:10s} {e['walked']:3d}/{e['samples']:<3d} walk {steps} steps: "
+                f"{100 * e['fraction']:.0f} % (95 % CI {100 * e['ci95'][0]:.0f}-"
+                f"{100 * e['ci95'][1]:.0f} %)"
+            )
     if plot_dir:
         Path(plot_dir).mkdir(parents=True, exist_ok=True)
         _write_output("--plot", lambda: rb.plot(summary, Path(plot_dir) / "robustness.png"))
@@ -897,9 +1380,20 @@ def _print_summary(s: dict) -> None:
     from rich.table import Table
 
     t = Table(title="stridelab simulate", show_header=False)
-    for k in ("backend", "controller", "ground", "reason", "detail", "fell", "sim_time",
-              "wall_time", "realtime_factor", "steps_completed", "final_normal_force",
-              "weight"):
+    for k in (
+        "backend",
+        "controller",
+        "ground",
+        "reason",
+        "detail",
+        "fell",
+        "sim_time",
+        "wall_time",
+        "realtime_factor",
+        "steps_completed",
+        "final_normal_force",
+        "weight",
+    ):
         if k in s:
             v = s[k]
             t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))

@@ -77,14 +77,24 @@ class SectionRun:
 
     def where(self) -> str:
         """Where the run ended, for a report."""
-        return (f"{self.reason} at t = {self.sim_time:.4f} s after {self.steps_completed} "
-                f"touchdown(s), {self.sections} section(s) reached: {self.detail}")
+        return (
+            f"{self.reason} at t = {self.sim_time:.4f} s after {self.steps_completed} "
+            f"touchdown(s), {self.sections} section(s) reached: {self.detail}"
+        )
 
     def to_dict(self) -> dict[str, Any]:
-        return {"x0": self.x0.tolist(), "xs": self.xs.tolist(), "reason": self.reason,
-                "detail": self.detail, "fell": self.fell, "sim_time": self.sim_time,
-                "wall_time": self.wall_time, "steps_completed": self.steps_completed,
-                "times": self.times.tolist(), "q0": self.q0.tolist()}
+        return {
+            "x0": self.x0.tolist(),
+            "xs": self.xs.tolist(),
+            "reason": self.reason,
+            "detail": self.detail,
+            "fell": self.fell,
+            "sim_time": self.sim_time,
+            "wall_time": self.wall_time,
+            "steps_completed": self.steps_completed,
+            "times": self.times.tolist(),
+            "q0": self.q0.tolist(),
+        }
 
 
 def _as_x(x) -> np.ndarray:
@@ -104,10 +114,19 @@ class EnginePoincareMap:
     One plant is built and reused (`Plant.reset` starts each run); `close` releases it.
     """
 
-    def __init__(self, backend: str, m1="default", gait=None, robot: RobotParams | None = None,
-                 dt: float | None = None, sink: float | None = None,
-                 options: dict[str, Any] | None = None, ground="rigid", gains=None,
-                 loop: LoopSettings | None = None) -> None:
+    def __init__(
+        self,
+        backend: str,
+        m1="default",
+        gait=None,
+        robot: RobotParams | None = None,
+        dt: float | None = None,
+        sink: float | None = None,
+        options: dict[str, Any] | None = None,
+        ground="rigid",
+        gains=None,
+        loop: LoopSettings | None = None,
+    ) -> None:
         from ..controllers.reference_gait import ReferenceGait
         from ..controllers.wang2012 import parse_m1
 
@@ -151,9 +170,16 @@ class EnginePoincareMap:
 
     def settings(self) -> dict[str, Any]:
         """What the map runs with (for a record)."""
-        return {"backend": self.backend, "m1": self.m1.tolist(), "dt": self.dt,
-                "sink": self.sink, "options": self.options, "ground": self.ground.kind,
-                "theta_star": self.theta_star, "x_star": self.x_star.tolist()}
+        return {
+            "backend": self.backend,
+            "m1": self.m1.tolist(),
+            "dt": self.dt,
+            "sink": self.sink,
+            "options": self.options,
+            "ground": self.ground.kind,
+            "theta_star": self.theta_star,
+            "x_star": self.x_star.tolist(),
+        }
 
     # ------------------------------------------------------------------ the map
     def initial_state(self, x, lead: float = 0.0) -> RobotState:
@@ -198,8 +224,9 @@ class EnginePoincareMap:
         if not 0.0 <= phase < 1.0:
             raise InvalidInput(f"phase must be in [0, 1), got {phase}")
         s0 = self.initial_state(x, phase * self.dt)
-        ctrl = make_controller("wang2012", self.robot, reference=self.gait,
-                               m1=self.m1.tolist(), gains=self.gains)
+        ctrl = make_controller(
+            "wang2012", self.robot, reference=self.gait, m1=self.m1.tolist(), gains=self.gains
+        )
         T = self.gait.duration
         # the section of step k comes about k step durations after the start; a run that
         # has not reached it by then (a slower step) is continued from scratch with more
@@ -207,11 +234,13 @@ class EnginePoincareMap:
         duration = steps * T + 0.15
         t0 = time.perf_counter()
         for _attempt in range(4):
-            sim = simulate(self.plant, ctrl, s0, "right", duration, max_steps=steps + 1,
-                           settings=self.loop)
+            sim = simulate(
+                self.plant, ctrl, s0, "right", duration, max_steps=steps + 1, settings=self.loop
+            )
             tr = sim.trajectory
-            cross = [c for c in poincare_crossings(tr, self.chain, self.theta_star)
-                     if c["step"] >= 1][:steps]
+            cross = [
+                c for c in poincare_crossings(tr, self.chain, self.theta_star) if c["step"] >= 1
+            ][:steps]
             if len(cross) >= steps or sim.reason != "duration":
                 break
             duration *= 1.5
@@ -226,17 +255,29 @@ class EnginePoincareMap:
             i = min(int(np.searchsorted(tr.time, c["time"] - 1e-12)), len(tr) - 1)
             a = heading(self.chain.floating, tr.state(i))[2]
             q0.append(q0[-1] + float(wrap(a - q0[-1])))
-        return SectionRun(x, xs, sim.reason, sim.detail, sim.fell, sim.sim_time, wall,
-                          sim.steps_completed, np.array([c["time"] for c in cross]),
-                          np.array(q0))
+        return SectionRun(
+            x,
+            xs,
+            sim.reason,
+            sim.detail,
+            sim.fell,
+            sim.sim_time,
+            wall,
+            sim.steps_completed,
+            np.array([c["time"] for c in cross]),
+            np.array(q0),
+        )
 
     def steps(self, x, n: int, phase: float = 0.0) -> np.ndarray:
         """The n-step map: the section states x_1..x_n (n × 3); raises `EngineRunFailed`
         (with the run: where and why) if the engine falls before the n-th section."""
         r = self.run(x, n, phase)
         if r.sections < n:
-            raise EngineRunFailed(f"{self.backend}: from x = {r.x0.tolist()} the run reached "
-                                  f"{r.sections} of {n} sections: {r.where()}", r)
+            raise EngineRunFailed(
+                f"{self.backend}: from x = {r.x0.tolist()} the run reached "
+                f"{r.sections} of {n} sections: {r.where()}",
+                r,
+            )
         return r.xs
 
     def __call__(self, x, phases: int = 1) -> np.ndarray:
@@ -273,13 +314,20 @@ class EnginePoincareMap:
                 means = np.array([ys[j::s].mean(axis=0) for j in range(s)])
                 sig_k[K] = means.std(axis=0, ddof=1).tolist()
         sigma = ys.std(axis=0, ddof=1)
-        return {"x": x.tolist(), "phases": phases, "sigma": sigma.tolist(),
-                "level": float(sigma.max()), "peak_to_peak": np.ptp(ys, axis=0).tolist(),
-                "mean": ys.mean(axis=0).tolist(), "outputs": ys.tolist(),
-                "sigma_of_mean": sig_k}
+        return {
+            "x": x.tolist(),
+            "phases": phases,
+            "sigma": sigma.tolist(),
+            "level": float(sigma.max()),
+            "peak_to_peak": np.ptp(ys, axis=0).tolist(),
+            "mean": ys.mean(axis=0).tolist(),
+            "outputs": ys.tolist(),
+            "sigma_of_mean": sig_k,
+        }
 
-    def noise(self, x=None, radius: float = 1e-4, points: int = 5, seed: int = 0,
-              phases: int = 1) -> dict[str, Any]:
+    def noise(
+        self, x=None, radius: float = 1e-4, points: int = 5, seed: int = 0, phases: int = 1
+    ) -> dict[str, Any]:
         """P_e's noise at x (default x*) at the scale ``radius``: P_e (``phases``-averaged)
         at ``points`` offsets t d, t evenly in [−radius, radius] along a random unit
         direction d (seeded), less the least-squares quadratic in t. ``sigma`` (3) is the
@@ -298,16 +346,26 @@ class EnginePoincareMap:
         V = np.vander(ts / radius, 3)
         c, *_ = np.linalg.lstsq(V, ys, rcond=None)
         res = ys - V @ c
-        sigma = np.sqrt((res ** 2).sum(axis=0) / (points - 3))
-        return {"x": x.tolist(), "radius": radius, "points": points, "direction": d.tolist(),
-                "phases": phases, "sigma": sigma.tolist(), "level": float(sigma.max()),
-                "max_residual": float(np.abs(res).max()),
-                "slope": (c[1] / radius).tolist(), "offsets": ts.tolist(),
-                "outputs": ys.tolist(), "p_x": ys[points // 2].tolist()}
+        sigma = np.sqrt((res**2).sum(axis=0) / (points - 3))
+        return {
+            "x": x.tolist(),
+            "radius": radius,
+            "points": points,
+            "direction": d.tolist(),
+            "phases": phases,
+            "sigma": sigma.tolist(),
+            "level": float(sigma.max()),
+            "max_residual": float(np.abs(res).max()),
+            "slope": (c[1] / radius).tolist(),
+            "offsets": ts.tolist(),
+            "outputs": ys.tolist(),
+            "p_x": ys[points // 2].tolist(),
+        }
 
     @staticmethod
-    def step_from_noise(level: float, accuracy: float = 0.02, floor: float = 1e-5,
-                        ceiling: float = 1e-2) -> float:
+    def step_from_noise(
+        level: float, accuracy: float = 0.02, floor: float = 1e-5, ceiling: float = 1e-2
+    ) -> float:
         """Central-difference step for a map with noise ``level``: noise adds about
         level / h to each entry of A_z, so h = level / accuracy keeps that below
         ``accuracy``; at least ``floor`` (below it the section interpolation's round-off
@@ -332,8 +390,9 @@ class EnginePoincareMap:
         p = self(x, phases) if p_x is None else _as_x(p_x)
         return PoincareResult(self.m1.copy(), x.copy(), A, np.linalg.eigvals(A), p - x)
 
-    def fixed_point(self, x0=None, J0=None, tol: float = 1e-6, max_iter: int = 8,
-                    p0=None, phases: int = 1) -> dict[str, Any]:
+    def fixed_point(
+        self, x0=None, J0=None, tol: float = 1e-6, max_iter: int = 8, p0=None, phases: int = 1
+    ) -> dict[str, Any]:
         """Broyden on F(x) = P_e(x) − x (the ``phases``-averaged map) from x0 (default the
         ideal x*) with the initial Jacobian J0 of F (default A_z(ideal) − I, the model's).
         Stops when |F| <= ``tol`` (max entry; set it at P_e's noise: below it the iterates
@@ -355,17 +414,28 @@ class EnginePoincareMap:
             dF = F1 - F
             J = J + np.outer(dF - J @ dx, dx) / float(dx @ dx)  # Broyden's good update
             x, F = x1, F1
-            hist.append({"x": x.tolist(), "residual": float(np.abs(F).max()),
-                         "F": F.tolist()})
+            hist.append({"x": x.tolist(), "residual": float(np.abs(F).max()), "F": F.tolist()})
             if float(np.abs(F).max()) < best[0]:
                 best = (float(np.abs(F).max()), x.copy())
         xb = best[1]
-        return {"x": xb.tolist(), "residual": best[0], "converged": bool(best[0] <= tol),
-                "tol": tol, "phases": phases, "updates": n,
-                "shift": (xb - self.x_star).tolist(), "iterates": hist}
+        return {
+            "x": xb.tolist(),
+            "residual": best[0],
+            "converged": bool(best[0] <= tol),
+            "tol": tol,
+            "phases": phases,
+            "updates": n,
+            "shift": (xb - self.x_star).tolist(),
+            "iterates": hist,
+        }
 
-    def analyse(self, phases: int = 2, noise_phases: int = 8, accuracy: float = 0.02,
-                fixed_point_iter: int = 3) -> dict[str, Any]:
+    def analyse(
+        self,
+        phases: int = 2,
+        noise_phases: int = 8,
+        accuracy: float = 0.02,
+        fixed_point_iter: int = 3,
+    ) -> dict[str, Any]:
         """The engine's map beside the ideal one, at P_e's measured noise:
 
         1. `phase_noise` at x* (``noise_phases`` runs): the plain map's noise and that of
@@ -384,10 +454,19 @@ class EnginePoincareMap:
         sk = nz["sigma_of_mean"].get(phases)
         level = float(max(sk)) if sk is not None else nz["level"] / np.sqrt(phases)
         h = self.step_from_noise(level, accuracy)
-        p0 = (np.mean(np.array(nz["outputs"])[::noise_phases // phases], axis=0)
-              if noise_phases % phases == 0 else None)
-        fp = self.fixed_point(self.x_star, ideal.A - np.eye(3), tol=max(2.0 * level, 1e-7),
-                              max_iter=fixed_point_iter, p0=p0, phases=phases)
+        p0 = (
+            np.mean(np.array(nz["outputs"])[:: noise_phases // phases], axis=0)
+            if noise_phases % phases == 0
+            else None
+        )
+        fp = self.fixed_point(
+            self.x_star,
+            ideal.A - np.eye(3),
+            tol=max(2.0 * level, 1e-7),
+            max_iter=fixed_point_iter,
+            p0=p0,
+            phases=phases,
+        )
         xe = np.array(fp["x"])
         p_xe = np.array(fp["x"]) + _residual_at(fp, xe)
         # a step whose run falls is recorded and halved (pybullet diverged after the
@@ -414,17 +493,23 @@ class EnginePoincareMap:
         try:
             Minv = np.linalg.inv(np.eye(3) - r1.A)
             x_newton = xe + Minv @ r1.residual
-            shift_std = np.sqrt(np.diag(Minv @ np.diag(sig ** 2) @ Minv.T))
+            shift_std = np.sqrt(np.diag(Minv @ np.diag(sig**2) @ Minv.T))
         except np.linalg.LinAlgError:
             x_newton = shift_std = np.full(3, np.nan)
         return {
             **self.settings(),
-            "phases": phases, "noise": nz, "noise_level": level, "step": h, "step2": h / 2,
+            "phases": phases,
+            "noise": nz,
+            "noise_level": level,
+            "step": h,
+            "step2": h / 2,
             "failed_steps": failed,
-            "fixed_point": fp, "newton_fixed_point": x_newton.tolist(),
+            "fixed_point": fp,
+            "newton_fixed_point": x_newton.tolist(),
             "newton_shift": (x_newton - self.x_star).tolist(),
             "newton_shift_std": shift_std.tolist(),
-            "engine": _result_dict(r1), "engine_step2": _result_dict(r2),
+            "engine": _result_dict(r1),
+            "engine_step2": _result_dict(r2),
             "A_step_difference": diff,
             # each entry of A(h) carries noise of std level √2 / (2h), A(h/2) twice that:
             # their difference has std √5 times A(h)'s
@@ -438,13 +523,15 @@ class EnginePoincareMap:
             # the ideal map at the engine's step: the model is not linear over ±0.01 (its
             # halving defect is 24 % at the paper's perturbation, 2 % at a fifth of it)
             "ideal_same_step": _result_dict(self.ideal.linearize(np.full(3, h))),
-            "az_wall_time": wall_az, "wall_time": time.perf_counter() - t_all,
+            "az_wall_time": wall_az,
+            "wall_time": time.perf_counter() - t_all,
             "evaluations": self.evaluations,
         }
 
     # ------------------------------------------------------------------ least squares
-    def fit_from_walk(self, x_fixed=None, perturbation=PAPER_DIRECTION, steps: int = 20,
-                      x_start=None) -> dict[str, Any]:
+    def fit_from_walk(
+        self, x_fixed=None, perturbation=PAPER_DIRECTION, steps: int = 20, x_start=None
+    ) -> dict[str, Any]:
         """A_z fitted by least squares to the section errors of a ``steps``-step walk from
         x_fixed + perturbation: δx_{k+1} = A δx_k, δx = x − x_fixed (default the ideal x*;
         pass the engine's fixed point). Also the affine fit x_{k+1} = A x_k + b, which
@@ -454,9 +541,13 @@ class EnginePoincareMap:
         x0 = xf + np.asarray(perturbation, float) if x_start is None else _as_x(x_start)
         r = self.run(x0, steps)
         X = np.vstack([x0, r.xs])
-        out: dict[str, Any] = {"x_fixed": xf.tolist(), "x_start": x0.tolist(),
-                               "sections": r.sections, "run": r.to_dict(),
-                               "completed": r.sections >= steps}
+        out: dict[str, Any] = {
+            "x_fixed": xf.tolist(),
+            "x_start": x0.tolist(),
+            "sections": r.sections,
+            "run": r.to_dict(),
+            "completed": r.sections >= steps,
+        }
         if len(X) < 5:
             out["error"] = f"too few sections to fit ({len(X) - 1} pairs): {r.where()}"
             return out
@@ -471,14 +562,20 @@ class EnginePoincareMap:
         except np.linalg.LinAlgError:
             xa = np.full(3, np.nan)
         pred = D0 @ A.T
-        out.update({
-            "A": A.tolist(), "eigenvalues": _eig(A), "spectral_radius": _rho(A),
-            "fit_rms": float(np.sqrt(np.mean((D1 - pred) ** 2))),
-            "condition": float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
-            "affine_A": Aa.tolist(), "affine_eigenvalues": _eig(Aa),
-            "affine_spectral_radius": _rho(Aa), "affine_fixed_point": xa.tolist(),
-            "errors": D0.tolist() + [D1[-1].tolist()],
-        })
+        out.update(
+            {
+                "A": A.tolist(),
+                "eigenvalues": _eig(A),
+                "spectral_radius": _rho(A),
+                "fit_rms": float(np.sqrt(np.mean((D1 - pred) ** 2))),
+                "condition": float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
+                "affine_A": Aa.tolist(),
+                "affine_eigenvalues": _eig(Aa),
+                "affine_spectral_radius": _rho(Aa),
+                "affine_fixed_point": xa.tolist(),
+                "errors": D0.tolist() + [D1[-1].tolist()],
+            }
+        )
         return out
 
     # ------------------------------------------------------------------ basin
@@ -486,9 +583,16 @@ class EnginePoincareMap:
         """Run ``steps`` steps from x (the basin's test: did it reach all ``steps`` sections)."""
         return self.run(x, steps)
 
-    def basin(self, direction=PAPER_DIRECTION, x_fixed=None, steps: int = 20,
-              start: float = 1.0, rtol: float = 0.1, max_scale: float = 16.0,
-              progress=None) -> dict[str, Any]:
+    def basin(
+        self,
+        direction=PAPER_DIRECTION,
+        x_fixed=None,
+        steps: int = 20,
+        start: float = 1.0,
+        rtol: float = 0.1,
+        max_scale: float = 16.0,
+        progress=None,
+    ) -> dict[str, Any]:
         """The largest scale s for which x_fixed + s · direction walks ``steps`` steps on
         the engine (reaches ``steps`` sections), by `bisect_scale`; every run is recorded
         with how it ended (fell, diverged, and when)."""
@@ -497,17 +601,22 @@ class EnginePoincareMap:
 
         def ok(s: float) -> tuple[bool, dict[str, Any]]:
             r = self.walks(xf + s * d, steps)
-            return r.sections >= steps, {"sections": r.sections, "reason": r.reason,
-                                         "detail": r.detail, "sim_time": r.sim_time,
-                                         "wall_time": r.wall_time}
+            return r.sections >= steps, {
+                "sections": r.sections,
+                "reason": r.reason,
+                "detail": r.detail,
+                "sim_time": r.sim_time,
+                "wall_time": r.wall_time,
+            }
 
         out = bisect_scale(ok, start, rtol, max_scale, progress)
         out.update(direction=d.tolist(), x_fixed=xf.tolist(), steps=steps)
         return out
 
 
-def bisect_scale(ok, start: float = 1.0, rtol: float = 0.1, max_scale: float = 16.0,
-                 progress=None) -> dict[str, Any]:
+def bisect_scale(
+    ok, start: float = 1.0, rtol: float = 0.1, max_scale: float = 16.0, progress=None
+) -> dict[str, Any]:
     """Largest s in [0, max_scale] with ok(s) true, assuming the scales that pass form an
     interval from 0: ok(0) first (false: the basin is 0), then doubling or halving from
     ``start`` to bracket the edge, then bisection to relative width ``rtol``. ``ok(s)``
@@ -554,9 +663,15 @@ def bisect_scale(ok, start: float = 1.0, rtol: float = 0.1, max_scale: float = 1
     return out
 
 
-def ideal_basin(pmap: RestrictedPoincareMap, direction=PAPER_DIRECTION, steps: int = 20,
-                mu: float = 0.7, start: float = 1.0, rtol: float = 0.1,
-                max_scale: float = 16.0) -> dict[str, Any]:
+def ideal_basin(
+    pmap: RestrictedPoincareMap,
+    direction=PAPER_DIRECTION,
+    steps: int = 20,
+    mu: float = 0.7,
+    start: float = 1.0,
+    rtol: float = 0.1,
+    max_scale: float = 16.0,
+) -> dict[str, Any]:
     """What the ideal model predicts for the basin along ``direction``: the largest scale
     from which the ideal map (`RestrictedPoincareMap`) goes ``steps`` steps with the law's
     ground force inside the friction cone with a positive normal force at every step
@@ -572,14 +687,20 @@ def ideal_basin(pmap: RestrictedPoincareMap, direction=PAPER_DIRECTION, steps: i
             except SimulationFailed as e:
                 return False, {"sections": k, "reason": "error", "detail": str(e)}
             if not (c["min_normal_force"] > 0 and c["within_friction"]):
-                return False, {"sections": k, "reason": "contact",
-                               "detail": f"step {k + 1}: least normal force "
-                                         f"{c['min_normal_force']:.1f} N, |Ft|/Fn "
-                                         f"{c['max_friction_ratio']:.3g} (mu {mu})"}
+                return False, {
+                    "sections": k,
+                    "reason": "contact",
+                    "detail": f"step {k + 1}: least normal force "
+                    f"{c['min_normal_force']:.1f} N, |Ft|/Fn "
+                    f"{c['max_friction_ratio']:.3g} (mu {mu})",
+                }
             x = np.array(c["x_next"])
             if not np.all(np.abs(x - pmap.x_star) < 10.0):
-                return False, {"sections": k + 1, "reason": "diverged",
-                               "detail": f"x = {x.tolist()}"}
+                return False, {
+                    "sections": k + 1,
+                    "reason": "diverged",
+                    "detail": f"x = {x.tolist()}",
+                }
         return True, {"sections": steps, "reason": "steps", "detail": ""}
 
     out = bisect_scale(ok, start, rtol, max_scale)
@@ -613,8 +734,13 @@ SCAN_PHASES = 2
 SCAN_VERSION = 1
 
 
-def scan_point(backend: str, m1, step: float | None = None, gait_path: str | None = None,
-               phases: int = SCAN_PHASES) -> dict[str, Any]:
+def scan_point(
+    backend: str,
+    m1,
+    step: float | None = None,
+    gait_path: str | None = None,
+    phases: int = SCAN_PHASES,
+) -> dict[str, Any]:
     """One point of Fig. 5: ρ(A_z) for ``m1`` on the ideal map (``backend`` "ideal") or
     an engine (A_z by central differences about the ideal x*, step ``step`` or
     `SCAN_STEP`, of the ``phases``-averaged map; P_e(x*) and the one-Newton-step fixed
@@ -645,24 +771,35 @@ def scan_point(backend: str, m1, step: float | None = None, gait_path: str | Non
                 xe = em.x_star - np.linalg.solve(r.A - np.eye(3), F)
             except np.linalg.LinAlgError:
                 xe = np.full(3, np.nan)
-            rec.update(_result_dict(r), fell=False, newton_fixed_point=xe.tolist(),
-                       newton_shift=(xe - em.x_star).tolist())
+            rec.update(
+                _result_dict(r),
+                fell=False,
+                newton_fixed_point=xe.tolist(),
+                newton_shift=(xe - em.x_star).tolist(),
+            )
     except EngineRunFailed as e:
-        rec.update(fell=True, where=e.run.where(), x_from=e.run.x0.tolist(),
-                   reason=e.run.reason, fall_time=e.run.sim_time)
+        rec.update(
+            fell=True,
+            where=e.run.where(),
+            x_from=e.run.x0.tolist(),
+            reason=e.run.reason,
+            fall_time=e.run.sim_time,
+        )
     rec["wall_time"] = time.perf_counter() - t0
     return rec
 
 
 def scan_key(rec: dict[str, Any]) -> tuple:
-    return (rec["backend"], tuple(np.round(np.asarray(rec["m1"], float), 10)),
-            None if rec.get("step") is None else round(float(rec["step"]), 12))
+    return (
+        rec["backend"],
+        tuple(np.round(np.asarray(rec["m1"], float), 10)),
+        None if rec.get("step") is None else round(float(rec["step"]), 12),
+    )
 
 
 def scan_sweep_point(point: dict) -> dict[str, Any]:
     """`scan_point` as a sweep point (`analysis.sweep`)."""
-    return scan_point(point["backend"], point["m1"], point["step"], point["gait"],
-                      point["phases"])
+    return scan_point(point["backend"], point["m1"], point["step"], point["gait"], point["phases"])
 
 
 def gait_digest(gait_path: str | None) -> str:
@@ -675,9 +812,15 @@ def gait_digest(gait_path: str | None) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
-def scan(points, out=None, jobs: int = 1, gait_path: str | None = None,
-         steps: dict[str, float] | None = None, progress=None,
-         phases: int = SCAN_PHASES) -> list[dict[str, Any]]:
+def scan(
+    points,
+    out=None,
+    jobs: int = 1,
+    gait_path: str | None = None,
+    steps: dict[str, float] | None = None,
+    progress=None,
+    phases: int = SCAN_PHASES,
+) -> list[dict[str, Any]]:
     """Fig. 5's points: ``points`` is a list of (backend, m1). Each record is written to
     ``out`` (JSON lines, `records.RecordFile`) as it finishes and a rerun replays the
     stored ones; ``jobs`` processes run the points (OMP_NUM_THREADS=1 in each).
@@ -695,10 +838,17 @@ def scan(points, out=None, jobs: int = 1, gait_path: str | None = None,
         m = parse_m1(m)
         h = None if b == "ideal" else float(st.get(b, SCAN_STEP))
         todo.append((b, m, h))
-    log = RecordFile(out, {"kind": "engine-poincare-scan", "version": SCAN_VERSION,
-                           "phases": phases, "gait_sha256": gait_digest(gait_path)},
-                     scan_key,
-                     "Poincaré scan")
+    log = RecordFile(
+        out,
+        {
+            "kind": "engine-poincare-scan",
+            "version": SCAN_VERSION,
+            "phases": phases,
+            "gait_sha256": gait_digest(gait_path),
+        },
+        scan_key,
+        "Poincaré scan",
+    )
     stored = log.open()
     keys = [scan_key({"backend": b, "m1": m, "step": h}) for b, m, h in todo]
     missing, seen = [], set()
@@ -710,20 +860,28 @@ def scan(points, out=None, jobs: int = 1, gait_path: str | None = None,
     n_done = total - len(missing)
     if progress is not None:
         progress(n_done, total, None)
+
     def keep(r: dict) -> None:  # each written to the scan's file as it finishes
         nonlocal n_done
-        rec = r.get("result") or {"backend": r["point"]["backend"], "m1": r["point"]["m1"],
-                                  "step": r["point"]["step"], "fell": False,
-                                  "error": r["error"]}
+        rec = r.get("result") or {
+            "backend": r["point"]["backend"],
+            "m1": r["point"]["m1"],
+            "step": r["point"]["step"],
+            "fell": False,
+            "error": r["error"],
+        }
         log.append(rec)
         n_done += 1
         if progress is not None:
             progress(n_done, total, rec)
 
-    run_sweep(scan_sweep_point,
-              [{"backend": b, "m1": m, "step": h, "gait": g, "phases": ph}
-               for b, m, h, g, ph in missing],
-              jobs=jobs if len(missing) > 1 else 1, on_record=keep, label="poincare-scan")
+    run_sweep(
+        scan_sweep_point,
+        [{"backend": b, "m1": m, "step": h, "gait": g, "phases": ph} for b, m, h, g, ph in missing],
+        jobs=jobs if len(missing) > 1 else 1,
+        on_record=keep,
+        label="poincare-scan",
+    )
     return [log.stored[k] for k in keys]
 
 
@@ -736,24 +894,39 @@ def plot_scan(records: list[dict[str, Any]], rows=(6, 7), path=None):
     plt = pyplot()
     fig, axes = plt.subplots(1, len(rows), figsize=(6 * len(rows), 4.2), squeeze=False)
     backends = list(dict.fromkeys(r["backend"] for r in records))
-    colors = dict(zip(backends, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 4,
-                      strict=False))
+    colors = dict(
+        zip(backends, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 4, strict=False)
+    )
     for ax, row in zip(axes[0], rows, strict=True):
-        sel = [r for r in records
-               if all(v == 0 for i, v in enumerate(r["m1"]) if i != row - 1)]
-        ideal = {round(r["m1"][row - 1], 10): r.get("spectral_radius")
-                 for r in sel if r["backend"] == "ideal"}
+        sel = [r for r in records if all(v == 0 for i, v in enumerate(r["m1"]) if i != row - 1)]
+        ideal = {
+            round(r["m1"][row - 1], 10): r.get("spectral_radius")
+            for r in sel
+            if r["backend"] == "ideal"
+        }
         top = max([r.get("spectral_radius") or 0 for r in sel] + [2.0])
         for b in backends:
             rs = sorted((r for r in sel if r["backend"] == b), key=lambda r: r["m1"][row - 1])
             ok = [r for r in rs if not r.get("fell") and r.get("spectral_radius") is not None]
-            ax.semilogy([r["m1"][row - 1] for r in ok], [r["spectral_radius"] for r in ok],
-                        "o-", color=colors[b], label=b, ms=4)
+            ax.semilogy(
+                [r["m1"][row - 1] for r in ok],
+                [r["spectral_radius"] for r in ok],
+                "o-",
+                color=colors[b],
+                label=b,
+                ms=4,
+            )
             bad = [r for r in rs if r.get("fell")]
             if bad:
-                ax.semilogy([r["m1"][row - 1] for r in bad],
-                            [ideal.get(round(r["m1"][row - 1], 10)) or top for r in bad],
-                            "x", color=colors[b], ms=10, mew=2, label=f"{b}: run falls")
+                ax.semilogy(
+                    [r["m1"][row - 1] for r in bad],
+                    [ideal.get(round(r["m1"][row - 1], 10)) or top for r in bad],
+                    "x",
+                    color=colors[b],
+                    ms=10,
+                    mew=2,
+                    label=f"{b}: run falls",
+                )
         ax.axhline(1.0, color="k", lw=0.8, ls="--")
         ax.set_xlabel(f"M1({row},1) (other entries 0)")
         ax.set_ylabel("max |λ(A_z)|")
@@ -785,13 +958,20 @@ def _rho(A) -> float:
 
 
 def _result_dict(r: PoincareResult) -> dict[str, Any]:
-    return {"x": r.x_star.tolist(), "A": r.A.tolist(), "eigenvalues": _eig(r.A),
-            "spectral_radius": r.spectral_radius, "stable": r.stable,
-            "transient_gain": r.transient_gain(), "residual": r.residual.tolist()}
+    return {
+        "x": r.x_star.tolist(),
+        "A": r.A.tolist(),
+        "eigenvalues": _eig(r.A),
+        "spectral_radius": r.spectral_radius,
+        "stable": r.stable,
+        "transient_gain": r.transient_gain(),
+        "residual": r.residual.tolist(),
+    }
 
 
-def ideal_basin_prediction(A, direction=PAPER_DIRECTION, limit: float = 0.0278,
-                           steps: int = 20) -> dict[str, Any]:
+def ideal_basin_prediction(
+    A, direction=PAPER_DIRECTION, limit: float = 0.0278, steps: int = 20
+) -> dict[str, Any]:
     """The ideal map's linear prediction beside a measured basin: the section errors
     s A^k d of the linearised map (k = 0..steps), and the scale s at which their largest
     q2 entry reaches ``limit`` (rad; default the 0.0278 rad first-section q2 error from
@@ -804,9 +984,15 @@ def ideal_basin_prediction(A, direction=PAPER_DIRECTION, limit: float = 0.0278,
         v = A @ v
         peaks.append(abs(v[0]))
         peak = max(peak, abs(v[0]))
-    return {"peak_q2_per_scale": float(peak), "q2_limit": limit,
-            "scale": float(limit / peak) if peak > 0 else float("inf"),
-            "decays": bool(_rho(A) < 1.0), "q2_per_step": [float(p) for p in peaks]}
+    return {
+        "peak_q2_per_scale": float(peak),
+        "q2_limit": limit,
+        "scale": float(limit / peak) if peak > 0 else float("inf"),
+        "decays": bool(_rho(A) < 1.0),
+        "q2_per_step": [float(p) for p in peaks],
+    }
+
+
 # ---------------------------------------------------------------------- basin tables
 #: version of `basin_scan`'s records
 BASIN_VERSION = 1
@@ -815,7 +1001,8 @@ BASIN_VERSION = 1
 def basin_sweep_point(point: dict) -> dict[str, Any]:
     """One direction of `basin_scan` as a sweep point (`analysis.sweep`)."""
     kind, backend, m1, d, x_fixed, steps, rtol = (
-        point[k] for k in ("kind", "backend", "m1", "direction", "x_fixed", "steps", "rtol"))
+        point[k] for k in ("kind", "backend", "m1", "direction", "x_fixed", "steps", "rtol")
+    )
     d = np.asarray(d, float)
     t0 = time.perf_counter()
     if kind == "ideal":
@@ -829,9 +1016,19 @@ def basin_sweep_point(point: dict) -> dict[str, Any]:
     return {"kind": kind, "direction": d.tolist(), **r, "wall_time": time.perf_counter() - t0}
 
 
-def basin_scan(backend: str, m1="default", n_directions: int = 0, seed: int = 0,
-               steps: int = 20, origin: str = "engine", with_ideal: bool = True,
-               jobs: int = 1, out=None, progress=None, rtol: float = 0.1) -> dict[str, Any]:
+def basin_scan(
+    backend: str,
+    m1="default",
+    n_directions: int = 0,
+    seed: int = 0,
+    steps: int = 20,
+    origin: str = "engine",
+    with_ideal: bool = True,
+    jobs: int = 1,
+    out=None,
+    progress=None,
+    rtol: float = 0.1,
+) -> dict[str, Any]:
     """The basin on ``backend`` along the paper's direction and ``n_directions`` random
     ones (`random_directions`, seeded), about the engine's fixed point (``origin``
     "engine", Broyden from x*) or the ideal x*; beside each, the ideal model's basin
@@ -852,11 +1049,21 @@ def basin_scan(backend: str, m1="default", n_directions: int = 0, seed: int = 0,
             return ("fixed_point",)
         return (r["kind"], tuple(np.round(r["direction"], 12)))
 
-    log = RecordFile(out, {"kind": "engine-basin", "version": BASIN_VERSION,
-                           "backend": backend, "m1": m.tolist(), "steps": steps,
-                           "origin": origin, "rtol": rtol, "gait_sha256": gait_digest(None)},
-                     key,
-                     "basin")
+    log = RecordFile(
+        out,
+        {
+            "kind": "engine-basin",
+            "version": BASIN_VERSION,
+            "backend": backend,
+            "m1": m.tolist(),
+            "steps": steps,
+            "origin": origin,
+            "rtol": rtol,
+            "gait_sha256": gait_digest(None),
+        },
+        key,
+        "basin",
+    )
     stored = log.open()
     with EnginePoincareMap(backend, m1=m) as em:
         x_star = em.x_star.copy()
@@ -873,39 +1080,61 @@ def basin_scan(backend: str, m1="default", n_directions: int = 0, seed: int = 0,
         for k in kinds:
             kk = (k, tuple(np.round(d, 12)))
             if kk not in stored:
-                tasks.append({"kind": k, "backend": backend, "m1": m.tolist(),
-                              "direction": d.tolist(),
-                              "x_fixed": xf.tolist() if k == "engine" else None,
-                              "steps": steps, "rtol": rtol})
+                tasks.append(
+                    {
+                        "kind": k,
+                        "backend": backend,
+                        "m1": m.tolist(),
+                        "direction": d.tolist(),
+                        "x_fixed": xf.tolist() if k == "engine" else None,
+                        "steps": steps,
+                        "rtol": rtol,
+                    }
+                )
 
     def merged(d) -> dict[str, Any]:
         kd = tuple(np.round(d, 12))
-        return {"direction": d.tolist(), "engine": stored.get(("engine", kd)),
-                "ideal": stored.get(("ideal", kd)),
-                "linear": ideal_basin_prediction(A_ideal, d, steps=steps)}
+        return {
+            "direction": d.tolist(),
+            "engine": stored.get(("engine", kd)),
+            "ideal": stored.get(("ideal", kd)),
+            "linear": ideal_basin_prediction(A_ideal, d, steps=steps),
+        }
 
     def done(rec) -> None:
         log.append(rec)
         d = np.asarray(rec["direction"])
         r = merged(d)
-        if progress is not None and r["engine"] is not None and \
-                (not with_ideal or r["ideal"] is not None):
+        if (
+            progress is not None
+            and r["engine"] is not None
+            and (not with_ideal or r["ideal"] is not None)
+        ):
             progress(r)
 
     def keep(r: dict) -> None:
         if "error" in r:  # a direction whose runs raised (not a fall: a fault) ends the scan
             from ..core.errors import SimulationFailed
 
-            raise SimulationFailed(f"basin direction {r['point']['direction']} "
-                                   f"({r['point']['kind']}): {r['error']}")
+            raise SimulationFailed(
+                f"basin direction {r['point']['direction']} ({r['point']['kind']}): {r['error']}"
+            )
         done(r["result"])
 
-    run_sweep(basin_sweep_point, tasks, jobs=jobs if len(tasks) > 1 else 1, on_record=keep,
-              label="basin")
-    return {"backend": backend, "m1": m.tolist(), "steps": steps, "origin": origin,
-            "x_star": x_star.tolist(), "x_fixed": xf.tolist(),
-            "fixed_point": stored.get(("fixed_point",)),
-            "ideal_A": A_ideal.tolist(), "directions": [merged(d) for d in D]}
+    run_sweep(
+        basin_sweep_point, tasks, jobs=jobs if len(tasks) > 1 else 1, on_record=keep, label="basin"
+    )
+    return {
+        "backend": backend,
+        "m1": m.tolist(),
+        "steps": steps,
+        "origin": origin,
+        "x_star": x_star.tolist(),
+        "x_fixed": xf.tolist(),
+        "fixed_point": stored.get(("fixed_point",)),
+        "ideal_A": A_ideal.tolist(),
+        "directions": [merged(d) for d in D],
+    }
 
 
 def plot_basin(res: dict[str, Any], path=None):
@@ -920,15 +1149,24 @@ def plot_basin(res: dict[str, Any], path=None):
     eng = [r["engine"]["scale"] for r in rows]
     ax.bar(idx - 0.2, eng, 0.4, label=f"{res['backend']}: walks {res['steps']} steps")
     up = [r["engine"]["upper"] for r in rows]
-    ax.plot([i - 0.2 for i, u in zip(idx, up, strict=True) if u is not None],
-            [u for u in up if u is not None], "v", color="C3", label="first scale that falls")
+    ax.plot(
+        [i - 0.2 for i, u in zip(idx, up, strict=True) if u is not None],
+        [u for u in up if u is not None],
+        "v",
+        color="C3",
+        label="first scale that falls",
+    )
     if any(r.get("ideal") for r in rows):
-        ax.bar(idx + 0.2, [r["ideal"]["scale"] if r.get("ideal") else 0 for r in rows], 0.4,
-               label="ideal model (contact inside the cone)", color="C2")
+        ax.bar(
+            idx + 0.2,
+            [r["ideal"]["scale"] if r.get("ideal") else 0 for r in rows],
+            0.4,
+            label="ideal model (contact inside the cone)",
+            color="C2",
+        )
     ax.set_xticks(idx, ["paper"] + [f"random {i}" for i in range(1, len(rows))])
     ax.set_ylabel("scale of the direction (paper's = 0.01 on each of q2, q̇2, θ̇)")
-    ax.set_title(f"basin along directions in x, M1 {np.round(res['m1'], 3).tolist()}",
-                 fontsize=8)
+    ax.set_title(f"basin along directions in x, M1 {np.round(res['m1'], 3).tolist()}", fontsize=8)
     ax.legend(fontsize=8)
     if path is not None:
         return save(fig, Path(path), 110)

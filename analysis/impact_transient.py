@@ -29,11 +29,17 @@ from ..core.errors import InvalidInput, SimulationFailed
 
 #: the cases of the figure: (label, run-spec fields); each run under both laws
 CASES = (
-    ("pybullet, θ̇ − 0.05 rad/s at the start",
-     {"backend": "pybullet", "perturb": {"dtheta": -0.05}}),
-    ("pinocchio, 50 N lateral push on the trunk at 1.2 s for 0.1 s",
-     {"backend": "pinocchio",
-      "pushes": [{"body": "torso", "force": [0.0, 50.0, 0.0], "start": 1.2, "duration": 0.1}]}),
+    (
+        "pybullet, θ̇ − 0.05 rad/s at the start",
+        {"backend": "pybullet", "perturb": {"dtheta": -0.05}},
+    ),
+    (
+        "pinocchio, 50 N lateral push on the trunk at 1.2 s for 0.1 s",
+        {
+            "backend": "pinocchio",
+            "pushes": [{"body": "torso", "force": [0.0, 50.0, 0.0], "start": 1.2, "duration": 0.1}],
+        },
+    ),
 )
 
 #: the two laws compared: the paper's (measured joint rates) and the projected one
@@ -48,14 +54,17 @@ def controller_of(tr) -> Any:
 
     spec = tr.meta.get("spec")
     if spec is None:
-        raise InvalidInput("this trajectory has no run spec (meta['spec']): replay needs one "
-                           "(runs made by analysis.runspec.run or `stridelab walk` have it)")
+        raise InvalidInput(
+            "this trajectory has no run spec (meta['spec']): replay needs one "
+            "(runs made by analysis.runspec.run or `stridelab walk` have it)"
+        )
     model = spec.get("model") or spec.get("robot")
     robot = RobotParams.from_dict(model) if model else RobotParams()
     params = dict(spec.get("params") or {})
     params["m1"] = tr.meta.get("m1", params.get("m1"))
-    params["reference"] = ReferenceGait.load(spec["gait"]) if spec.get("gait") \
-        else ReferenceGait.load()
+    params["reference"] = (
+        ReferenceGait.load(spec["gait"]) if spec.get("gait") else ReferenceGait.load()
+    )
     return make_controller(spec["controller"], robot, **params)
 
 
@@ -71,8 +80,21 @@ def replay(tr, window: tuple[float, float] | None = None) -> dict[str, np.ndarra
     c.reset(tr.state(0), "right")
     td = {float(e["time"]): e for e in tr.events if e["kind"] == "touchdown"}
     t0, t1 = window if window is not None else (-np.inf, np.inf)
-    keys = ("time", "stance", "theta", "dtheta", "tau", "cond", "from_zmp", "from_ankle",
-            "from_joints", "ddu_c", "duc", "sole_speed", "theta_start")
+    keys = (
+        "time",
+        "stance",
+        "theta",
+        "dtheta",
+        "tau",
+        "cond",
+        "from_zmp",
+        "from_ankle",
+        "from_joints",
+        "ddu_c",
+        "duc",
+        "sole_speed",
+        "theta_start",
+    )
     out: dict[str, list] = {k: [] for k in keys}
     r_sole = float(np.hypot(0.5 * c.robot.foot_length, 0.5 * c.robot.foot_width))
     for i in range(len(tr)):
@@ -84,12 +106,16 @@ def replay(tr, window: tuple[float, float] | None = None) -> dict[str, np.ndarra
             e = td[t]
             c.on_touchdown(StepEvent(t, int(e["step"]), e["new_stance"], s))
         # the recorded sole wrenches as the law read them (no points: the law reads none)
-        contacts = {side: FootContact(side, bool(tr.in_contact[i, k]), tr.wrenches[i, k],
-                                      np.zeros(3)) for k, side in enumerate(("right", "left"))}
+        contacts = {
+            side: FootContact(side, bool(tr.in_contact[i, k]), tr.wrenches[i, k], np.zeros(3))
+            for k, side in enumerate(("right", "left"))
+        }
         tau = c.torques(s, contacts, t)
         if not np.array_equal(tau, tr.torques[i]):
-            raise SimulationFailed(f"replay differs from the recording at t = {t:.4f} s "
-                                   f"(max |Δτ| {np.abs(tau - tr.torques[i]).max():.3g} N m)")
+            raise SimulationFailed(
+                f"replay differs from the recording at t = {t:.4f} s "
+                f"(max |Δτ| {np.abs(tau - tr.torques[i]).max():.3g} N m)"
+            )
         if t < t0:
             continue
         A, B = c._A.copy(), c._B.copy()
@@ -138,8 +164,9 @@ def run_case(fields: dict[str, Any], law: dict[str, Any], steps: int = 20):
     """One case under one law: the `analysis.walking.WalkResult`."""
     from .runspec import RunSpec, run
 
-    return run(RunSpec.from_dict({**fields, "steps": steps,
-                                  "params": {**fields.get("params", {}), **law}}))
+    return run(
+        RunSpec.from_dict({**fields, "steps": steps, "params": {**fields.get("params", {}), **law}})
+    )
 
 
 def cases(steps: int = 20, progress=None) -> list[dict[str, Any]]:
@@ -163,7 +190,9 @@ def cases(steps: int = 20, progress=None) -> list[dict[str, Any]]:
             m, tr = r.metrics, r.sim.trajectory
             rep = replay(tr, win)
             row["laws"][name] = {
-                "steps": m["steps_completed"], "reason": m["reason"], "detail": m["detail"],
+                "steps": m["steps_completed"],
+                "reason": m["reason"],
+                "detail": m["detail"],
                 "max_torque": float(np.abs(tr.torques).max()),
                 "max_cond_near_impact": float(rep["cond"].max()) if len(rep["cond"]) else None,
                 "replay": {k: v.tolist() for k, v in rep.items()},
@@ -178,8 +207,9 @@ def plot(rows: list[dict[str, Any]], path) -> Any:
     from ._figures import pyplot, save
 
     plt = pyplot()
-    fig, axes = plt.subplots(4, len(rows), figsize=(5.2 * len(rows), 9), sharex="col",
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        4, len(rows), figsize=(5.2 * len(rows), 9), sharex="col", squeeze=False
+    )
     colors = {"paper": "#c0392b", "projected": "#2471a3"}
     for j, row in enumerate(rows):
         t_imp = row["impact_time"]
@@ -190,17 +220,24 @@ def plot(rows: list[dict[str, Any]], path) -> Any:
             axes[0, j].semilogy(t, rp["tau"], ".-", ms=3, color=colors[name], label=lab)
             axes[1, j].semilogy(t, rp["cond"], ".-", ms=3, color=colors[name])
             axes[2, j].plot(t, rp["dtheta"], ".-", ms=3, color=colors[name])
-            axes[3, j].semilogy(t, np.maximum(rp["sole_speed"], 1e-6), ".-", ms=3,
-                                color=colors[name])
+            axes[3, j].semilogy(
+                t, np.maximum(rp["sole_speed"], 1e-6), ".-", ms=3, color=colors[name]
+            )
         axes[0, j].axhline(150.0, color="k", lw=0.8, ls="--")
         axes[0, j].set_title(row["case"], fontsize=9)
         axes[0, j].legend(fontsize=7)
         axes[3, j].axhline(0.02, color="k", lw=0.8, ls=":")
         axes[3, j].set_xlabel("time from the paper law's worst touchdown (ms)")
-    for ax, lab in zip(axes[:, 0], ("max |τ| asked (N m)\n(-- effort limit)", "cond(A), eq. 30",
-                                    "θ̇ the law reads (rad/s)",
-                                    "stance-sole corner speed\n(m/s; ·· rest_speed)"),
-                       strict=True):
+    for ax, lab in zip(
+        axes[:, 0],
+        (
+            "max |τ| asked (N m)\n(-- effort limit)",
+            "cond(A), eq. 30",
+            "θ̇ the law reads (rad/s)",
+            "stance-sole corner speed\n(m/s; ·· rest_speed)",
+        ),
+        strict=True,
+    ):
         ax.set_ylabel(lab, fontsize=8)
     fig.tight_layout()
     return save(fig, path, 120)
@@ -213,8 +250,13 @@ def _command():
 
     @click.command("impact-transient")
     @click.option("--steps", type=int, default=20, show_default=True)
-    @click.option("--plot", "plot_path", type=click.Path(dir_okay=False),
-                  default="docs/impact_transient.png", show_default=True)
+    @click.option(
+        "--plot",
+        "plot_path",
+        type=click.Path(dir_okay=False),
+        default="docs/impact_transient.png",
+        show_default=True,
+    )
     @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
     def impact_transient(steps, plot_path, as_json) -> None:
         """The torques, cond(A) and θ̇ of wang2012 around its worst landing, for the issue's
@@ -226,21 +268,34 @@ def _command():
         from ..analysis.records import check_writable
 
         check_writable(Path(plot_path))  # refused in one line before any run
-        rows = cases(steps, progress=None if as_json else
-                     (lambda s: click.echo(f"running {s}", err=True)))
+        rows = cases(
+            steps, progress=None if as_json else (lambda s: click.echo(f"running {s}", err=True))
+        )
         plot(rows, plot_path)
         if as_json:
-            click.echo(json.dumps([{**r, "laws": {k: {kk: vv for kk, vv in v.items()
-                                                      if kk != "replay"}
-                                                  for k, v in r["laws"].items()}}
-                                   for r in rows]))
+            click.echo(
+                json.dumps(
+                    [
+                        {
+                            **r,
+                            "laws": {
+                                k: {kk: vv for kk, vv in v.items() if kk != "replay"}
+                                for k, v in r["laws"].items()
+                            },
+                        }
+                        for r in rows
+                    ]
+                )
+            )
             return
         for r in rows:
             click.echo(r["case"])
             for name, law in r["laws"].items():
-                click.echo(f"  {name:9s} {law['steps']:2d} steps, {law['reason']:8s} "
-                           f"max |τ| {law['max_torque']:10.1f} N m, cond(A) near the impact "
-                           f"<= {law['max_cond_near_impact']:.0f}  ({law['detail']})")
+                click.echo(
+                    f"  {name:9s} {law['steps']:2d} steps, {law['reason']:8s} "
+                    f"max |τ| {law['max_torque']:10.1f} N m, cond(A) near the impact "
+                    f"<= {law['max_cond_near_impact']:.0f}  ({law['detail']})"
+                )
 
     return impact_transient
 

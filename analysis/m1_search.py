@@ -52,7 +52,8 @@ class SearchSettings:
     backend: str = "pinocchio"
     steps: int = 6
     perturb: dict[str, float] = field(
-        default_factory=lambda: {k: 1.5 * v for k, v in PAPER_PERTURBATION.items()})
+        default_factory=lambda: {k: 1.5 * v for k, v in PAPER_PERTURBATION.items()}
+    )
     rho_target: float = 0.85
     rho_weight: float = 4.0
     gain_weight: float = 0.3
@@ -81,24 +82,35 @@ class SearchSettings:
         # never resume); numpy takes seeds below 2**32
         _check("seed", self.seed, 1, 2**32 - 1, integer=True)
         if not isinstance(self.perturb, dict):
-            raise InvalidParameter("perturb", self.perturb, "must be a table of paper "
-                                   "coordinates and their initial errors (rad, rad/s)")
+            raise InvalidParameter(
+                "perturb",
+                self.perturb,
+                "must be a table of paper coordinates and their initial errors (rad, rad/s)",
+            )
         for k, v in self.perturb.items():
             _check(f"perturb.{k}", v, -10.0, 10.0)  # rad, rad/s: past them no start at all
 
 
-def _check(name: str, v: object, lo: float, hi: float, integer: bool = False,
-           positive: bool = False) -> None:
+def _check(
+    name: str, v: object, lo: float, hi: float, integer: bool = False, positive: bool = False
+) -> None:
     """One `InvalidParameter` unless ``v`` is a number (an integer if ``integer``) in
     [lo, hi] (lo excluded if ``positive``)."""
     kind = numbers.Integral if integer else numbers.Real
-    ok = isinstance(v, kind) and not isinstance(v, bool) and math.isfinite(v) and \
-        lo <= v <= hi and (v > lo or not positive)
+    ok = (
+        isinstance(v, kind)
+        and not isinstance(v, bool)
+        and math.isfinite(v)
+        and lo <= v <= hi
+        and (v > lo or not positive)
+    )
     if not ok:
-        what, lo_, hi_ = ("an integer", f"{lo:d}", f"{hi:d}") if integer else \
-            ("a number", f"{lo:g}", f"{hi:g}")
-        raise InvalidParameter(name, v, f"must be {what} in {'(' if positive else '['}"
-                                        f"{lo_}, {hi_}]")
+        what, lo_, hi_ = (
+            ("an integer", f"{lo:d}", f"{hi:d}") if integer else ("a number", f"{lo:g}", f"{hi:g}")
+        )
+        raise InvalidParameter(
+            name, v, f"must be {what} in {'(' if positive else '['}{lo_}, {hi_}]"
+        )
 
 
 def score(m1, settings: SearchSettings, gait=None) -> dict[str, Any]:
@@ -129,15 +141,21 @@ def score(m1, settings: SearchSettings, gait=None) -> dict[str, Any]:
     if not (math.isfinite(rho) and math.isfinite(gain)):
         out.update(cost=FAILED_COST, steps=None, error="non-finite A_z")
         return out
-    penalty = s.rho_weight * max(0.0, rho - s.rho_target) \
-        + s.gain_weight * max(0.0, math.log(gain))
+    penalty = s.rho_weight * max(0.0, rho - s.rho_target) + s.gain_weight * max(0.0, math.log(gain))
     if not rho <= s.rho_walk_max:
         out.update(cost=50.0 + penalty, steps=None)
         return out
     try:
-        r = run(RunSpec(backend=s.backend, controller="wang2012",
-                        params={"m1": [float(v) for v in m1]}, steps=s.steps,
-                        perturb=dict(s.perturb)), gait=gait)
+        r = run(
+            RunSpec(
+                backend=s.backend,
+                controller="wang2012",
+                params={"m1": [float(v) for v in m1]},
+                steps=s.steps,
+                perturb=dict(s.perturb),
+            ),
+            gait=gait,
+        )
     except StridelabError as e:
         out.update(cost=FAILED_COST, steps=None, error=str(e))
         return out
@@ -152,8 +170,7 @@ def score(m1, settings: SearchSettings, gait=None) -> dict[str, Any]:
     if q2:
         cost += 10.0 * sum(abs(v) for v in q2[-2:])
         cost += 2.0 * abs(m["sections"][-1]["dtheta_error"])
-    out.update(cost=cost, steps=m["steps_completed"], reason=m["reason"],
-               q2_error_at_sections=q2)
+    out.update(cost=cost, steps=m["steps_completed"], reason=m["reason"], q2_error_at_sections=q2)
     return out
 
 
@@ -184,10 +201,15 @@ def score_point(point: dict) -> dict:
     return score(np.asarray(point["m1"], float), SearchSettings(**point["settings"]), gait)
 
 
-def search(x0, settings: SearchSettings | None = None, out: str | Path | None = None,
-           jobs: int = 1, gait_path: str | None = None,
-           progress: Callable[[int, dict], None] | None = None,
-           scheduler: str | None = None) -> dict[str, Any]:
+def search(
+    x0,
+    settings: SearchSettings | None = None,
+    out: str | Path | None = None,
+    jobs: int = 1,
+    gait_path: str | None = None,
+    progress: Callable[[int, dict], None] | None = None,
+    scheduler: str | None = None,
+) -> dict[str, Any]:
     """CMA-ES from ``x0`` (10 entries). Returns the best record (with ``generation``);
     every evaluation goes to ``out`` as it finishes, and stored ones are replayed. Each
     generation's new candidates are a sweep (`analysis.sweep`) on ``jobs`` local workers
@@ -207,21 +229,37 @@ def search(x0, settings: SearchSettings | None = None, out: str | Path | None = 
         from ..controllers.reference_gait import ReferenceGait
 
         ReferenceGait.load(gait_path)
-    header = json.loads(json.dumps({
-        "settings": asdict(s), "x0": x0.tolist(), "gait_sha256": _gait_digest(gait_path),
-        "score_version": SCORE_VERSION, "cma": cma.__version__}))
+    header = json.loads(
+        json.dumps(
+            {
+                "settings": asdict(s),
+                "x0": x0.tolist(),
+                "gait_sha256": _gait_digest(gait_path),
+                "score_version": SCORE_VERSION,
+                "cma": cma.__version__,
+            }
+        )
+    )
     from .records import RecordFile
 
-    log = RecordFile(out, header, lambda r: _key(r["m1"]), "m1-search",
-                     mismatch="holds a search with other settings, start, gait or score "
-                              "version (or is not an m1-search file); use another --out or "
-                              "the same settings to resume it",
-                     fields={"m1": list, "cost": (int, float)})
+    log = RecordFile(
+        out,
+        header,
+        lambda r: _key(r["m1"]),
+        "m1-search",
+        mismatch="holds a search with other settings, start, gait or score "
+        "version (or is not an m1-search file); use another --out or "
+        "the same settings to resume it",
+        fields={"m1": list, "cost": (int, float)},
+    )
     stored = log.open()
     # CMA-ES draws its samples from numpy's global random state (seeded by ``seed``):
     # nothing else in this process may draw from it between asks, or a replay diverges
-    es = cma.CMAEvolutionStrategy(x0.tolist(), s.sigma, {
-        "popsize": s.popsize, "maxiter": s.generations, "seed": s.seed, "verbose": -9})
+    es = cma.CMAEvolutionStrategy(
+        x0.tolist(),
+        s.sigma,
+        {"popsize": s.popsize, "maxiter": s.generations, "seed": s.seed, "verbose": -9},
+    )
     best: dict[str, Any] | None = None
     settings_d = asdict(s)
     # processes searching with the same settings on one --out share each generation's
@@ -249,27 +287,42 @@ def search(x0, settings: SearchSettings | None = None, out: str | Path | None = 
                 X = es.ask()
 
                 def keep(r: dict, _g: int = gen) -> None:  # each written as it finishes
-                    rec = r.get("result") or {"m1": r["point"]["m1"], "cost": FAILED_COST,
-                                              "steps": None, "error": r.get("error")}
+                    rec = r.get("result") or {
+                        "m1": r["point"]["m1"],
+                        "cost": FAILED_COST,
+                        "steps": None,
+                        "error": r.get("error"),
+                    }
                     rec["generation"] = _g
                     log.append(rec)
                     if claims is not None:
                         claims.release(claim_name(rec["m1"]))
 
                 def score_ours(xs) -> None:
-                    pts = [{"m1": np.asarray(x, float).tolist(), "settings": settings_d,
-                            "gait": gait_path} for x in xs]
+                    pts = [
+                        {
+                            "m1": np.asarray(x, float).tolist(),
+                            "settings": settings_d,
+                            "gait": gait_path,
+                        }
+                        for x in xs
+                    ]
                     if client is None:  # one at a time, each claimed just before
                         for x, p in zip(xs, pts, strict=True):
                             if _key(x) not in stored and mine(x):
-                                run_sweep(score_point, [p], jobs=1, label="m1-search",
-                                          on_record=keep)
+                                run_sweep(
+                                    score_point, [p], jobs=1, label="m1-search", on_record=keep
+                                )
                     else:
-                        ours = [p for x, p in zip(xs, pts, strict=True)
-                                if _key(x) not in stored and mine(x)]
+                        ours = [
+                            p
+                            for x, p in zip(xs, pts, strict=True)
+                            if _key(x) not in stored and mine(x)
+                        ]
                         if ours:
-                            run_sweep(score_point, ours, client=client, label="m1-search",
-                                      on_record=keep)
+                            run_sweep(
+                                score_point, ours, client=client, label="m1-search", on_record=keep
+                            )
 
                 score_ours(X)
                 while claims is not None:  # candidates other processes score: wait

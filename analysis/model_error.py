@@ -39,9 +39,12 @@ def scaled_robot(factor: float, robot: RobotParams | None = None) -> dict[str, A
     if not (np.isfinite(factor) and factor > 0):
         raise InvalidInput(f"mass factor must be a positive number, got {factor!r}")
     r = robot or RobotParams()
-    ch = {n: dataclasses.replace(b, mass=b.mass * factor,
-                                 inertia=tuple(float(x) * factor for x in b.inertia))
-          for n, b in _bodies(r)}
+    ch = {
+        n: dataclasses.replace(
+            b, mass=b.mass * factor, inertia=tuple(float(x) * factor for x in b.inertia)
+        )
+        for n, b in _bodies(r)
+    }
     return dataclasses.replace(r, **ch).to_dict()
 
 
@@ -50,20 +53,25 @@ def inertia_robot(factor: float, robot: RobotParams | None = None) -> dict[str, 
     if not (np.isfinite(factor) and factor > 0):
         raise InvalidInput(f"inertia factor must be a positive number, got {factor!r}")
     r = robot or RobotParams()
-    ch = {n: dataclasses.replace(b, inertia=tuple(float(x) * factor for x in b.inertia))
-          for n, b in _bodies(r)}
+    ch = {
+        n: dataclasses.replace(b, inertia=tuple(float(x) * factor for x in b.inertia))
+        for n, b in _bodies(r)
+    }
     return dataclasses.replace(r, **ch).to_dict()
 
 
-def payload_robot(mass: float, position=(0.0, 0.0, 0.20),
-                  robot: RobotParams | None = None) -> dict[str, Any]:
+def payload_robot(
+    mass: float, position=(0.0, 0.0, 0.20), robot: RobotParams | None = None
+) -> dict[str, Any]:
     """A point mass ``mass`` (kg) fixed to the trunk at ``position`` (m, trunk frame: x
     forward, y left, z up from the hip axis; the default is the trunk's own centre of mass,
     0.20 m above the hips) merged into the trunk body."""
     p = np.asarray(position, float)
     if not (np.isfinite(mass) and mass >= 0) or p.shape != (3,) or not np.all(np.isfinite(p)):
-        raise InvalidInput(f"a payload needs a mass >= 0 (kg) and a position of 3 numbers (m), "
-                           f"got {mass!r}, {position!r}")
+        raise InvalidInput(
+            f"a payload needs a mass >= 0 (kg) and a position of 3 numbers (m), "
+            f"got {mass!r}, {position!r}"
+        )
     r = robot or RobotParams()
     t = r.torso
     c0 = np.asarray(t.com, float)
@@ -71,10 +79,11 @@ def payload_robot(mass: float, position=(0.0, 0.0, 0.20),
     c = (t.mass * c0 + mass * p) / m
     # diagonal inertia about the new centre: the trunk's own, shifted, and the point mass's
     d0, d1 = c0 - c, p - c
-    inertia = tuple(float(t.inertia[k] + t.mass * (d0 @ d0 - d0[k] ** 2)
-                          + mass * (d1 @ d1 - d1[k] ** 2)) for k in range(3))
-    torso = dataclasses.replace(t, mass=float(m), com=tuple(float(x) for x in c),
-                                inertia=inertia)
+    inertia = tuple(
+        float(t.inertia[k] + t.mass * (d0 @ d0 - d0[k] ** 2) + mass * (d1 @ d1 - d1[k] ** 2))
+        for k in range(3)
+    )
+    torso = dataclasses.replace(t, mass=float(m), com=tuple(float(x) for x in c), inertia=inertia)
     return dataclasses.replace(r, torso=torso).to_dict()
 
 
@@ -92,8 +101,11 @@ def com_offset_robot(offset, robot: RobotParams | None = None) -> dict[str, Any]
 
 #: the issue's model-error cases: (label, plant robot)
 def cases() -> list[tuple[str, dict[str, Any]]]:
-    return [("mass +10 %", scaled_robot(1.1)), ("mass −10 %", scaled_robot(0.9)),
-            ("3 kg payload at the trunk's centre", payload_robot(3.0))]
+    return [
+        ("mass +10 %", scaled_robot(1.1)),
+        ("mass −10 %", scaled_robot(0.9)),
+        ("3 kg payload at the trunk's centre", payload_robot(3.0)),
+    ]
 
 
 #: the laws compared: the paper's, and the one this issue adds (the defaults of `ROBUST_LAW`)

@@ -86,14 +86,14 @@ def plot_ground_force(tr: Trajectory, path: Path) -> Path:
     return save(fig, path, 120)
 
 
-def plot_stick(tr: Trajectory, path: Path, robot: RobotParams, seconds: float = 2.0,
-               every: float = 0.08) -> Path:
+def plot_stick(
+    tr: Trajectory, path: Path, robot: RobotParams, seconds: float = 2.0, every: float = 0.08
+) -> Path:
     """Fig. 11 / 12: a 3D stick figure of the first steps."""
     fm = FloatingModel(robot)
     fig = plt.figure(figsize=(9, 5))
     ax = fig.add_subplot(projection="3d")
-    chains = [["torso"] + [f"{s}_{j}" for j in ("hip_yaw", "knee", "ankle_pitch")]
-              for s in SIDES]
+    chains = [["torso"] + [f"{s}_{j}" for j in ("hip_yaw", "knee", "ankle_pitch")] for s in SIDES]
     stride = max(1, int(round(every / max(tr.time[1] - tr.time[0], 1e-9)))) if len(tr) > 1 else 1
     for i in range(0, len(tr), stride):
         if tr.time[i] > seconds:
@@ -102,8 +102,12 @@ def plot_stick(tr: Trajectory, path: Path, robot: RobotParams, seconds: float = 
         q, v = fm.to_pinocchio(s)
         pin.forwardKinematics(fm.model, fm.data, q)
         for ch in chains:
-            pts = [fm.data.oMi[1].translation if n == "torso" else
-                   fm.data.oMi[fm.model.getJointId(n)].translation for n in ch]
+            pts = [
+                fm.data.oMi[1].translation
+                if n == "torso"
+                else fm.data.oMi[fm.model.getJointId(n)].translation
+                for n in ch
+            ]
             pts = np.array(pts)
             ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], "b-", lw=0.6)
         top = fm.data.oMi[1].act(np.array([0, 0, 0.4]))

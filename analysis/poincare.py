@@ -61,8 +61,9 @@ class PoincareResult:
 class RestrictedPoincareMap:
     """P: x_k -> x_{k+1} for the `wang2012` law with a given M1 on the ideal model."""
 
-    def __init__(self, gait, m1=None, robot: RobotParams | None = None, h: float = 1e-3,
-                 gains=None) -> None:
+    def __init__(
+        self, gait, m1=None, robot: RobotParams | None = None, h: float = 1e-3, gains=None
+    ) -> None:
         self.robot = robot or RobotParams()
         self.gait = gait
         self.ctrl = Wang2012Controller(self.robot, reference=gait, m1=m1, gains=gains)
@@ -116,8 +117,9 @@ class RestrictedPoincareMap:
             a, b = q.copy(), q.copy()
             a[j] += eps
             b[j] -= eps
-            J[:, k] = (self.ctrl.ankle_error(a, z, qd, z)[0]
-                       - self.ctrl.ankle_error(b, z, qd, z)[0]) / (2 * eps)
+            J[:, k] = (
+                self.ctrl.ankle_error(a, z, qd, z)[0] - self.ctrl.ankle_error(b, z, qd, z)[0]
+            ) / (2 * eps)
         return J
 
     def _omega_jacobian(self, q) -> np.ndarray:
@@ -240,9 +242,13 @@ class RestrictedPoincareMap:
         fz = W[:, 2]
         ft = np.hypot(W[:, 0], W[:, 1])
         ratio = np.where(fz > 0, ft / np.maximum(fz, 1e-300), np.inf)
-        out = {"min_normal_force": float(fz.min()), "max_friction_ratio": float(ratio.max()),
-               "max_yaw_moment": float(np.abs(W[:, 5]).max()), "samples": int(len(W)),
-               "x_next": [float(v) for v in x_next]}
+        out = {
+            "min_normal_force": float(fz.min()),
+            "max_friction_ratio": float(ratio.max()),
+            "max_yaw_moment": float(np.abs(W[:, 5]).max()),
+            "samples": int(len(W)),
+            "x_next": [float(v) for v in x_next],
+        }
         if mu is not None:
             out["within_friction"] = bool(out["max_friction_ratio"] <= mu)
         return out
@@ -256,8 +262,9 @@ class RestrictedPoincareMap:
             e = np.zeros(3)
             e[k] = d[k]
             A[:, k] = (self(self.x_star + e) - self(self.x_star - e)) / (2 * d[k])
-        return PoincareResult(self.ctrl.m1.copy(), self.x_star, A, np.linalg.eigvals(A),
-                              p0 - self.x_star)
+        return PoincareResult(
+            self.ctrl.m1.copy(), self.x_star, A, np.linalg.eigvals(A), p0 - self.x_star
+        )
 
 
 def linearize_point(point: dict) -> dict:
@@ -268,7 +275,12 @@ def linearize_point(point: dict) -> dict:
 
     gait = ReferenceGait.load(point.get("gait"))
     r = RestrictedPoincareMap(gait, m1=np.asarray(point["m1"], float)).linearize()
-    return {"m1": [float(v) for v in point["m1"]], "spectral_radius": r.spectral_radius,
-            "stable": r.stable, "transient_gain": r.transient_gain(),
-            "eigenvalues": [[float(e.real), float(e.imag)] for e in r.eigenvalues],
-            "A": r.A.tolist(), "fixed_point_residual": float(np.abs(r.residual).max())}
+    return {
+        "m1": [float(v) for v in point["m1"]],
+        "spectral_radius": r.spectral_radius,
+        "stable": r.stable,
+        "transient_gain": r.transient_gain(),
+        "eigenvalues": [[float(e.real), float(e.imag)] for e in r.eigenvalues],
+        "A": r.A.tolist(),
+        "fixed_point_residual": float(np.abs(r.residual).max()),
+    }

@@ -36,8 +36,7 @@ def locked(path: str | Path, exclusive: bool, create: bool = False) -> Iterator[
     """An open descriptor of ``path`` under a shared or exclusive `flock`; None when the file
     does not exist and ``create`` is False. OS errors are one `InvalidInput`."""
     path = Path(path)
-    flags = (os.O_RDWR | os.O_APPEND | (os.O_CREAT if create else 0)) if exclusive \
-        else os.O_RDONLY
+    flags = (os.O_RDWR | os.O_APPEND | (os.O_CREAT if create else 0)) if exclusive else os.O_RDONLY
     try:
         mode = os.stat(path).st_mode
     except OSError:
@@ -50,8 +49,7 @@ def locked(path: str | Path, exclusive: bool, create: bool = False) -> Iterator[
         fd = os.open(path, flags, 0o644)
     except FileNotFoundError:
         if create:
-            raise InvalidInput(f"cannot create results file {path}: no such directory") \
-                from None
+            raise InvalidInput(f"cannot create results file {path}: no such directory") from None
         yield None
         return
     except OSError as e:
@@ -78,8 +76,9 @@ def split_lines(data: bytes, path: Path, what: str) -> tuple[list[str], str | No
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:
-        raise InvalidInput(f"{path} is not a {what} file (not UTF-8 text); use another "
-                           "--out") from None
+        raise InvalidInput(
+            f"{path} is not a {what} file (not UTF-8 text); use another --out"
+        ) from None
     lines = text.split("\n")
     tail = lines.pop()  # "" when the file ends with a newline
     return lines, (tail or None)
@@ -157,10 +156,15 @@ class RecordFile:
     refused). ``mismatch``: the message when the file's header differs (default: one naming
     ``what``)."""
 
-    def __init__(self, path: str | Path | None, header: dict[str, Any],
-                 key: Callable[[dict[str, Any]], Hashable], what: str = "record",
-                 mismatch: str | None = None,
-                 fields: Mapping[str, type | tuple[type, ...]] | None = None) -> None:
+    def __init__(
+        self,
+        path: str | Path | None,
+        header: dict[str, Any],
+        key: Callable[[dict[str, Any]], Hashable],
+        what: str = "record",
+        mismatch: str | None = None,
+        fields: Mapping[str, type | tuple[type, ...]] | None = None,
+    ) -> None:
         self.path = Path(path) if path else None
         # through JSON once, so that it compares equal to the header read back
         self.header = json.loads(json.dumps(header))
@@ -172,8 +176,7 @@ class RecordFile:
 
     def _refuse(self, n: int, why: str) -> InvalidInput:
         noun = self.what if self.what.endswith("record") else f"{self.what} record"
-        return InvalidInput(f"{self.path}:{n} holds no {noun} ({why}); use "
-                            "another --out")
+        return InvalidInput(f"{self.path}:{n} holds no {noun} ({why}); use another --out")
 
     def open(self) -> dict[Hashable, dict[str, Any]]:
         if self.path is None:
@@ -207,9 +210,11 @@ class RecordFile:
             if recs[0][1] != self.header:
                 if self.mismatch is not None:
                     raise InvalidInput(f"{self.path} {self.mismatch}")
-                raise InvalidInput(f"{self.path} holds a {self.what} file with other "
-                                   f"settings (its first line differs from {head}); use "
-                                   "another --out or the same settings to resume it")
+                raise InvalidInput(
+                    f"{self.path} holds a {self.what} file with other "
+                    f"settings (its first line differs from {head}); use "
+                    "another --out or the same settings to resume it"
+                )
             stored = {}
             for n, r in recs[1:]:
                 stored[self._check(n, r)] = r
@@ -246,8 +251,7 @@ class RecordFile:
         for f, t in self.fields.items():
             v, types = r.get(f), (t if isinstance(t, tuple) else (t,))
             if not isinstance(v, types) or (isinstance(v, bool) and bool not in types):
-                raise self._refuse(n, f"no {f!r} of type "
-                                      f"{' or '.join(x.__name__ for x in types)}")
+                raise self._refuse(n, f"no {f!r} of type {' or '.join(x.__name__ for x in types)}")
         try:
             k = self.key(r)
             hash(k)

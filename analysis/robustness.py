@@ -35,8 +35,7 @@ class RobustnessSettings:
 
     def __post_init__(self) -> None:
         if self.samples < 1 or self.steps < 1:
-            raise InvalidInput(f"samples and steps must be >= 1, got {self.samples}, "
-                               f"{self.steps}")
+            raise InvalidInput(f"samples and steps must be >= 1, got {self.samples}, {self.steps}")
         if not (math.isfinite(self.scale) and self.scale >= 0):
             raise InvalidInput(f"scale must be a finite number >= 0, got {self.scale}")
         if self.friction is not None:
@@ -57,8 +56,8 @@ def _scaled_robot(factor: float) -> dict[str, Any]:
         v = getattr(r, f.name)
         if dataclasses.is_dataclass(v) and hasattr(v, "mass") and hasattr(v, "inertia"):
             changes[f.name] = dataclasses.replace(
-                v, mass=v.mass * factor,
-                inertia=tuple(float(x) * factor for x in v.inertia))
+                v, mass=v.mass * factor, inertia=tuple(float(x) * factor for x in v.inertia)
+            )
     return dataclasses.replace(r, **changes).to_dict()
 
 
@@ -71,20 +70,30 @@ def samples(s: RobustnessSettings) -> list[dict[str, Any]]:
     draws = []
     for _ in range(s.samples):
         u = rng.uniform(-1.0, 1.0, 3) * s.scale
-        d = {"perturb": {k: float(PAPER_PERTURBATION[k] * u[i])
-                         for i, k in enumerate(("q2", "dq2", "dtheta"))}}
-        d["friction"] = (float(rng.uniform(*s.friction)) if s.friction is not None else None)
-        d["mass"] = (float(1.0 + rng.uniform(-s.mass_error, s.mass_error))
-                     if s.mass_error > 0 else None)
+        d = {
+            "perturb": {
+                k: float(PAPER_PERTURBATION[k] * u[i])
+                for i, k in enumerate(("q2", "dq2", "dtheta"))
+            }
+        }
+        d["friction"] = float(rng.uniform(*s.friction)) if s.friction is not None else None
+        d["mass"] = (
+            float(1.0 + rng.uniform(-s.mass_error, s.mass_error)) if s.mass_error > 0 else None
+        )
         draws.append(d)
     nominal = RobotParams().to_dict()
     pts = []
     for b in s.backends:
         for i, d in enumerate(draws):
-            spec = RunSpec(backend=b, controller=s.controller, steps=s.steps,
-                           perturb=d["perturb"], friction=d["friction"],
-                           robot=None if d["mass"] is None else _scaled_robot(d["mass"]),
-                           model=None if d["mass"] is None else nominal)
+            spec = RunSpec(
+                backend=b,
+                controller=s.controller,
+                steps=s.steps,
+                perturb=d["perturb"],
+                friction=d["friction"],
+                robot=None if d["mass"] is None else _scaled_robot(d["mass"]),
+                model=None if d["mass"] is None else nominal,
+            )
             pts.append({"sample": i, "mass_factor": d["mass"], "spec": spec.to_dict()})
     return pts
 
@@ -95,9 +104,13 @@ def run_point(point: dict) -> dict:
 
     r = run(RunSpec.from_dict(point["spec"]))
     m = r.metrics
-    return {"steps_completed": m["steps_completed"], "reason": m["reason"],
-            "detail": m["detail"], "walked": m["reason"] == "steps",
-            "fall_time": m.get("fall_time")}
+    return {
+        "steps_completed": m["steps_completed"],
+        "reason": m["reason"],
+        "detail": m["detail"],
+        "walked": m["reason"] == "steps",
+        "fall_time": m.get("fall_time"),
+    }
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -120,12 +133,20 @@ def summarise(s: RobustnessSettings, records: list[dict]) -> dict[str, Any]:
         errs = [r for r in recs if "error" in r]
         lo, hi = wilson(len(ok), len(recs))
         out["engines"][b] = {
-            "samples": len(recs), "walked": len(ok), "fraction": len(ok) / max(len(recs), 1),
-            "ci95": [lo, hi], "errors": len(errs),
-            "failures": [{"sample": r["point"]["sample"],
-                          "steps": r.get("result", {}).get("steps_completed"),
-                          "why": r.get("error") or r["result"]["detail"]}
-                         for r in recs if r not in ok],
+            "samples": len(recs),
+            "walked": len(ok),
+            "fraction": len(ok) / max(len(recs), 1),
+            "ci95": [lo, hi],
+            "errors": len(errs),
+            "failures": [
+                {
+                    "sample": r["point"]["sample"],
+                    "steps": r.get("result", {}).get("steps_completed"),
+                    "why": r.get("error") or r["result"]["detail"],
+                }
+                for r in recs
+                if r not in ok
+            ],
         }
     return out
 
@@ -144,10 +165,12 @@ def plot(summary: dict[str, Any], path) -> Any:
     ax.set_ylim(0, 1.05)
     st = summary["settings"]
     ax.set_ylabel(f"fraction walking {st['steps']} steps")
-    ax.set_title(f"{st['samples']} samples, ±{st['scale']:g}× the paper's perturbation"
-                 + (f", friction {st['friction']}" if st["friction"] else "")
-                 + (f", mass ±{100 * st['mass_error']:g} %" if st["mass_error"] else ""),
-                 fontsize=9)
+    ax.set_title(
+        f"{st['samples']} samples, ±{st['scale']:g}× the paper's perturbation"
+        + (f", friction {st['friction']}" if st["friction"] else "")
+        + (f", mass ±{100 * st['mass_error']:g} %" if st["mass_error"] else ""),
+        fontsize=9,
+    )
     return save(fig, path, 130)
 
 
@@ -159,8 +182,12 @@ _STEP2_START, _STEP_T = 0.752, 0.75
 
 
 def _push(fx: float, fy: float, phase: float) -> dict[str, Any]:
-    return {"body": "torso", "force": [float(fx), float(fy), 0.0],
-            "start": round(_STEP2_START + phase * _STEP_T, 4), "duration": 0.1}
+    return {
+        "body": "torso",
+        "force": [float(fx), float(fy), 0.0],
+        "start": round(_STEP2_START + phase * _STEP_T, 4),
+        "duration": 0.1,
+    }
 
 
 def case_table() -> list[tuple[str, str, dict[str, Any]]]:
@@ -174,8 +201,11 @@ def case_table() -> list[tuple[str, str, dict[str, Any]]]:
         ("model", "mass +10 %", {"robot": me.scaled_robot(1.1)}),
         ("model", "mass −10 %", {"robot": me.scaled_robot(0.9)}),
         ("model", "3 kg payload at the trunk's centre of mass", {"robot": me.payload_robot(3.0)}),
-        ("model", "3 kg payload on top of the trunk (0.40 m)",
-         {"robot": me.payload_robot(3.0, (0.0, 0.0, 0.40))}),
+        (
+            "model",
+            "3 kg payload on top of the trunk (0.40 m)",
+            {"robot": me.payload_robot(3.0, (0.0, 0.0, 0.40))},
+        ),
         ("model", "3 kg payload 7.5 cm forward", {"robot": me.payload_robot(3.0, (0.075, 0, 0.2))}),
         ("model", "trunk CoM 2 cm forward", {"robot": me.com_offset_robot((0.02, 0.0, 0.0))}),
         ("model", "trunk CoM 2 cm sideways", {"robot": me.com_offset_robot((0.0, 0.02, 0.0))}),
@@ -195,8 +225,11 @@ def case_table() -> list[tuple[str, str, dict[str, Any]]]:
         ("push", f"forward 50 N at 40 % of step 2, {push}", {"pushes": [_push(50, 0, 0.4)]}),
         ("push", f"backward 50 N at 40 % of step 2, {push}", {"pushes": [_push(-50, 0, 0.4)]}),
         ("sensor", "joint angles ±1 mrad (uniform, every tick)", {"params": {"joint_noise": 1e-3}}),
-        ("sensor", "joint angles ±3 mrad, rates ±0.03 rad/s",
-         {"params": {"joint_noise": 3e-3, "rate_noise": 0.03}}),
+        (
+            "sensor",
+            "joint angles ±3 mrad, rates ±0.03 rad/s",
+            {"params": {"joint_noise": 3e-3, "rate_noise": 0.03}},
+        ),
     ]
 
 
@@ -208,18 +241,25 @@ def table_laws() -> dict[str, dict[str, Any]]:
 
 
 #: the cases of the issue's own table (`case_table` labels); the table runs them first
-ISSUE_CASES = ("the gait's own start", "mass +10 %", "mass −10 %",
-               "3 kg payload at the trunk's centre of mass", "friction μ 0.4",
-               "θ̇ − 0.05 rad/s", "q1 + 0.02 rad (stance ankle yaw)",
-               "lateral 20 N at 40 % of step 2, push on the trunk, 0.1 s",
-               "lateral 50 N at 40 % of step 2, push on the trunk, 0.1 s",
-               "lateral 100 N at 40 % of step 2, push on the trunk, 0.1 s",
-               "forward 50 N at 40 % of step 2, push on the trunk, 0.1 s",
-               "joint angles ±1 mrad (uniform, every tick)")
+ISSUE_CASES = (
+    "the gait's own start",
+    "mass +10 %",
+    "mass −10 %",
+    "3 kg payload at the trunk's centre of mass",
+    "friction μ 0.4",
+    "θ̇ − 0.05 rad/s",
+    "q1 + 0.02 rad (stance ankle yaw)",
+    "lateral 20 N at 40 % of step 2, push on the trunk, 0.1 s",
+    "lateral 50 N at 40 % of step 2, push on the trunk, 0.1 s",
+    "lateral 100 N at 40 % of step 2, push on the trunk, 0.1 s",
+    "forward 50 N at 40 % of step 2, push on the trunk, 0.1 s",
+    "joint angles ±1 mrad (uniform, every tick)",
+)
 
 
-def table_points(backends=("pinocchio", "pybullet", "dart"), laws=("robust", "paper"),
-                 steps: int = 20) -> list[dict[str, Any]]:
+def table_points(
+    backends=("pinocchio", "pybullet", "dart"), laws=("robust", "paper"), steps: int = 20
+) -> list[dict[str, Any]]:
     """One sweep point per case, law and engine, law by law (the first law's issue cases,
     then its other cases, then the next law's), so that a study cut short has the issue's
     table for the first law."""
@@ -233,8 +273,13 @@ def table_points(backends=("pinocchio", "pybullet", "dart"), laws=("robust", "pa
             raise InvalidInput(f"unknown law {law!r}; valid: {', '.join(known)}")
     pts = []
     table = list(enumerate(case_table()))
-    order = [(law, c) for law in laws for first in (True, False) for c in table
-             if (c[1][1] in ISSUE_CASES) == first]
+    order = [
+        (law, c)
+        for law in laws
+        for first in (True, False)
+        for c in table
+        if (c[1][1] in ISSUE_CASES) == first
+    ]
     for law, (i, (group, label, fields)) in order:
         for b in backends:
             f = dict(fields)
@@ -242,8 +287,9 @@ def table_points(backends=("pinocchio", "pybullet", "dart"), laws=("robust", "pa
                 f["model"] = nominal
             params = {**known[law], **f.pop("params", {})}
             spec = RunSpec(backend=b, steps=steps, params=params, **f)
-            pts.append({"case": i, "group": group, "label": label, "law": law,
-                        "spec": spec.to_dict()})
+            pts.append(
+                {"case": i, "group": group, "label": label, "law": law, "spec": spec.to_dict()}
+            )
     return pts
 
 
@@ -256,13 +302,19 @@ def run_table_point(point: dict) -> dict:
     m = r.metrics
     tr = r.sim.trajectory
     sat = m.get("saturation") or tr.saturation()
-    out = {"steps_completed": m["steps_completed"], "reason": m["reason"],
-           "detail": m["detail"], "walked": m["reason"] == "steps",
-           "fall_time": m.get("fall_time"), "mean_speed": m.get("mean_speed"),
-           "saturated_ticks": sat["ticks"], "saturated_joints": sat["per_joint"],
-           "max_torque_over_limit": sat["max_torque_over_limit"],
-           "max_torque": float(np.abs(tr.torques).max()) if len(tr) else None,
-           "ticks": len(tr)}
+    out = {
+        "steps_completed": m["steps_completed"],
+        "reason": m["reason"],
+        "detail": m["detail"],
+        "walked": m["reason"] == "steps",
+        "fall_time": m.get("fall_time"),
+        "mean_speed": m.get("mean_speed"),
+        "saturated_ticks": sat["ticks"],
+        "saturated_joints": sat["per_joint"],
+        "max_torque_over_limit": sat["max_torque_over_limit"],
+        "max_torque": float(np.abs(tr.torques).max()) if len(tr) else None,
+        "ticks": len(tr),
+    }
     secs = m.get("sections") or []
     if secs:
         out["last_dtheta_error"] = secs[-1]["dtheta_error"]
@@ -279,8 +331,11 @@ def table_key() -> dict[str, Any]:
 
     from ..controllers.reference_gait import default_path
 
-    return {"study": "robustness-table", "version": TABLE_VERSION,
-            "gait_sha256": hashlib.sha256(default_path().read_bytes()).hexdigest()}
+    return {
+        "study": "robustness-table",
+        "version": TABLE_VERSION,
+        "gait_sha256": hashlib.sha256(default_path().read_bytes()).hexdigest(),
+    }
 
 
 #: bumped when the cases, the laws or what a record holds change
@@ -311,14 +366,21 @@ def summarise_table(records: list[dict]) -> dict[str, Any]:
         p = r["point"]
         b, law = p["spec"]["backend"], p["law"]
         row = rows.setdefault(p["case"], {"group": p["group"], "label": p["label"], "runs": {}})
-        res = r.get("result") or {"walked": False, "reason": "error", "detail": r.get("error"),
-                                  "steps_completed": None, "saturated_ticks": None}
+        res = r.get("result") or {
+            "walked": False,
+            "reason": "error",
+            "detail": r.get("error"),
+            "steps_completed": None,
+            "saturated_ticks": None,
+        }
         row["runs"].setdefault(law, {})[b] = res
         f = frac.setdefault(law, {}).setdefault(b, [0, 0])
         f[0] += bool(res.get("walked"))
         f[1] += 1
-    fractions = {law: {b: {"walked": k, "runs": n, "ci95": list(wilson(k, n))}
-                       for b, (k, n) in d.items()} for law, d in frac.items()}
+    fractions = {
+        law: {b: {"walked": k, "runs": n, "ci95": list(wilson(k, n))} for b, (k, n) in d.items()}
+        for law, d in frac.items()
+    }
     return {"rows": [rows[i] for i in sorted(rows)], "fractions": fractions}
 
 
@@ -333,16 +395,25 @@ def _cell(res: dict | None, steps: int) -> str:
         v = res.get("mean_speed")
         return f"{steps}" + (f" ({v:.2f} m/s)" if v else "") + s
     why = res.get("detail") or res.get("reason")
-    short = ("rotated" if "rotated" in why else "diverged" if "not finite" in why
-             else "body contact" if "non-sole" in why else res.get("reason"))
+    short = (
+        "rotated"
+        if "rotated" in why
+        else "diverged"
+        if "not finite" in why
+        else "body contact"
+        if "non-sole" in why
+        else res.get("reason")
+    )
     return f"{res['reason']} after {res['steps_completed']} ({short}){s}"
 
 
 def table_markdown(summary: dict[str, Any], steps: int = 20) -> str:
     """The README table: a row per case, a column per law and engine."""
     laws = list(summary["fractions"])
-    engines = sorted({b for d in summary["fractions"].values() for b in d},
-                     key=["pinocchio", "pybullet", "dart"].index)
+    engines = sorted(
+        {b for d in summary["fractions"].values() for b in d},
+        key=["pinocchio", "pybullet", "dart"].index,
+    )
     head = "| case | " + " | ".join(f"{law}: {b}" for law in laws for b in engines) + " |"
     lines = [head, "|" + "---|" * (1 + len(laws) * len(engines))]
     for row in summary["rows"]:
@@ -364,18 +435,29 @@ def _table_command():
 
     @click.command("robustness-table")
     @click.option("--backends", "backends_", default="pinocchio,pybullet,dart", show_default=True)
-    @click.option("--laws", default="robust,paper", show_default=True,
-                  help="paper (the paper's law) and/or robust (wang2012.ROBUST_LAW)")
+    @click.option(
+        "--laws",
+        default="robust,paper",
+        show_default=True,
+        help="paper (the paper's law) and/or robust (wang2012.ROBUST_LAW)",
+    )
     @click.option("--steps", type=int, default=20, show_default=True)
     @click.option("--jobs", type=int, default=None, help="local workers [default: every core]")
     @click.option("--scheduler", default=None, help="address of an existing Dask scheduler")
-    @click.option("--out", type=click.Path(dir_okay=False), default=None,
-                  help="results file (JSON lines, written as each run ends; resumes)")
-    @click.option("--markdown", type=click.Path(dir_okay=False), default=None,
-                  help="write the table (Markdown) here")
+    @click.option(
+        "--out",
+        type=click.Path(dir_okay=False),
+        default=None,
+        help="results file (JSON lines, written as each run ends; resumes)",
+    )
+    @click.option(
+        "--markdown",
+        type=click.Path(dir_okay=False),
+        default=None,
+        help="write the table (Markdown) here",
+    )
     @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-    def robustness_table(backends_, laws, steps, jobs, scheduler, out, markdown,
-                         as_json) -> None:
+    def robustness_table(backends_, laws, steps, jobs, scheduler, out, markdown, as_json) -> None:
         """The robustness table: every case (model error, payload, CoM, inertia, friction,
         starts, pushes by magnitude and phase, sensor noise) on every engine under the
         paper's law and the robust one, torque limits enforced, saturation counted."""
@@ -385,21 +467,30 @@ def _table_command():
         chosen = tuple(b.strip() for b in backends_.split(",") if b.strip())
         for b in chosen:
             if b not in available_backends():
-                raise InvalidInput(f"unknown backend {b!r}; valid: "
-                                   f"{', '.join(available_backends())}")
+                raise InvalidInput(
+                    f"unknown backend {b!r}; valid: {', '.join(available_backends())}"
+                )
         if steps < 1:
             raise InvalidInput(f"--steps must be >= 1, got {steps}")
-        pts = table_points(chosen, tuple(x.strip() for x in laws.split(",") if x.strip()),
-                           steps)
+        pts = table_points(chosen, tuple(x.strip() for x in laws.split(",") if x.strip()), steps)
         if markdown:
             from .records import check_writable
 
             check_writable(Path(markdown))  # refused in one line before any run
-        bar, stop = progress_bar("robustness-table", len(pts)) if not as_json else (
-            None, lambda: None)
+        bar, stop = (
+            progress_bar("robustness-table", len(pts)) if not as_json else (None, lambda: None)
+        )
         try:
-            recs = run_sweep(run_table_point, pts, out=out, key=table_key(), jobs=jobs,
-                             scheduler=scheduler, progress=bar, label="robustness-table")
+            recs = run_sweep(
+                run_table_point,
+                pts,
+                out=out,
+                key=table_key(),
+                jobs=jobs,
+                scheduler=scheduler,
+                progress=bar,
+                label="robustness-table",
+            )
         finally:
             stop()
         summary = summarise_table(recs)

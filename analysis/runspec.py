@@ -82,8 +82,9 @@ class RunSpec:
         h.ground(self.ground)
         if self.steps is None and self.duration is None:
             raise InvalidInput("a run needs steps or a duration")
-        if self.steps is not None and (isinstance(self.steps, bool) or int(self.steps) < 1
-                                       or int(self.steps) != self.steps):
+        if self.steps is not None and (
+            isinstance(self.steps, bool) or int(self.steps) < 1 or int(self.steps) != self.steps
+        ):
             raise InvalidInput(f"steps must be an integer >= 1, got {self.steps!r}")
         if self.duration is not None:
             d = _finite("duration", self.duration, 0.0, strict=True)
@@ -110,8 +111,9 @@ class RunSpec:
                 reject_unknown_fields(Push, q, "push field")
                 for k in ("body", "start", "duration"):
                     if k not in q:
-                        raise InvalidInput(f"a push needs {k} (fields: body, force, torque, "
-                                           f"start, duration)")
+                        raise InvalidInput(
+                            f"a push needs {k} (fields: body, force, torque, start, duration)"
+                        )
                 q = dict(q)
                 for k in ("force", "torque"):
                     v = q.get(k, (0.0, 0.0, 0.0))
@@ -120,8 +122,9 @@ class RunSpec:
                     q[k] = tuple(_finite(f"push {k}", x) for x in v)
                 q = Push(**q)
             if q.body not in LINK_NAMES:
-                raise InvalidInput(f"unknown body {q.body!r} for a push; valid: "
-                                   f"{', '.join(LINK_NAMES)}")
+                raise InvalidInput(
+                    f"unknown body {q.body!r} for a push; valid: {', '.join(LINK_NAMES)}"
+                )
             _finite("push start", q.start, 0.0)
             _finite("push duration", q.duration, 0.0, strict=True)
             pushes.append(q)
@@ -177,8 +180,9 @@ class RunSpec:
             else:
                 d = json.loads(text)
         except ValueError as e:
-            raise InvalidInput(f"run spec {str(p)!r} is not valid "
-                               f"{'TOML' if p.suffix == '.toml' else 'JSON'}: {e}") from None
+            raise InvalidInput(
+                f"run spec {str(p)!r} is not valid {'TOML' if p.suffix == '.toml' else 'JSON'}: {e}"
+            ) from None
         return cls.from_dict(d)
 
     def replace(self, **kw: Any) -> RunSpec:
@@ -234,8 +238,23 @@ def run(spec: RunSpec, progress=None, gait=None):
         gait = ReferenceGait.load(spec.gait) if spec.gait else None
     params = dict(spec.params)
     m1 = params.pop("m1", "default")
-    return walk(spec.backend, spec.controller, spec.steps, ground=ground, m1=m1,
-                perturb=spec.perturb or None, dt=spec.dt, robot=robot, gait=gait,
-                options=dict(spec.options), controller_params=params, progress=progress,
-                sink=spec.sink, model=model, friction=spec.friction, pushes=spec.pushes,
-                duration=spec.duration, meta={"spec": spec.to_dict()})
+    return walk(
+        spec.backend,
+        spec.controller,
+        spec.steps,
+        ground=ground,
+        m1=m1,
+        perturb=spec.perturb or None,
+        dt=spec.dt,
+        robot=robot,
+        gait=gait,
+        options=dict(spec.options),
+        controller_params=params,
+        progress=progress,
+        sink=spec.sink,
+        model=model,
+        friction=spec.friction,
+        pushes=spec.pushes,
+        duration=spec.duration,
+        meta={"spec": spec.to_dict()},
+    )

@@ -58,8 +58,13 @@ class ExtendedPoincareMap:
     """x_e = [q2, q̇2, θ̇, q0] -> the next section's x_e, over one right-stance step of the
     ideal model, world heading (module docstring); ``beta`` is β over the step."""
 
-    def __init__(self, gait, m1="default", robot: RobotParams | None = None,
-                 gains: Wang2012Gains | None = None) -> None:
+    def __init__(
+        self,
+        gait,
+        m1="default",
+        robot: RobotParams | None = None,
+        gains: Wang2012Gains | None = None,
+    ) -> None:
         self.pmap = RestrictedPoincareMap(gait, m1=parse_m1(m1), robot=robot, gains=gains)
         self.chain = self.pmap.chain
         # q0* = ψ*/2: at the section the swing foot is turned against the stance foot, which
@@ -123,12 +128,20 @@ class SteeringDesign:
         eigenvalues of A_e − F K_p (what eq. 48 reports), and those of D (A_e − F K_p), the
         loop that K_p would actually close when applied through the mirror."""
         Kp = self._dlqr(self.A_e, self.F, r)
-        return {"K": Kp, "eigenvalues": np.linalg.eigvals(self.A_e - self.F @ Kp),
-                "mirrored_loop_eigenvalues": np.linalg.eigvals(D_MIRROR @ (self.A_e - self.F @ Kp))}
+        return {
+            "K": Kp,
+            "eigenvalues": np.linalg.eigvals(self.A_e - self.F @ Kp),
+            "mirrored_loop_eigenvalues": np.linalg.eigvals(D_MIRROR @ (self.A_e - self.F @ Kp)),
+        }
 
     def to_dict(self) -> dict[str, Any]:
-        return {"version": DESIGN_VERSION, "A_e": self.A_e.tolist(), "F": self.F.tolist(),
-                "x_star": self.x_star.tolist(), "meta": self.meta}
+        return {
+            "version": DESIGN_VERSION,
+            "A_e": self.A_e.tolist(),
+            "F": self.F.tolist(),
+            "x_star": self.x_star.tolist(),
+            "meta": self.meta,
+        }
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SteeringDesign:
@@ -145,8 +158,15 @@ def _gait_of(d: dict | None):
 
     if d is None:
         return ReferenceGait.load()
-    return ReferenceGait(d["coefficients"], float(d["duration"]), d.get("params"),
-                         d.get("metrics"), d.get("robot"), d.get("variables"), d.get("design"))
+    return ReferenceGait(
+        d["coefficients"],
+        float(d["duration"]),
+        d.get("params"),
+        d.get("metrics"),
+        d.get("robot"),
+        d.get("variables"),
+        d.get("design"),
+    )
 
 
 def evaluate_point(point: dict) -> dict:
@@ -159,17 +179,30 @@ def evaluate_point(point: dict) -> dict:
     return {"next": m(np.asarray(point["xe"], float), beta).tolist()}
 
 
-def design_key(gait, m1, gains: Wang2012Gains | None, delta_x: float,
-               delta_beta: float) -> dict[str, Any]:
+def design_key(
+    gait, m1, gains: Wang2012Gains | None, delta_x: float, delta_beta: float
+) -> dict[str, Any]:
     """What decides a design: stored designs are reused only when all of it matches."""
-    return {"version": DESIGN_VERSION, "gait_sha256": _gait_digest(gait),
-            "m1": parse_m1(m1).tolist(), "gains": asdict(gains or Wang2012Gains()),
-            "delta_x": delta_x, "delta_beta": delta_beta}
+    return {
+        "version": DESIGN_VERSION,
+        "gait_sha256": _gait_digest(gait),
+        "m1": parse_m1(m1).tolist(),
+        "gains": asdict(gains or Wang2012Gains()),
+        "delta_x": delta_x,
+        "delta_beta": delta_beta,
+    }
 
 
-def design(gait=None, m1="default", gains: Wang2012Gains | None = None,
-           delta_x: float = 1e-4, delta_beta: float = 1e-3, jobs: int | None = None,
-           progress=None, scheduler: str | None = None) -> SteeringDesign:
+def design(
+    gait=None,
+    m1="default",
+    gains: Wang2012Gains | None = None,
+    delta_x: float = 1e-4,
+    delta_beta: float = 1e-3,
+    jobs: int | None = None,
+    progress=None,
+    scheduler: str | None = None,
+) -> SteeringDesign:
     """A_e and F by central differences on the ideal extended map at x_e* (steps
     ``delta_x`` on x, rad and rad/s; ``delta_beta`` on each β entry, rad): 6 + 20 map
     evaluations, a sweep (`analysis.sweep.run_sweep`) on ``jobs`` local workers (default:
@@ -190,16 +223,27 @@ def design(gait=None, m1="default", gains: Wang2012Gains | None = None,
         b = np.zeros(10)
         b[j] = delta_beta
         points += [(xs, b), (xs, -b)]
-    common = {"m1": parse_m1(m1).tolist(), "gains": asdict(gains) if gains else None,
-              "gait": None if shipped else gait.to_dict()}
-    recs = run_sweep(evaluate_point,
-                     [{"xe": p.tolist(), "beta": None if b is None else b.tolist(), **common}
-                      for p, b in points],
-                     jobs=jobs, scheduler=scheduler, progress=progress, label="steering design")
+    common = {
+        "m1": parse_m1(m1).tolist(),
+        "gains": asdict(gains) if gains else None,
+        "gait": None if shipped else gait.to_dict(),
+    }
+    recs = run_sweep(
+        evaluate_point,
+        [
+            {"xe": p.tolist(), "beta": None if b is None else b.tolist(), **common}
+            for p, b in points
+        ],
+        jobs=jobs,
+        scheduler=scheduler,
+        progress=progress,
+        label="steering design",
+    )
     bad = [r for r in recs if "error" in r]
     if bad:
-        raise SimulationFailed(f"the extended map failed at {len(bad)} of {len(recs)} points: "
-                               f"{bad[0]['error']}")
+        raise SimulationFailed(
+            f"the extended map failed at {len(bad)} of {len(recs)} points: {bad[0]['error']}"
+        )
     out = [np.asarray(r["result"]["next"], float) for r in recs]
     A = np.zeros((4, 4))
     for k in range(3):
@@ -213,9 +257,14 @@ def design(gait=None, m1="default", gains: Wang2012Gains | None = None,
     return SteeringDesign(A, F, xs, design_key(gait, m1, gains, delta_x, delta_beta))
 
 
-def default_design(gait=None, m1="default", gains: Wang2012Gains | None = None,
-                   cache: str | Path | None = None, jobs: int | None = None,
-                   progress=None) -> SteeringDesign:
+def default_design(
+    gait=None,
+    m1="default",
+    gains: Wang2012Gains | None = None,
+    cache: str | Path | None = None,
+    jobs: int | None = None,
+    progress=None,
+) -> SteeringDesign:
     """The stored design if it was made for this gait, M1 and gains (the shipped one is for
     the shipped gait, `WALKING_M1` and `Wang2012Gains()`), else a new one, stored in
     ``cache`` when given."""
@@ -245,9 +294,18 @@ class SteerResult:
     metrics: dict[str, Any]
 
 
-def steer(task, backend: str = "pinocchio", steps: int = 40, r: float = 5.0,
-          qsat: float = 9.0, m1="default", perturb: dict[str, float] | None = None,
-          design_: SteeringDesign | None = None, progress=None, **walk_kw) -> SteerResult:
+def steer(
+    task,
+    backend: str = "pinocchio",
+    steps: int = 40,
+    r: float = 5.0,
+    qsat: float = 9.0,
+    m1="default",
+    perturb: dict[str, float] | None = None,
+    design_: SteeringDesign | None = None,
+    progress=None,
+    **walk_kw,
+) -> SteerResult:
     """Walk ``steps`` steps under `wang2012-steer` with ``task`` (a
     `controllers.steering.SteeringTask`) on ``backend``, K = DLQR(r) of the ideal design
     (``design_``, default `default_design` for ``m1``); the other keywords go to
@@ -256,38 +314,75 @@ def steer(task, backend: str = "pinocchio", steps: int = 40, r: float = 5.0,
 
     d = design_ or default_design(m1=m1, gains=walk_kw.get("controller_params", {}).get("gains"))
     K = d.gain(r)
-    params = {**walk_kw.pop("controller_params", {}), "gain": K, "task": task, "qsat": qsat,
-              "x_star": d.x_star}
-    w = walk(backend, "wang2012-steer", steps, m1=m1, perturb=perturb, controller_params=params,
-             progress=progress, **walk_kw)
+    params = {
+        **walk_kw.pop("controller_params", {}),
+        "gain": K,
+        "task": task,
+        "qsat": qsat,
+        "x_star": d.x_star,
+    }
+    w = walk(
+        backend,
+        "wang2012-steer",
+        steps,
+        m1=m1,
+        perturb=perturb,
+        controller_params=params,
+        progress=progress,
+        **walk_kw,
+    )
     ctrl = w.controller
     imp, sec = ctrl.impacts, ctrl.sections
     mids = np.array([e["midpoint"] for e in imp])
     deg = np.degrees
     m: dict[str, Any] = {
         "task": task.name,
-        "steps_completed": w.metrics["steps_completed"], "fell": w.metrics["fell"],
-        "reason": w.metrics["reason"], "detail": w.metrics["detail"],
-        "r": r, "qsat_deg": qsat,
+        "steps_completed": w.metrics["steps_completed"],
+        "fell": w.metrics["fell"],
+        "reason": w.metrics["reason"],
+        "detail": w.metrics["detail"],
+        "r": r,
+        "qsat_deg": qsat,
         "closed_loop_eigenvalues": [complex(v) for v in d.closed_loop_eigenvalues(r)],
         "heading_deg": [float(deg(s["walking_heading"])) for s in sec],
         "q0_deg": [float(deg(s["q0"])) for s in sec],
         "command_deg": [float(deg(s["C"])) for s in sec],
         "midpoints": mids.tolist(),
-        "feet": [{"left": e["left"].tolist(), "right": e["right"].tolist(), "time": e["time"],
-                  "q_l_deg": float(deg(e["q_l"])), "q_r_deg": float(deg(e["q_r"]))}
-                 for e in imp],
+        "feet": [
+            {
+                "left": e["left"].tolist(),
+                "right": e["right"].tolist(),
+                "time": e["time"],
+                "q_l_deg": float(deg(e["q_l"])),
+                "q_r_deg": float(deg(e["q_r"])),
+            }
+            for e in imp
+        ],
         "final_heading_deg": float(deg(sec[-1]["walking_heading"])) if sec else None,
         "final_command_deg": float(deg(sec[-1]["C"])) if sec else None,
         "max_abs_beta": float(max((np.abs(s["beta"]).max() for s in sec), default=0.0)),
     }
     if sec:
-        m["final_heading_error_deg"] = float(deg(wrap_angle(sec[-1]["walking_heading"]
-                                                            - sec[-1]["C"])))
+        m["final_heading_error_deg"] = float(
+            deg(wrap_angle(sec[-1]["walking_heading"] - sec[-1]["C"]))
+        )
     m.update(task.report(mids))
-    m["walk"] = {k: v for k, v in w.metrics.items() if k in (
-        "max_zmp_error_settled", "max_stance_corner_height", "mean_speed", "sim_time",
-        "wall_time", "realtime_factor", "dt", "sink", "options")}
+    m["walk"] = {
+        k: v
+        for k, v in w.metrics.items()
+        if k
+        in (
+            "max_zmp_error_settled",
+            "max_stance_corner_height",
+            "mean_speed",
+            "sim_time",
+            "wall_time",
+            "realtime_factor",
+            "dt",
+            "sink",
+            "options",
+        )
+    }
     return SteerResult(w, m)
 
 

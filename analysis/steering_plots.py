@@ -67,5 +67,7 @@ def plot_steer(result, out_dir, robot: RobotParams, title: str = "") -> list[Pat
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
     tr = result.walk.sim.trajectory
-    return [plot_feet(result.metrics, d / "steer_feet.png", title),
-            plot_heading(tr, robot, d / "steer_heading.png")]
+    return [
+        plot_feet(result.metrics, d / "steer_feet.png", title),
+        plot_heading(tr, robot, d / "steer_heading.png"),
+    ]

@@ -67,8 +67,9 @@ def canonical(obj: Any) -> str:
 
 
 def key_hash(key: Any) -> str:
-    return hashlib.sha256(canonical({"sweep_version": SWEEP_VERSION, "key": key}).encode()
-                          ).hexdigest()[:16]
+    return hashlib.sha256(
+        canonical({"sweep_version": SWEEP_VERSION, "key": key}).encode()
+    ).hexdigest()[:16]
 
 
 #: how every record line begins (``json.dumps`` of ``{"key": ..., ...}``): a line cut short by
@@ -99,8 +100,7 @@ class _Follower:
             return []
         lines, tail = split_lines(data, self.path, "sweep results")
         out = []
-        for n, line in enumerate([*lines, *([tail] if tail and with_tail else [])],
-                                 self.lines + 1):
+        for n, line in enumerate([*lines, *([tail] if tail and with_tail else [])], self.lines + 1):
             if not line.strip():
                 continue
             try:
@@ -129,8 +129,10 @@ def _record_problem(rec: Any) -> str | None:
 
 
 def _not_a_record(path: Path, n: int, why: str) -> InvalidInput:
-    return InvalidInput(f"{path}:{n} is not a sweep record ({why}): not a results file of "
-                        "stridelab's sweeps; use another --out")
+    return InvalidInput(
+        f"{path}:{n} is not a sweep record ({why}): not a results file of "
+        "stridelab's sweeps; use another --out"
+    )
 
 
 def append_record(path: Path, rec: dict) -> None:
@@ -149,11 +151,20 @@ def _call(fn: Callable[[dict], Any], point: dict) -> dict:
         return {"error": f"{type(e).__name__}: {e}"}
 
 
-def run_sweep(fn: Callable[[dict], Any], points: Sequence[dict], *, out: str | Path | None = None,
-              key: Any = None, jobs: int | None = None, scheduler: str | None = None,
-              retries: int = 1, progress: Callable[[int, int], None] | None = None,
-              label: str = "sweep", client=None,
-              on_record: Callable[[dict], None] | None = None) -> list[dict]:
+def run_sweep(
+    fn: Callable[[dict], Any],
+    points: Sequence[dict],
+    *,
+    out: str | Path | None = None,
+    key: Any = None,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    retries: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+    label: str = "sweep",
+    client=None,
+    on_record: Callable[[dict], None] | None = None,
+) -> list[dict]:
     """Evaluate ``fn`` at every point not yet in ``out`` (module docstring); returns one record
     per point, in point order. ``jobs``: worker processes of a local cluster (default: every
     core; 1: in this process); ``scheduler``: the address of an existing Dask scheduler;
@@ -235,14 +246,18 @@ def run_sweep(fn: Callable[[dict], Any], points: Sequence[dict], *, out: str | P
             ours = [pc for pc in pcs if pc not in done and mine(pc)]
             if ours:
                 _submit_all(c, fn, ours, keep, retries, label)
+
         return evaluate
 
     todo_set = set(todo)
     try:
         if todo and client is not None:
             _share(todo, on_dask(client), done, refresh, claims is not None)
-        elif todo and scheduler is None and (jobs == 1 or (jobs is None and
-                                                            (os.cpu_count() or 1) == 1)):
+        elif (
+            todo
+            and scheduler is None
+            and (jobs == 1 or (jobs is None and (os.cpu_count() or 1) == 1))
+        ):
             _share(todo, in_process, done, refresh, claims is not None)
         elif todo:
             with sweep_client(jobs, scheduler, label) as c:
@@ -259,8 +274,13 @@ def run_sweep(fn: Callable[[dict], Any], points: Sequence[dict], *, out: str | P
 SHARE_POLL = 0.5  # s
 
 
-def _share(todo: list[str], evaluate: Callable[[list[str]], None], done: dict,
-           refresh: Callable[[], None], sharing: bool) -> None:
+def _share(
+    todo: list[str],
+    evaluate: Callable[[list[str]], None],
+    done: dict,
+    refresh: Callable[[], None],
+    sharing: bool,
+) -> None:
     """Evaluate the points of ``todo`` that no other process computes, then wait for those
     that others do: each is either found finished in the file or, when its process has
     ended without finishing it (its claim is free again), computed here."""
@@ -281,8 +301,9 @@ def check_jobs(jobs: int | None) -> None:
     """``jobs``: None (every core) or an integer from 1 to 4 per core; more local workers
     than that only share the cores (and each holds its own engines in memory)."""
     top = 4 * (os.cpu_count() or 1)
-    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, numbers.Integral)
-                             or not 1 <= jobs <= top):
+    if jobs is not None and (
+        isinstance(jobs, bool) or not isinstance(jobs, numbers.Integral) or not 1 <= jobs <= top
+    ):
         raise InvalidInput(f"jobs must be an integer from 1 to {top} (4 per core), got {jobs!r}")
 
 
@@ -291,8 +312,9 @@ class sweep_client:  # noqa: N801 - used as a context manager, like open()
     (``jobs`` single-threaded worker processes, default every core) or on the ``scheduler``
     at that address; None for ``jobs=1`` without a scheduler (run in this process)."""
 
-    def __init__(self, jobs: int | None = None, scheduler: str | None = None,
-                 label: str = "sweep") -> None:
+    def __init__(
+        self, jobs: int | None = None, scheduler: str | None = None, label: str = "sweep"
+    ) -> None:
         if scheduler is None:
             check_jobs(jobs)
         self.jobs, self.scheduler, self.label = jobs, scheduler, label
@@ -306,28 +328,39 @@ class sweep_client:  # noqa: N801 - used as a context manager, like open()
         try:
             from distributed import Client, LocalCluster
         except ImportError:  # pragma: no cover - a dependency of the package
-            raise InvalidInput("sweeps need dask.distributed (pip install "
-                               "'dask[distributed]')") from None
+            raise InvalidInput(
+                "sweeps need dask.distributed (pip install 'dask[distributed]')"
+            ) from None
         if self.scheduler is None:
             # workers are child processes: one thread each, their numerical libraries too
             for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
                 os.environ[v] = "1"
-            self.cluster = LocalCluster(n_workers=self.jobs or os.cpu_count() or 1,
-                                        threads_per_worker=1, processes=True,
-                                        dashboard_address="127.0.0.1:0",
-                                        silence_logs=logging.ERROR)
+            self.cluster = LocalCluster(
+                n_workers=self.jobs or os.cpu_count() or 1,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address="127.0.0.1:0",
+                silence_logs=logging.ERROR,
+            )
             self.client = Client(self.cluster)
-            print(f"stridelab {self.label}: local Dask cluster, "
-                  f"{len(self.cluster.workers)} workers, dashboard "
-                  f"{self.client.dashboard_link}", file=sys.stderr)
+            print(
+                f"stridelab {self.label}: local Dask cluster, "
+                f"{len(self.cluster.workers)} workers, dashboard "
+                f"{self.client.dashboard_link}",
+                file=sys.stderr,
+            )
         else:
             try:
                 self.client = Client(self.scheduler, timeout="10s")
             except (OSError, TimeoutError) as e:
-                raise InvalidInput(f"cannot reach the Dask scheduler at {self.scheduler!r}: "
-                                   f"{e}") from None
-            print(f"stridelab {self.label}: Dask scheduler {self.scheduler}, dashboard "
-                  f"{self.client.dashboard_link}", file=sys.stderr)
+                raise InvalidInput(
+                    f"cannot reach the Dask scheduler at {self.scheduler!r}: {e}"
+                ) from None
+            print(
+                f"stridelab {self.label}: Dask scheduler {self.scheduler}, dashboard "
+                f"{self.client.dashboard_link}",
+                file=sys.stderr,
+            )
         return self.client
 
     def __exit__(self, *exc) -> None:
@@ -343,10 +376,16 @@ def _submit_all(client, fn, todo: list[str], keep, retries: int, label: str) -> 
     futures = {}
     try:
         for pc in todo:
-            f = client.submit(_call, fn, json.loads(pc), pure=False, retries=retries,
-                              key=f"{label.replace(' ', '-')}-"
-                                  f"{hashlib.sha1(pc.encode()).hexdigest()[:12]}-"
-                                  f"{time.monotonic_ns()}")
+            f = client.submit(
+                _call,
+                fn,
+                json.loads(pc),
+                pure=False,
+                retries=retries,
+                key=f"{label.replace(' ', '-')}-"
+                f"{hashlib.sha1(pc.encode()).hexdigest()[:12]}-"
+                f"{time.monotonic_ns()}",
+            )
             futures[f] = pc
         for f in as_completed(futures):
             pc = futures.pop(f)
@@ -374,8 +413,14 @@ def progress_bar(label: str, total: int):
         TimeRemainingColumn,
     )
 
-    bar = Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                   console=Console(stderr=True), transient=True)
+    bar = Progress(
+        TextColumn(label),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    )
     task = bar.add_task(label, total=total)
     bar.start()
 

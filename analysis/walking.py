@@ -24,8 +24,11 @@ ZMP_SETTLE_TIME = 0.005
 #: Perturbation keys of `--perturb`: the paper coordinates q1..q14 and their rates, and θ̇
 #: (§6.2 perturbs q2, q̇2 and θ̇). Not q8..q13: the swing leg is placed so that the robot
 #: starts in double support (`initial_state`), which fixes them.
-PERTURB_KEYS = (tuple(f"q{i}" for i in (1, 2, 3, 4, 5, 6, 7, 14))
-                + tuple(f"dq{i}" for i in range(1, 15)) + ("dtheta",))
+PERTURB_KEYS = (
+    tuple(f"q{i}" for i in (1, 2, 3, 4, 5, 6, 7, 14))
+    + tuple(f"dq{i}" for i in range(1, 15))
+    + ("dtheta",)
+)
 
 
 def parse_perturbation(text: str | None) -> dict[str, float]:
@@ -37,8 +40,9 @@ def parse_perturbation(text: str | None) -> dict[str, float]:
     out = {}
     for item in text.split(","):
         if "=" not in item:
-            raise InvalidInput(f"perturbation {item!r} needs KEY=VALUE; keys: "
-                               f"{', '.join(PERTURB_KEYS)}")
+            raise InvalidInput(
+                f"perturbation {item!r} needs KEY=VALUE; keys: {', '.join(PERTURB_KEYS)}"
+            )
         k, v = (x.strip() for x in item.split("=", 1))
         if k not in PERTURB_KEYS:
             raise InvalidInput(f"unknown perturbation {k!r}; valid: {', '.join(PERTURB_KEYS)}")
@@ -51,8 +55,14 @@ def parse_perturbation(text: str | None) -> dict[str, float]:
     return out
 
 
-def initial_state(chain: StanceChain, gait, perturb: dict[str, float] | None = None,
-                  tol: float = 1e-12, sink: float = 0.0, swing_lift: float = 0.0) -> RobotState:
+def initial_state(
+    chain: StanceChain,
+    gait,
+    perturb: dict[str, float] | None = None,
+    tol: float = 1e-12,
+    sink: float = 0.0,
+    swing_lift: float = 0.0,
+) -> RobotState:
     """The gait's post-impact state in right stance with the stance sole at the origin,
     perturbed as in §6.2: δq2, δq̇2 and δθ̇ (through q̇3: θ̇ = −q̇3 − q̇4/2 on our axes, so
     q̇3 changes by −δθ̇ and θ̇ by +δθ̇); the swing-leg joints q8..q13 are
@@ -103,8 +113,12 @@ class WalkResult:
     controller: Any = None
 
 
-def walk_settings(backend: str, dt: float | None = None, sink: float | None = None,
-                  options: dict[str, Any] | None = None) -> tuple[float, float, dict[str, Any]]:
+def walk_settings(
+    backend: str,
+    dt: float | None = None,
+    sink: float | None = None,
+    options: dict[str, Any] | None = None,
+) -> tuple[float, float, dict[str, Any]]:
     """(dt, sink, options) for walking on ``backend``: what is given, else the backend's
     ``walk_defaults`` (`core.plant.Plant.walk_defaults`), else 1 ms, no sink, no options."""
     from ..core.registry import host
@@ -119,14 +133,27 @@ def walk_settings(backend: str, dt: float | None = None, sink: float | None = No
     return dt, sink, {**d.get("options", {}), **(options or {})}
 
 
-def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int | None = 20,
-         ground="rigid", m1="default", perturb: dict[str, float] | None = None,
-         dt: float | None = None, robot: RobotParams | None = None, gait=None,
-         options: dict[str, Any] | None = None, controller_params: dict[str, Any] | None = None,
-         progress=None, sink: float | None = None,
-         loop: LoopSettings | None = None, model: RobotParams | None = None,
-         friction: float | None = None, pushes=(), duration: float | None = None,
-         meta: dict[str, Any] | None = None) -> WalkResult:
+def walk(
+    backend: str = "pinocchio",
+    controller: str = "wang2012",
+    steps: int | None = 20,
+    ground="rigid",
+    m1="default",
+    perturb: dict[str, float] | None = None,
+    dt: float | None = None,
+    robot: RobotParams | None = None,
+    gait=None,
+    options: dict[str, Any] | None = None,
+    controller_params: dict[str, Any] | None = None,
+    progress=None,
+    sink: float | None = None,
+    loop: LoopSettings | None = None,
+    model: RobotParams | None = None,
+    friction: float | None = None,
+    pushes=(),
+    duration: float | None = None,
+    meta: dict[str, Any] | None = None,
+) -> WalkResult:
     """Walk ``steps`` steps from the gait's initial state on ``backend``. ``m1``: "default"
     is `controllers.wang2012.WALKING_M1` (what ``stridelab walk`` uses), None is M1 = 0;
     the controller's gains default to `Wang2012Gains()`, also the CLI's. ``dt``, ``sink``
@@ -173,19 +200,23 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int | 
 
     cls = host().controller(controller)
     if not getattr(cls, "walks", False):
-        walking = [n for n in host().names("controller")
-                   if getattr(host().controller(n), "walks", False)]
-        raise InvalidInput(f"controller {controller!r} does not walk (it never exchanges the "
-                           f"legs: its `walks` is False); walking controllers: "
-                           f"{', '.join(walking)}")
+        walking = [
+            n for n in host().names("controller") if getattr(host().controller(n), "walks", False)
+        ]
+        raise InvalidInput(
+            f"controller {controller!r} does not walk (it never exchanges the "
+            f"legs: its `walks` is False); walking controllers: "
+            f"{', '.join(walking)}"
+        )
     if isinstance(cls, type) and issubclass(cls, Wang2012Controller):  # the laws with an M1
         m1 = parse_m1(m1).tolist()  # "default" is WALKING_M1, None is M1 = 0
         params["m1"] = m1
     elif isinstance(m1, str) and m1 == "default":
         m1 = None
     elif m1 is not None and (isinstance(m1, str) or np.any(np.asarray(m1, float) != 0)):
-        raise InvalidInput(f"--m1 applies to wang2012 and its steering law only, not "
-                           f"{controller!r}")
+        raise InvalidInput(
+            f"--m1 applies to wang2012 and its steering law only, not {controller!r}"
+        )
     ctrl = make_controller(controller, model or robot, **params)
     chain = StanceChain(robot)
     s0 = initial_state(chain, gait, perturb, sink=sink, swing_lift=swing_lift)
@@ -196,12 +227,25 @@ def walk(backend: str = "pinocchio", controller: str = "wang2012", steps: int | 
             plant.push(q.body, q.force, q.torque, q.start, q.duration)
         if duration is None:
             duration = steps * gait.duration * 1.6 + 0.5
-        sim = simulate(plant, ctrl, s0, "right", duration, max_steps=steps,
-                       settings=loop or LoopSettings(), progress=progress,
-                       meta={"perturbation": perturb or {}, "m1": m1, "gait": gait.params,
-                             "sink": sink, "model": None if model is None else model.to_dict(),
-                             "pushes": [dataclasses.asdict(q) for q in pushes],
-                             **(meta or {})})
+        sim = simulate(
+            plant,
+            ctrl,
+            s0,
+            "right",
+            duration,
+            max_steps=steps,
+            settings=loop or LoopSettings(),
+            progress=progress,
+            meta={
+                "perturbation": perturb or {},
+                "m1": m1,
+                "gait": gait.params,
+                "sink": sink,
+                "model": None if model is None else model.to_dict(),
+                "pushes": [dataclasses.asdict(q) for q in pushes],
+                **(meta or {}),
+            },
+        )
     metrics = walk_metrics(sim, chain, gait)
     metrics.update({"dt": dt, "sink": sink, "options": options})
     return WalkResult(sim, metrics, ctrl)
@@ -270,10 +314,14 @@ def walk_metrics(sim: SimulationResult, chain: StanceChain, gait) -> dict[str, A
     out["theta_section"] = th_star
     out["section_fixed_point"] = x_star.tolist()
     out["sections"] = [
-        {"step": s["step"], "time": s["time"], "x": s["x"].tolist(),
-         "q2_error": float(s["x"][0] - x_star[0]),
-         "dq2_error": float(s["x"][1] - x_star[1]),
-         "dtheta_error": float(s["x"][2] - x_star[2])}
+        {
+            "step": s["step"],
+            "time": s["time"],
+            "x": s["x"].tolist(),
+            "q2_error": float(s["x"][0] - x_star[0]),
+            "dq2_error": float(s["x"][1] - x_star[1]),
+            "dtheta_error": float(s["x"][2] - x_star[2]),
+        }
         for s in sections
     ]
     out["q2_error_at_sections"] = [s["q2_error"] for s in out["sections"]]
@@ -306,13 +354,22 @@ def impact_headings(tr, model) -> dict[str, Any]:
         (pl, ql), (pr, qr) = f["left"], f["right"]
         a = mean_angle(ql, qr)
         q0.append(a if not q0 else q0[-1] + float(np.angle(np.exp(1j * (a - q0[-1])))))
-        rows.append({"time": float(tr.time[i]), "left": pl[:2].tolist(),
-                     "right": pr[:2].tolist(), "q_l_deg": float(np.degrees(ql)),
-                     "q_r_deg": float(np.degrees(qr))})
+        rows.append(
+            {
+                "time": float(tr.time[i]),
+                "left": pl[:2].tolist(),
+                "right": pr[:2].tolist(),
+                "q_l_deg": float(np.degrees(ql)),
+                "q_r_deg": float(np.degrees(qr)),
+            }
+        )
     mids = [(0.5 * (np.array(r["left"]) + np.array(r["right"]))).tolist() for r in rows]
-    return {"feet": rows, "midpoints": mids,
-            "impact_heading_deg": [float(np.degrees(v)) for v in q0],
-            "lateral_offset": float(mids[-1][1] - mids[0][1])}
+    return {
+        "feet": rows,
+        "midpoints": mids,
+        "impact_heading_deg": [float(np.degrees(v)) for v in q0],
+        "lateral_offset": float(mids[-1][1] - mids[0][1]),
+    }
 
 
 def poincare_crossings(tr, chain: StanceChain, th_star: float) -> list[dict[str, Any]]:
@@ -333,7 +390,8 @@ def poincare_crossings(tr, chain: StanceChain, th_star: float) -> list[dict[str,
             q = (1 - w) * ca.q + w * cb.q
             dq = (1 - w) * ca.dq + w * cb.dq
             x = np.array([q[1], dq[1], float(THETA_WEIGHTS @ dq)])
-            out.append({"step": step, "time": float((1 - w) * tr.time[i - 1] + w * tr.time[i]),
-                        "x": x})
+            out.append(
+                {"step": step, "time": float((1 - w) * tr.time[i - 1] + w * tr.time[i]), "x": x}
+            )
             seen.add(step)
     return out

@@ -217,16 +217,38 @@ class DartPlant(Plant):
 
     name = "dart"
     capabilities = frozenset(
-        {"rigid_contact", "snapshot", "contact_points", "body_contacts", "forward_dynamics",
-         "kinematics", "external_wrench"}
+        {
+            "rigid_contact",
+            "snapshot",
+            "contact_points",
+            "body_contacts",
+            "forward_dynamics",
+            "kinematics",
+            "external_wrench",
+        }
     )
     option_specs: ClassVar[tuple[OptionSpec, ...]] = (
-        OptionSpec("lcp_solver", "choice", "dantzig", "boxed LCP solver: Dantzig's pivoting "
-                   "or projected Gauss-Seidel", choices=LCP_SOLVERS),
-        OptionSpec("lcp_failure", "choice", "fallback", "when Dantzig fails: re-solve the step "
-                   "with PGS (counted) or raise SolverFailure", choices=LCP_FAILURE_POLICIES),
-        OptionSpec("collision_detector", "choice", "ode", "collision detector (see "
-                   "DETECTOR_NOTES)", choices=COLLISION_DETECTORS),
+        OptionSpec(
+            "lcp_solver",
+            "choice",
+            "dantzig",
+            "boxed LCP solver: Dantzig's pivoting or projected Gauss-Seidel",
+            choices=LCP_SOLVERS,
+        ),
+        OptionSpec(
+            "lcp_failure",
+            "choice",
+            "fallback",
+            "when Dantzig fails: re-solve the step with PGS (counted) or raise SolverFailure",
+            choices=LCP_FAILURE_POLICIES,
+        ),
+        OptionSpec(
+            "collision_detector",
+            "choice",
+            "ode",
+            "collision detector (see DETECTOR_NOTES)",
+            choices=COLLISION_DETECTORS,
+        ),
     )
     #: DART's own public members a closed plant refuses (its world is released)
     open_only: ClassVar[tuple[str, ...]] = ("time", "generalized_contact_forces")
@@ -379,8 +401,10 @@ class DartPlant(Plant):
         W = dart.dynamics.Frame.World()
         torso = sk.getBodyNode(BASE_LINK)
         found = []
-        for measured, nu in ((torso.getAngularVelocity(W, W), vel[0:3]),
-                             (torso.getLinearVelocity(W, W), vel[3:6])):
+        for measured, nu in (
+            (torso.getAngularVelocity(W, W), vel[0:3]),
+            (torso.getLinearVelocity(W, W), vel[3:6]),
+        ):
             if np.allclose(measured, nu, rtol=0, atol=1e-12):
                 found.append(False)
             elif np.allclose(measured, R @ nu, rtol=0, atol=1e-12):
@@ -476,8 +500,12 @@ class DartPlant(Plant):
         self._forces[:] = 0.0
         self._forces[self._dof] = tau
         sk = self._skel
-        before = (sk.getPositions(), sk.getVelocities(), sk.getAccelerations(),
-                  float(self._world.getTime()))
+        before = (
+            sk.getPositions(),
+            sk.getVelocities(),
+            sk.getAccelerations(),
+            float(self._world.getTime()),
+        )
         out = self._run_step()
         self._check_finite(out, before)
         if out and any(m in out for m in _LCP_FAILED):
@@ -487,7 +515,10 @@ class DartPlant(Plant):
                 raise SolverFailure(
                     f"DART's PGS solver produced no usable impulses at t = {before[3]:.6f} s "
                     f"(option lcp_solver='pgs'): {_first_line(out)}",
-                    time=before[3], positions=before[0], velocities=before[1], torques=tau,
+                    time=before[3],
+                    positions=before[0],
+                    velocities=before[1],
+                    torques=tau,
                 )
             if self.options["lcp_failure"] == "raise":
                 self._set_dart_state(*before)
@@ -495,7 +526,10 @@ class DartPlant(Plant):
                     f"DART's Dantzig LCP solver failed at t = {before[3]:.6f} s (option "
                     "lcp_failure='raise'; 'fallback' re-solves the step with PGS): "
                     f"{_first_line(out)}",
-                    time=before[3], positions=before[0], velocities=before[1], torques=tau,
+                    time=before[3],
+                    positions=before[0],
+                    velocities=before[1],
+                    torques=tau,
                 )
             self._set_dart_state(*before)
             self._use_lcp("pgs")
@@ -511,7 +545,10 @@ class DartPlant(Plant):
                 raise SolverFailure(
                     f"DART's LCP solvers failed at t = {before[3]:.6f} s, Dantzig and then "
                     f"PGS (option lcp_failure='fallback'): {_first_line(out)}",
-                    time=before[3], positions=before[0], velocities=before[1], torques=tau,
+                    time=before[3],
+                    positions=before[0],
+                    velocities=before[1],
+                    torques=tau,
                 )
             if not self._warned:
                 self._warned = True
@@ -671,14 +708,18 @@ class DartPlant(Plant):
             raise InvalidInput(
                 f"restore needs a snapshot of a dart plant, got {type(snapshot).__name__}"
             )
-        if (snapshot.robot != self.robot or snapshot.settings != self.settings
-                or snapshot.options != self._key()):
+        if (
+            snapshot.robot != self.robot
+            or snapshot.settings != self.settings
+            or snapshot.options != self._key()
+        ):
             raise InvalidInput(
                 "restore: the snapshot comes from a dart plant with other robot parameters, "
                 "settings or options"
             )
-        self._set_dart_state(snapshot.positions, snapshot.velocities,
-                             snapshot.accelerations, snapshot.time)
+        self._set_dart_state(
+            snapshot.positions, snapshot.velocities, snapshot.accelerations, snapshot.time
+        )
         self._contacts = dict(zip(SIDES, snapshot.foot_contacts, strict=True))
         self._body_contacts = snapshot.body_contacts
         self._gen_contact = snapshot.generalized_contact_forces.copy()
@@ -768,15 +809,23 @@ def _first_line(text: str) -> str:
 
 @hookimpl
 def stridelab_register_known_differences(register) -> None:
-    register("impact", "dart", 6.0,
-             "DART's boxed LCP stops the sole, but the velocity jump of the rest differs by "
-             "1-5 % of the landing speed at dt = 1 ms and 0.1-5 % at 0.25 ms (Dantzig; PGS "
-             "2-5 %), not shrinking with dt as ours does")
-    register("slide", "dart", 8.0,
-             "DART's Dantzig solver fixes each point's friction bounds before the normal "
-             "impulses settle: sliding points carry up to 6.5 μ f_n (measured over 12 "
-             "launches along x and y) while the foot's total stays near μ; with "
-             "lcp_solver='pgs' the feet never stick within 0.4 s")
+    register(
+        "impact",
+        "dart",
+        6.0,
+        "DART's boxed LCP stops the sole, but the velocity jump of the rest differs by "
+        "1-5 % of the landing speed at dt = 1 ms and 0.1-5 % at 0.25 ms (Dantzig; PGS "
+        "2-5 %), not shrinking with dt as ours does",
+    )
+    register(
+        "slide",
+        "dart",
+        8.0,
+        "DART's Dantzig solver fixes each point's friction bounds before the normal "
+        "impulses settle: sliding points carry up to 6.5 μ f_n (measured over 12 "
+        "launches along x and y) while the foot's total stays near μ; with "
+        "lcp_solver='pgs' the feet never stick within 0.4 s",
+    )
 
 
 @hookimpl

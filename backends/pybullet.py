@@ -197,7 +197,6 @@ _NO_LIMIT = 1e30
 _FAR = 1e4
 
 
-
 def _qrot(q, v) -> tuple[float, float, float]:
     """Rotate the 3-vector v by the unit quaternion q = (x, y, z, w), in plain floats (numpy's
     per-call overhead on 3-vectors is several microseconds, this is the hot path of `state`):
@@ -207,14 +206,18 @@ def _qrot(q, v) -> tuple[float, float, float]:
     tx = 2.0 * (y * vz - z * vy)
     ty = 2.0 * (z * vx - x * vz)
     tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz),
-            vz + w * tz + (x * ty - y * tx))
+    return (
+        vx + w * tx + (y * tz - z * ty),
+        vy + w * ty + (z * tx - x * tz),
+        vz + w * tz + (x * ty - y * tx),
+    )
 
 
 def _cross(a, b) -> np.ndarray:
     """a × b for 3-vectors (numpy 2's np.cross costs ~50 us per call on small arrays)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
 
 
 def _skew(a: np.ndarray) -> np.ndarray:
@@ -229,8 +232,14 @@ class PyBulletSnapshot:
 
     __slots__ = ("_plant", "state_id", "steps", "stepped", "quat_ref", "__weakref__")
 
-    def __init__(self, plant: PyBulletPlant, state_id: int, steps: int, stepped: bool,
-                 quat_ref: tuple[float, ...]) -> None:
+    def __init__(
+        self,
+        plant: PyBulletPlant,
+        state_id: int,
+        steps: int,
+        stepped: bool,
+        quat_ref: tuple[float, ...],
+    ) -> None:
         self._plant = weakref.ref(plant)
         self.state_id = state_id
         self.steps = steps
@@ -266,28 +275,76 @@ class PyBulletPlant(Plant):
         }
     )
     option_specs: ClassVar[tuple[OptionSpec, ...]] = (
-        OptionSpec("ground_shape", "choice", "box", "ground geometry: a 100 m box (4 contact "
-                   "points per flat sole at once) or a plane", choices=GROUND_SHAPES),
-        OptionSpec("contact_erp", "float", 0.08, "share of a contact's penetration removed per "
-                   "step", low=0.0, high=1.0),
-        OptionSpec("contact_slop", "float", 1e-5, "penetration (m) allowed without correction",
-                   low=0.0, high=0.1),
-        OptionSpec("solver_residual_threshold", "float", 1e-10, "Bullet stops its sweeps when "
-                   "the squared largest velocity change falls below this", low=0.0),
-        OptionSpec("cone_friction", "bool", True, "friction impulses projected on the cone "
-                   "(off: a box, |f_t| up to sqrt(2) mu f_n)"),
-        OptionSpec("friction_anchor", "bool", False, "pull sticking points back to where they "
-                   "touched down"),
-        OptionSpec("friction_erp", "float", 0.2, "anchor drift corrected per step (with "
-                   "friction_anchor only)", low=0.0, high=1.0),
-        OptionSpec("erp", "float", 0.2, "error reduction of non-contact constraints", low=0.0,
-                   high=1.0),
-        OptionSpec("split_impulse", "bool", True, "Bullet's split impulse (its multibody "
-                   "contacts ignore it)"),
-        OptionSpec("split_impulse_penetration_threshold", "float", -0.04, "penetration (m) "
-                   "beyond which split impulse acts", high=0.0),
-        OptionSpec("restitution_velocity_threshold", "float", 0.2, "impacts slower than this "
-                   "(m/s) are inelastic", low=0.0),
+        OptionSpec(
+            "ground_shape",
+            "choice",
+            "box",
+            "ground geometry: a 100 m box (4 contact points per flat sole at once) or a plane",
+            choices=GROUND_SHAPES,
+        ),
+        OptionSpec(
+            "contact_erp",
+            "float",
+            0.08,
+            "share of a contact's penetration removed per step",
+            low=0.0,
+            high=1.0,
+        ),
+        OptionSpec(
+            "contact_slop",
+            "float",
+            1e-5,
+            "penetration (m) allowed without correction",
+            low=0.0,
+            high=0.1,
+        ),
+        OptionSpec(
+            "solver_residual_threshold",
+            "float",
+            1e-10,
+            "Bullet stops its sweeps when the squared largest velocity change falls below this",
+            low=0.0,
+        ),
+        OptionSpec(
+            "cone_friction",
+            "bool",
+            True,
+            "friction impulses projected on the cone (off: a box, |f_t| up to sqrt(2) mu f_n)",
+        ),
+        OptionSpec(
+            "friction_anchor", "bool", False, "pull sticking points back to where they touched down"
+        ),
+        OptionSpec(
+            "friction_erp",
+            "float",
+            0.2,
+            "anchor drift corrected per step (with friction_anchor only)",
+            low=0.0,
+            high=1.0,
+        ),
+        OptionSpec(
+            "erp", "float", 0.2, "error reduction of non-contact constraints", low=0.0, high=1.0
+        ),
+        OptionSpec(
+            "split_impulse",
+            "bool",
+            True,
+            "Bullet's split impulse (its multibody contacts ignore it)",
+        ),
+        OptionSpec(
+            "split_impulse_penetration_threshold",
+            "float",
+            -0.04,
+            "penetration (m) beyond which split impulse acts",
+            high=0.0,
+        ),
+        OptionSpec(
+            "restitution_velocity_threshold",
+            "float",
+            0.2,
+            "impacts slower than this (m/s) are inelastic",
+            low=0.0,
+        ),
     )
     #: Walking the flat-foot laws (`analysis.walking.walk`), measured with `wang2012`,
     #: M1(1,1) = 2, 20 steps from 5 starts (the gait's, q2 ± 1e-3, θ̇ + 0.01, q̇2 + 0.01):
@@ -299,20 +356,25 @@ class PyBulletPlant(Plant):
     #: stance sole in contact on the first tick (Bullet reports none at zero depth, and a first
     #: tick in the air with fixed-sole torques spins the foot).
     walk_defaults: ClassVar[dict[str, Any]] = {
-        "dt": 5e-4, "sink": 1e-4, "options": {"contact_erp": 0.01}}
+        "dt": 5e-4,
+        "sink": 1e-4,
+        "options": {"contact_erp": 0.01},
+    }
 
     def __init__(self, robot: RobotParams, settings: PlantSettings, **options: Any) -> None:
         super().__init__(robot, settings, **options)
         self._cid = -1
         if settings.friction > BULLET_MAX_FRICTION:
             raise InvalidParameter(
-                "friction", settings.friction,
+                "friction",
+                settings.friction,
                 f"PyBullet clamps friction coefficients to {BULLET_MAX_FRICTION}",
             )
         soft = settings.ground.kind == "soft"
         if soft and settings.ground.damping < BULLET_DEFAULT_CONTACT_DAMPING:
             raise InvalidParameter(
-                "ground.damping", settings.ground.damping,
+                "ground.damping",
+                settings.ground.damping,
                 f"PyBullet's ground adds {BULLET_DEFAULT_CONTACT_DAMPING} N s/m to every soft "
                 "contact; the damping must be at least that",
             )
@@ -369,14 +431,20 @@ class PyBulletPlant(Plant):
                 physicsClientId=cid,
             )
             top = (0.0, 0.0, -GROUND_THICKNESS / 2)
-        self._ground = pb.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
-                                          basePosition=top, physicsClientId=cid)
+        self._ground = pb.createMultiBody(
+            baseMass=0.0, baseCollisionShapeIndex=shape, basePosition=top, physicsClientId=cid
+        )
         fd, path = tempfile.mkstemp(suffix=".urdf", prefix="stridelab_")
         try:
             with os.fdopen(fd, "w") as f:
                 f.write(self.robot.urdf())
-            self._body = pb.loadURDF(path, basePosition=(0.0, 0.0, _FAR), useFixedBase=False,
-                                     flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
+            self._body = pb.loadURDF(
+                path,
+                basePosition=(0.0, 0.0, _FAR),
+                useFixedBase=False,
+                flags=pb.URDF_USE_INERTIA_FROM_FILE,
+                physicsClientId=cid,
+            )
         finally:
             os.unlink(path)
         b = self._body
@@ -390,8 +458,10 @@ class PyBulletPlant(Plant):
         if missing:
             raise SimulationFailed(f"pybullet: the loaded URDF lacks joints {missing}")
         if len(by_joint) != len(JOINT_NAMES):
-            raise SimulationFailed(f"pybullet: URDF has joints {sorted(by_joint)}, expected "
-                                   f"exactly {list(JOINT_NAMES)}")
+            raise SimulationFailed(
+                f"pybullet: URDF has joints {sorted(by_joint)}, expected "
+                f"exactly {list(JOINT_NAMES)}"
+            )
         #: PyBullet joint index of each canonical joint
         self._jidx = [by_joint[n] for n in JOINT_NAMES]
         self._foot = {sd: by_link[FOOT_LINKS[sd]] for sd in SIDES}
@@ -399,30 +469,56 @@ class PyBulletPlant(Plant):
         self._link_names = {-1: BASE_LINK, **{j: n for n, j in by_link.items()}}
         self._link_index = {n: j for j, n in self._link_names.items()}
 
-        pb.changeDynamics(self._ground, -1, lateralFriction=1.0, spinningFriction=0.0,
-                          rollingFriction=0.0, restitution=1.0, physicsClientId=cid)
-        pb.changeDynamics(b, -1, linearDamping=0.0, angularDamping=0.0,
-                          maxJointVelocity=MAX_COORDINATE_VELOCITY,
-                          activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING,
-                          physicsClientId=cid)
+        pb.changeDynamics(
+            self._ground,
+            -1,
+            lateralFriction=1.0,
+            spinningFriction=0.0,
+            rollingFriction=0.0,
+            restitution=1.0,
+            physicsClientId=cid,
+        )
+        pb.changeDynamics(
+            b,
+            -1,
+            linearDamping=0.0,
+            angularDamping=0.0,
+            maxJointVelocity=MAX_COORDINATE_VELOCITY,
+            activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING,
+            physicsClientId=cid,
+        )
         for link in [-1, *range(len(by_joint))]:
             kw: dict[str, Any] = {}
             if link >= 0:
-                kw = dict(jointDamping=0.0, jointLowerLimit=-_NO_LIMIT,
-                          jointUpperLimit=_NO_LIMIT, jointLimitForce=0.0)
-            pb.changeDynamics(b, link, lateralFriction=float(s.friction), spinningFriction=0.0,
-                              rollingFriction=0.0, restitution=float(s.restitution),
-                              frictionAnchor=int(o["friction_anchor"]), physicsClientId=cid,
-                              **kw)
+                kw = dict(
+                    jointDamping=0.0,
+                    jointLowerLimit=-_NO_LIMIT,
+                    jointUpperLimit=_NO_LIMIT,
+                    jointLimitForce=0.0,
+                )
+            pb.changeDynamics(
+                b,
+                link,
+                lateralFriction=float(s.friction),
+                spinningFriction=0.0,
+                rollingFriction=0.0,
+                restitution=float(s.restitution),
+                frictionAnchor=int(o["friction_anchor"]),
+                physicsClientId=cid,
+                **kw,
+            )
         if s.ground.kind == "soft":
             for link in self._foot.values():
                 pb.changeDynamics(
-                    b, link, contactStiffness=float(s.ground.stiffness),
+                    b,
+                    link,
+                    contactStiffness=float(s.ground.stiffness),
                     contactDamping=float(s.ground.damping) - BULLET_DEFAULT_CONTACT_DAMPING,
                     physicsClientId=cid,
                 )
-        pb.setJointMotorControlArray(b, self._jidx, pb.VELOCITY_CONTROL,
-                                     forces=[0.0] * len(self._jidx), physicsClientId=cid)
+        pb.setJointMotorControlArray(
+            b, self._jidx, pb.VELOCITY_CONTROL, forces=[0.0] * len(self._jidx), physicsClientId=cid
+        )
 
         base = pb.getDynamicsInfo(b, -1, physicsClientId=cid)
         #: torso CoM (the base's inertial frame origin) in the torso frame
@@ -435,7 +531,8 @@ class PyBulletPlant(Plant):
             fi = pb.getDynamicsInfo(b, link, physicsClientId=cid)
             inertial_rotations.append(fi[4])
             self._sole_from_com[sd] = tuple(
-                (self.robot.sole_center_in_foot() - np.array(fi[3], float)).tolist())
+                (self.robot.sole_center_in_foot() - np.array(fi[3], float)).tolist()
+            )
         for r in inertial_rotations:
             if tuple(r) != (0.0, 0.0, 0.0, 1.0):
                 raise SimulationFailed(
@@ -455,8 +552,9 @@ class PyBulletPlant(Plant):
 
     def _clear_contacts(self, cid: int) -> None:
         """Empty every contact manifold (a fresh world's state), see the module docstring."""
-        pb.resetBasePositionAndOrientation(self._body, (0.0, 0.0, _FAR), (0.0, 0.0, 0.0, 1.0),
-                                           physicsClientId=cid)
+        pb.resetBasePositionAndOrientation(
+            self._body, (0.0, 0.0, _FAR), (0.0, 0.0, 0.0, 1.0), physicsClientId=cid
+        )
         pb.performCollisionDetection(physicsClientId=cid)
 
     def _read_state(self, cid: int) -> RobotState:
@@ -469,8 +567,11 @@ class PyBulletPlant(Plant):
         rc = _qrot(quat, self._c_t)
         wx, wy, wz = w
         pos = [p_com[i] - rc[i] for i in range(3)]
-        vel = [v_com[0] - (wy * rc[2] - wz * rc[1]), v_com[1] - (wz * rc[0] - wx * rc[2]),
-               v_com[2] - (wx * rc[1] - wy * rc[0])]
+        vel = [
+            v_com[0] - (wy * rc[2] - wz * rc[1]),
+            v_com[1] - (wz * rc[0] - wx * rc[2]),
+            v_com[2] - (wx * rc[1] - wy * rc[0]),
+        ]
         q = [j[0] for j in js]
         dq = [j[1] for j in js]
         if not all(map(math.isfinite, (*pos, *quat, *vel, *w, *q, *dq))):
@@ -490,14 +591,21 @@ class PyBulletPlant(Plant):
         v_com = np.asarray(state.base_lin_vel, float) + _cross(state.base_ang_vel, rc)
         try:
             self._clear_contacts(cid)
-            pb.resetBasePositionAndOrientation(self._body, p_com.tolist(), quat.tolist(),
-                                               physicsClientId=cid)
-            pb.resetBaseVelocity(self._body, v_com.tolist(),
-                                 np.asarray(state.base_ang_vel, float).tolist(),
-                                 physicsClientId=cid)
+            pb.resetBasePositionAndOrientation(
+                self._body, p_com.tolist(), quat.tolist(), physicsClientId=cid
+            )
+            pb.resetBaseVelocity(
+                self._body,
+                v_com.tolist(),
+                np.asarray(state.base_ang_vel, float).tolist(),
+                physicsClientId=cid,
+            )
             pb.resetJointStatesMultiDof(
-                self._body, self._jidx, [[float(x)] for x in state.q],
-                targetVelocities=[[float(x)] for x in state.dq], physicsClientId=cid,
+                self._body,
+                self._jidx,
+                [[float(x)] for x in state.q],
+                targetVelocities=[[float(x)] for x in state.dq],
+                physicsClientId=cid,
             )
             self._steps = 0
             self._stepped = False
@@ -510,8 +618,13 @@ class PyBulletPlant(Plant):
     def _step(self, torques: np.ndarray) -> None:
         cid = self._client("step")
         try:
-            pb.setJointMotorControlArray(self._body, self._jidx, pb.TORQUE_CONTROL,
-                                         forces=torques.tolist(), physicsClientId=cid)
+            pb.setJointMotorControlArray(
+                self._body,
+                self._jidx,
+                pb.TORQUE_CONTROL,
+                forces=torques.tolist(),
+                physicsClientId=cid,
+            )
             if self._pushes:
                 self._apply_pushes(cid)
             pb.stepSimulation(physicsClientId=cid)
@@ -531,12 +644,15 @@ class PyBulletPlant(Plant):
             if j == -1:
                 com = pb.getBasePositionAndOrientation(self._body, physicsClientId=cid)[0]
             else:
-                com = pb.getLinkState(self._body, j, computeForwardKinematics=True,
-                                      physicsClientId=cid)[0]
-            pb.applyExternalForce(self._body, j, w[:3].tolist(), com, pb.WORLD_FRAME,
-                                  physicsClientId=cid)
-            pb.applyExternalTorque(self._body, j, w[3:].tolist(), pb.WORLD_FRAME,
-                                   physicsClientId=cid)
+                com = pb.getLinkState(
+                    self._body, j, computeForwardKinematics=True, physicsClientId=cid
+                )[0]
+            pb.applyExternalForce(
+                self._body, j, w[:3].tolist(), com, pb.WORLD_FRAME, physicsClientId=cid
+            )
+            pb.applyExternalTorque(
+                self._body, j, w[3:].tolist(), pb.WORLD_FRAME, physicsClientId=cid
+            )
 
     def state(self) -> RobotState:
         self._client("read the state")
@@ -553,10 +669,17 @@ class PyBulletPlant(Plant):
             return self._contacts
         try:
             links = [self._foot[sd] for sd in SIDES]
-            ls = pb.getLinkStates(self._body, links, computeForwardKinematics=1,
-                                  physicsClientId=cid)
-            raw = {sd: (pb.getContactPoints(self._body, self._ground, link, physicsClientId=cid)
-                        if self._stepped else ()) for sd, link in zip(SIDES, links, strict=True)}
+            ls = pb.getLinkStates(
+                self._body, links, computeForwardKinematics=1, physicsClientId=cid
+            )
+            raw = {
+                sd: (
+                    pb.getContactPoints(self._body, self._ground, link, physicsClientId=cid)
+                    if self._stepped
+                    else ()
+                )
+                for sd, link in zip(SIDES, links, strict=True)
+            }
         except pb.error as e:
             raise self._fail("reading foot contacts", e) from e
         out: FootContacts = {}
@@ -574,8 +697,9 @@ class PyBulletPlant(Plant):
         cid = self._client("read foot poses")
         try:
             links = [self._foot[sd] for sd in SIDES]
-            ls = pb.getLinkStates(self._body, links, computeForwardKinematics=1,
-                                  physicsClientId=cid)
+            ls = pb.getLinkStates(
+                self._body, links, computeForwardKinematics=1, physicsClientId=cid
+            )
         except pb.error as e:
             raise self._fail("reading foot poses", e) from e
         com = np.asarray(self.robot.foot.com, float)
@@ -603,12 +727,18 @@ class PyBulletPlant(Plant):
             # n_manifold, and applies the friction impulses along +dir to the manifold's
             # body A; PyBullet flips the reported normal (not the directions) when our query
             # swaps A and B.
-            nm = ((d1[1] * d2[2] - d1[2] * d2[1]) * n[0] + (d1[2] * d2[0] - d1[0] * d2[2]) * n[1]
-                  + (d1[0] * d2[1] - d1[1] * d2[0]) * n[2])
+            nm = (
+                (d1[1] * d2[2] - d1[2] * d2[1]) * n[0]
+                + (d1[2] * d2[0] - d1[0] * d2[2]) * n[1]
+                + (d1[0] * d2[1] - d1[1] * d2[0]) * n[2]
+            )
             if nm < 0.0:
                 f1, f2 = -f1, -f2
-            f = (fn * n[0] + f1 * d1[0] + f2 * d2[0], fn * n[1] + f1 * d1[1] + f2 * d2[1],
-                 fn * n[2] + f1 * d1[2] + f2 * d2[2])
+            f = (
+                fn * n[0] + f1 * d1[0] + f2 * d2[0],
+                fn * n[1] + f1 * d1[1] + f2 * d2[1],
+                fn * n[2] + f1 * d1[2] + f2 * d2[2],
+            )
             rx, ry, rz = p[0] - ox, p[1] - oy, p[2] - oz
             fx += f[0]
             fy += f[1]
@@ -645,8 +775,10 @@ class PyBulletPlant(Plant):
     def _restore(self, snapshot: PyBulletSnapshot) -> None:
         cid = self._client("restore a snapshot")
         if not isinstance(snapshot, PyBulletSnapshot) or snapshot._plant() is not self:
-            raise InvalidInput("restore: a pybullet snapshot holds a saved state of its own "
-                               "physics client; restore it into the plant that took it")
+            raise InvalidInput(
+                "restore: a pybullet snapshot holds a saved state of its own "
+                "physics client; restore it into the plant that took it"
+            )
         try:
             self._clear_contacts(cid)
             pb.restoreState(stateId=snapshot.state_id, physicsClientId=cid)
@@ -679,8 +811,7 @@ class PyBulletPlant(Plant):
         cid = self._client("compute the mass matrix")
         s = self.state()
         try:
-            Mu = np.array(pb.calculateMassMatrix(self._body, self._tree_q(s),
-                                                 physicsClientId=cid))
+            Mu = np.array(pb.calculateMassMatrix(self._body, self._tree_q(s), physicsClientId=cid))
         except pb.error as e:
             raise self._fail("calculateMassMatrix", e) from e
         T = self._velocity_map(s.rotation)
@@ -701,8 +832,11 @@ class PyBulletPlant(Plant):
             pb.setGravity(*g_local.tolist(), physicsClientId=cid)
             try:
                 out = pb.calculateInverseDynamics(
-                    self._body, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, *qt], u.tolist(),
-                    [0.0] * 20, physicsClientId=cid,
+                    self._body,
+                    [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, *qt],
+                    u.tolist(),
+                    [0.0] * 20,
+                    physicsClientId=cid,
                 )
             finally:
                 pb.setGravity(*self._gravity, physicsClientId=cid)
@@ -733,11 +867,15 @@ class PyBulletPlant(Plant):
 def stridelab_register_known_differences(register) -> None:
     # the bound is the reason's own 56 % at 0.25 ms over that dt's tolerance (1.25 %):
     # 44.8, measured on an example of the suite's (the former 40 was below its own reason)
-    register("impact", "pybullet", 45.0,
-             "Bullet's sequential impulses on four corner points do not give the plastic 6D "
-             "flat-foot impact: the robot's velocity jump differs by 10-56 % of the landing "
-             "speed at dt = 1 ms and does not shrink with dt (0.2-56 % at 0.25 ms); more "
-             "solver iterations change nothing")
+    register(
+        "impact",
+        "pybullet",
+        45.0,
+        "Bullet's sequential impulses on four corner points do not give the plastic 6D "
+        "flat-foot impact: the robot's velocity jump differs by 10-56 % of the landing "
+        "speed at dt = 1 ms and does not shrink with dt (0.2-56 % at 0.25 ms); more "
+        "solver iterations change nothing",
+    )
 
 
 @hookimpl

@@ -63,11 +63,13 @@ class SoftParams:
     integration: str = "implicit"
 
     @classmethod
-    def from_ground(cls, ground: GroundModel, kt: float | None, ct: float | None,
-                    integration: str) -> SoftParams:
+    def from_ground(
+        cls, ground: GroundModel, kt: float | None, ct: float | None, integration: str
+    ) -> SoftParams:
         if integration not in ("implicit", "explicit"):
-            raise InvalidInput(f"unknown soft_integration {integration!r}; valid: implicit, "
-                               "explicit")
+            raise InvalidInput(
+                f"unknown soft_integration {integration!r}; valid: implicit, explicit"
+            )
         kt = ground.stiffness if kt is None else float(kt)
         ct = ground.damping if ct is None else float(ct)
         if not kt > 0:
@@ -104,8 +106,9 @@ class SoftGround:
         self.anchored[idx[new]] = True
 
     # ------------------------------------------------------------------ implicit
-    def compliance(self, idx: np.ndarray, z: np.ndarray, pxy: np.ndarray,
-                   dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def compliance(
+        self, idx: np.ndarray, z: np.ndarray, pxy: np.ndarray, dt: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Compliance ``R`` and bias ``b`` (both (k, 3), rows x, y, z) of the backward-Euler
         spring–dampers of the points ``idx`` (anchored), heights ``z``, positions ``pxy``."""
         p = self.p
@@ -120,8 +123,14 @@ class SoftGround:
         b[:, 2] = p.k * z / bn
         return R, b
 
-    def after_step(self, idx: np.ndarray, impulses: np.ndarray, sliding: np.ndarray,
-                   pxy_next: np.ndarray, dt: float) -> None:
+    def after_step(
+        self,
+        idx: np.ndarray,
+        impulses: np.ndarray,
+        sliding: np.ndarray,
+        pxy_next: np.ndarray,
+        dt: float,
+    ) -> None:
         """Release unloaded points, drag the anchors of sliding ones (``idx`` were in the
         contact problem; ``pxy_next`` their positions at the end of the step)."""
         loaded = impulses[:, 2] > 0.0
@@ -133,8 +142,9 @@ class SoftGround:
             self.anchor[idx[s]] = pxy_next[s] + impulses[s, :2] / (dt * self.p.kt)
 
     # ------------------------------------------------------------------ explicit
-    def explicit_forces(self, z: np.ndarray, pxy: np.ndarray, vel: np.ndarray,
-                        mu: float) -> np.ndarray:
+    def explicit_forces(
+        self, z: np.ndarray, pxy: np.ndarray, vel: np.ndarray, mu: float
+    ) -> np.ndarray:
         """Penalty forces (n, 3) on every point from heights ``z``, positions ``pxy`` and
         velocities ``vel`` (n, 3) at the start of the step; updates the anchors."""
         p = self.p
@@ -152,8 +162,9 @@ class SoftGround:
         lim = mu * fn
         slip = norm > lim
         if slip.any():
-            scale = np.where(norm[slip] > 0, lim[slip] / np.where(norm[slip] > 0, norm[slip],
-                                                                  1.0), 0.0)
+            scale = np.where(
+                norm[slip] > 0, lim[slip] / np.where(norm[slip] > 0, norm[slip], 1.0), 0.0
+            )
             ft[slip] *= scale[:, None]
             j = idx[slip]
             self.anchor[j] = pxy[j] + ft[slip] / p.kt

@@ -53,12 +53,16 @@ def cases():
         g.h(th + 1e-9 * (counter[0] % 1000))
 
     n_con = ev.ineq.size + ev.eq.size
-    yield f"gait: program evaluation ({pr.s.size} samples, {n_con} constraints)", (
-        lambda: pr.evaluate(x)), 50
+    yield (
+        f"gait: program evaluation ({pr.s.size} samples, {n_con} constraints)",
+        (lambda: pr.evaluate(x)),
+        50,
+    )
     yield "gait: forward-difference Jacobian (70 + 1 evaluations)", jac, 2
     yield "gait: impact map in paper coordinates", lambda: impact_map_paper(pr.chain, x[:14]), 200
     yield "gait: h_d(θ) scalar, new θ", h_fresh, 5000
     yield "gait: path(θ) -> (h, h', h'') scalar", lambda: g.path(th), 5000
+
     def tick():  # what a wang2012 tick asks, at a new θ
         counter[0] += 1
         t = th + 1e-9 * (counter[0] % 1000)
@@ -77,18 +81,30 @@ def design_once(jobs: int, starts: int) -> int:
 
     shipped = ReferenceGait.load()
     t0 = time.perf_counter()
-    g = design(GaitParams(**shipped.params), shipped.robot, starts=starts,
-               seed=int(shipped.design.get("seed", 0)), jobs=jobs)
+    g = design(
+        GaitParams(**shipped.params),
+        shipped.robot,
+        starts=starts,
+        seed=int(shipped.design.get("seed", 0)),
+        jobs=jobs,
+    )
     wall = time.perf_counter() - t0
     d = compare(g, shipped)
-    print(f"gait design from scratch: {wall:.1f} s wall ({starts} starts, {jobs} job(s)); "
-          f"start costs {', '.join(f'{c:.3f}' for c in g.design['start_costs'])}")
-    print(f"vs shipped: max |dq| {d['max_q']:.2e} rad, max |d(dq)| {d['max_dq']:.2e} rad/s, "
-          f"cost rel {d['cost_rel']:.2e}, feasible {g.metrics['feasible']}")
+    print(
+        f"gait design from scratch: {wall:.1f} s wall ({starts} starts, {jobs} job(s)); "
+        f"start costs {', '.join(f'{c:.3f}' for c in g.design['start_costs'])}"
+    )
+    print(
+        f"vs shipped: max |dq| {d['max_q']:.2e} rad, max |d(dq)| {d['max_dq']:.2e} rad/s, "
+        f"cost rel {d['cost_rel']:.2e}, feasible {g.metrics['feasible']}"
+    )
     same = d["max_q"] == 0.0 and d["max_dq"] == 0.0
     ok = wall < 300 and d["max_q"] <= REPRO_Q and d["cost_rel"] <= REPRO_COST
-    print(("OK" + (" (bit-identical)" if same else "")) if ok else
-          f"NOT REPRODUCED within {REPRO_Q:g} rad / {REPRO_COST:g} relative cost / 300 s")
+    print(
+        ("OK" + (" (bit-identical)" if same else ""))
+        if ok
+        else f"NOT REPRODUCED within {REPRO_Q:g} rad / {REPRO_COST:g} relative cost / 300 s"
+    )
     return 0 if ok else 1
 
 

@@ -31,8 +31,9 @@ def _problem(robot: RobotParams, state: RobotState, dt: float = 1e-3) -> Contact
 
 
 def _standing(robot: RobotParams, ground: str, solver: str, **opts) -> PinocchioPlant:
-    p = PinocchioPlant(robot, PlantSettings(ground=GroundModel(ground)), contact_solver=solver,
-                       **opts)
+    p = PinocchioPlant(
+        robot, PlantSettings(ground=GroundModel(ground)), contact_solver=solver, **opts
+    )
     p.reset(RobotState.standing(robot))
     for _ in range(500):
         s = p.state()
@@ -46,7 +47,10 @@ def _numpy_path(fn):
     def run():
         saved = lcp._lemke_run, lcp._try_basis, lcp._cold_start
         lcp._lemke_run, lcp._try_basis, lcp._cold_start = (
-            lcp._lemke_run_numpy, lcp._try_basis_numpy, lcp._cold_start_numpy)
+            lcp._lemke_run_numpy,
+            lcp._try_basis_numpy,
+            lcp._cold_start_numpy,
+        )
         try:
             fn()
         finally:
@@ -62,8 +66,11 @@ def cases():
     # a robot launched at 0.3 m/s with zero torques: every corner slides; the problems of
     # two consecutive steps (the warm case: the previous step's basis on this step's LCP)
     glider = PinocchioPlant(robot, PlantSettings())
-    glider.reset(RobotState.standing(robot).replace(
-        base_lin_vel=np.array([0.3 * np.cos(0.5), 0.3 * np.sin(0.5), 0.0])))
+    glider.reset(
+        RobotState.standing(robot).replace(
+            base_lin_vel=np.array([0.3 * np.cos(0.5), 0.3 * np.sin(0.5), 0.0])
+        )
+    )
     for _ in range(5):
         glider.step(np.zeros(len(JOINT_NAMES)))
     slide_prev = _problem(robot, glider.state())
@@ -72,20 +79,38 @@ def cases():
     basis_stand = solve_pyramid(stand, D).basis
     basis_slide = solve_pyramid(slide_prev, D).basis
 
-    yield ("pinocchio: LCP 8 contacts, Lemke cold, resting feet",
-           lambda: solve_pyramid(stand, D), 200)
-    yield ("pinocchio: LCP 8 contacts, Lemke cold, sliding feet",
-           lambda: solve_pyramid(slide, D), 50)
+    yield (
+        "pinocchio: LCP 8 contacts, Lemke cold, resting feet",
+        lambda: solve_pyramid(stand, D),
+        200,
+    )
+    yield (
+        "pinocchio: LCP 8 contacts, Lemke cold, sliding feet",
+        lambda: solve_pyramid(slide, D),
+        50,
+    )
     # the same two cold solves on the numpy path (what runs when the compiled kernel,
     # backends/pinocchio/lemke_kernel.pyx, is not built)
-    yield ("pinocchio: LCP 8 contacts, Lemke cold, resting feet, numpy path",
-           _numpy_path(lambda: solve_pyramid(stand, D)), 50)
-    yield ("pinocchio: LCP 8 contacts, Lemke cold, sliding feet, numpy path",
-           _numpy_path(lambda: solve_pyramid(slide, D)), 10)
-    yield ("pinocchio: LCP 8 contacts, Lemke warm (previous step's basis), resting",
-           lambda: solve_pyramid(stand, D, basis_guess=basis_stand), 500)
-    yield ("pinocchio: LCP 8 contacts, Lemke warm (previous step's basis), sliding",
-           lambda: solve_pyramid(slide, D, basis_guess=basis_slide), 500)
+    yield (
+        "pinocchio: LCP 8 contacts, Lemke cold, resting feet, numpy path",
+        _numpy_path(lambda: solve_pyramid(stand, D)),
+        50,
+    )
+    yield (
+        "pinocchio: LCP 8 contacts, Lemke cold, sliding feet, numpy path",
+        _numpy_path(lambda: solve_pyramid(slide, D)),
+        10,
+    )
+    yield (
+        "pinocchio: LCP 8 contacts, Lemke warm (previous step's basis), resting",
+        lambda: solve_pyramid(stand, D, basis_guess=basis_stand),
+        500,
+    )
+    yield (
+        "pinocchio: LCP 8 contacts, Lemke warm (previous step's basis), sliding",
+        lambda: solve_pyramid(slide, D, basis_guess=basis_slide),
+        500,
+    )
 
     def step(p: PinocchioPlant):
         def fn():
@@ -95,17 +120,29 @@ def cases():
         return fn
 
     for solver in ("lemke", "pgs", "admm"):
-        yield (f"pinocchio: step, both feet down, rigid, {solver}",
-               step(_standing(robot, "rigid", solver)), 500)
-    yield ("pinocchio: step, both feet down, rigid, lemke without warm start",
-           step(_standing(robot, "rigid", "lemke", warm_start=False)), 100)
+        yield (
+            f"pinocchio: step, both feet down, rigid, {solver}",
+            step(_standing(robot, "rigid", solver)),
+            500,
+        )
+    yield (
+        "pinocchio: step, both feet down, rigid, lemke without warm start",
+        step(_standing(robot, "rigid", "lemke", warm_start=False)),
+        100,
+    )
     for solver in ("lemke", "admm"):
-        yield (f"pinocchio: step, both feet down, soft ground, {solver}",
-               step(_standing(robot, "soft", solver)), 500)
+        yield (
+            f"pinocchio: step, both feet down, soft ground, {solver}",
+            step(_standing(robot, "soft", solver)),
+            500,
+        )
     air = PinocchioPlant(robot, PlantSettings())
     air.reset(RobotState.standing(robot, base_pos=(0.0, 0.0, 1e3)))
-    yield ("pinocchio: step in the air (no contact)",
-           lambda: air.step(np.zeros(len(JOINT_NAMES))), 1000)
+    yield (
+        "pinocchio: step in the air (no contact)",
+        lambda: air.step(np.zeros(len(JOINT_NAMES))),
+        1000,
+    )
     # what the base class's step template (check, saturate at the torque limit, record)
     # costs per tick, on a plant whose engine step does nothing
     bare = PinocchioPlant(robot, PlantSettings())
@@ -113,10 +150,12 @@ def cases():
     within = np.zeros(len(JOINT_NAMES))
     over = np.full(len(JOINT_NAMES), 1e3)
     over[::2] *= -1
-    yield ("plant: Plant.step template alone, torques within the limits",
-           lambda: bare.step(within), 5000)
-    yield ("plant: Plant.step template alone, every joint saturated",
-           lambda: bare.step(over), 5000)
+    yield (
+        "plant: Plant.step template alone, torques within the limits",
+        lambda: bare.step(within),
+        5000,
+    )
+    yield ("plant: Plant.step template alone, every joint saturated", lambda: bare.step(over), 5000)
     rigid = _standing(robot, "rigid", "lemke")
     rigid.step(np.zeros(len(JOINT_NAMES)))
 

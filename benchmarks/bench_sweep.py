@@ -17,8 +17,13 @@ def _client(workers: int):
     from distributed import Client, LocalCluster
 
     os.environ["OMP_NUM_THREADS"] = "1"
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
     client = Client(cluster)
     atexit.register(cluster.close)
     atexit.register(client.close)
@@ -31,11 +36,23 @@ def cases():
 
     one, two = _client(1), _client(2)
     tiny = [{"x": i} for i in range(200)]
-    yield "sweep: 200 trivial points, 2 workers (overhead per point x 200)", \
-        lambda: run_sweep(square, tiny, client=two), 1
-    yield "sweep: 40 points x 0.25 s CPU, in process (jobs=1)", \
-        lambda: run_sweep(busy, POINTS_40, jobs=1), 1
-    yield "sweep: 40 points x 0.25 s CPU, 1 Dask worker", \
-        lambda: run_sweep(busy, POINTS_40, client=one), 1
-    yield "sweep: 40 points x 0.25 s CPU, 2 Dask workers", \
-        lambda: run_sweep(busy, POINTS_40, client=two), 1
+    yield (
+        "sweep: 200 trivial points, 2 workers (overhead per point x 200)",
+        lambda: run_sweep(square, tiny, client=two),
+        1,
+    )
+    yield (
+        "sweep: 40 points x 0.25 s CPU, in process (jobs=1)",
+        lambda: run_sweep(busy, POINTS_40, jobs=1),
+        1,
+    )
+    yield (
+        "sweep: 40 points x 0.25 s CPU, 1 Dask worker",
+        lambda: run_sweep(busy, POINTS_40, client=one),
+        1,
+    )
+    yield (
+        "sweep: 40 points x 0.25 s CPU, 2 Dask workers",
+        lambda: run_sweep(busy, POINTS_40, client=two),
+        1,
+    )

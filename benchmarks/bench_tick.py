@@ -75,9 +75,13 @@ def tick_table(backend: str, dt: float | None = None, steps: int = STEPS):
     touch = {e["time"]: e for e in tr.events if e["kind"] == "touchdown"}
     ctrl2.reset(s0, "right")
     states = [tr.state(i) for i in range(len(tr))]
-    contacts = [{s: FootContact(s, bool(tr.in_contact[i, j]), tr.wrenches[i, j].copy(),
-                                np.zeros(3)) for j, s in enumerate(SIDES)}
-                for i in range(len(tr))]
+    contacts = [
+        {
+            s: FootContact(s, bool(tr.in_contact[i, j]), tr.wrenches[i, j].copy(), np.zeros(3))
+            for j, s in enumerate(SIDES)
+        }
+        for i in range(len(tr))
+    ]
     t_ctrl = 0.0
     for i in range(len(tr)):
         t = float(tr.time[i])
@@ -89,28 +93,55 @@ def tick_table(backend: str, dt: float | None = None, steps: int = STEPS):
         t_ctrl += _cpu() - c0
     ctrl_alone = t_ctrl / len(tr)
     n = prof["ticks"]
-    ph = {k: prof[k] / n for k in ("step", "state", "contacts", "controller", "diagnostics",
-                                   "record", "checks", "body")}
+    ph = {
+        k: prof[k] / n
+        for k in (
+            "step",
+            "state",
+            "contacts",
+            "controller",
+            "diagnostics",
+            "record",
+            "checks",
+            "body",
+        )
+    }
     whole = cpu_run / len(tr)
     rtf = res.sim_time / cpu_run
     rtf_wall = res.realtime_factor
     ratio = whole / (raw + ctrl_alone)
     dt_used = plant2.dt
-    print(f"    tick table, {backend} (dt {1e3 * dt_used:g} ms, {res.steps_completed} steps, "
-          f"{len(tr)} ticks), µs per tick:")
-    rows = [("engine step", ph["step"]), ("state read", ph["state"]),
-            ("foot_contacts", ph["contacts"]), ("controller torques", ph["controller"]),
-            (f"recording (+ controller diagnostics {1e6 * ph['diagnostics']:.1f})",
-             ph["record"] + ph["diagnostics"]),
-            (f"fall checks (body contacts {1e6 * ph['body']:.1f})", ph["checks"]),
-            ("whole tick", whole), ("raw engine (step + state, constant torques)", raw),
-            ("controller alone", ctrl_alone)]
+    print(
+        f"    tick table, {backend} (dt {1e3 * dt_used:g} ms, {res.steps_completed} steps, "
+        f"{len(tr)} ticks), µs per tick:"
+    )
+    rows = [
+        ("engine step", ph["step"]),
+        ("state read", ph["state"]),
+        ("foot_contacts", ph["contacts"]),
+        ("controller torques", ph["controller"]),
+        (
+            f"recording (+ controller diagnostics {1e6 * ph['diagnostics']:.1f})",
+            ph["record"] + ph["diagnostics"],
+        ),
+        (f"fall checks (body contacts {1e6 * ph['body']:.1f})", ph["checks"]),
+        ("whole tick", whole),
+        ("raw engine (step + state, constant torques)", raw),
+        ("controller alone", ctrl_alone),
+    ]
     for label, v in rows:
         print(f"      {label:46s} {_us(v)}")
     print(f"      {'loop / (raw engine + controller)':46s} {ratio:8.2f}")
     print(f"      {'real-time factor (CPU time; wall time)':46s} {rtf:8.2f} ({rtf_wall:.2f})")
-    return {"whole": whole, "raw": raw, "controller": ctrl_alone, "ratio": ratio, "rtf": rtf,
-            "rtf_wall": rtf_wall, **ph}
+    return {
+        "whole": whole,
+        "raw": raw,
+        "controller": ctrl_alone,
+        "ratio": ratio,
+        "rtf": rtf,
+        "rtf_wall": rtf_wall,
+        **ph,
+    }
 
 
 def constraint_dynamics_case():
@@ -129,8 +160,15 @@ def constraint_dynamics_case():
     cms = pin.StdVec_RigidConstraintModel()
     for c in robot.sole_corners_in_foot():
         pl = F.placement * pin.SE3(np.eye(3), np.asarray(c, float))
-        cms.append(pin.RigidConstraintModel(pin.ContactType.CONTACT_3D, m, F.parentJoint, pl,
-                                            pin.ReferenceFrame.LOCAL_WORLD_ALIGNED))
+        cms.append(
+            pin.RigidConstraintModel(
+                pin.ContactType.CONTACT_3D,
+                m,
+                F.parentJoint,
+                pl,
+                pin.ReferenceFrame.LOCAL_WORLD_ALIGNED,
+            )
+        )
     cds = pin.StdVec_RigidConstraintData()
     for cm in cms:
         cds.append(cm.createData())
@@ -212,11 +250,15 @@ def step_vs_corners():
     air.reset(RobotState.standing(robot, base_pos=(0.0, 0.0, 1e3)))
     zero = np.zeros(14)
     t_air = _median_call(lambda: air.step(zero), 2000)
-    print(f"    pinocchio step vs active corners (dt {1e3 * plant.dt:g} ms, rigid, Lemke, "
-          f"states of a 2-step walk), µs; reference pin.constraintDynamics (4 rigid 3D "
-          f"contacts) {1e6 * cd:.1f}, pin.aba {1e6 * aba:.1f}:")
-    print(f"      {'corners':>8s} {'ticks':>6s} {'step':>8s} {'/constraintDyn':>15s} "
-          f"{'LCP warm':>9s} {'pivots>0':>8s}")
+    print(
+        f"    pinocchio step vs active corners (dt {1e3 * plant.dt:g} ms, rigid, Lemke, "
+        f"states of a 2-step walk), µs; reference pin.constraintDynamics (4 rigid 3D "
+        f"contacts) {1e6 * cd:.1f}, pin.aba {1e6 * aba:.1f}:"
+    )
+    print(
+        f"      {'corners':>8s} {'ticks':>6s} {'step':>8s} {'/constraintDyn':>15s} "
+        f"{'LCP warm':>9s} {'pivots>0':>8s}"
+    )
     print(f"      {0:8d} {'(air)':>6s} {_us(t_air)} {t_air / cd:15.2f}")
     out = {"constraintDynamics": cd, "aba": aba, 0: t_air}
     for k in sorted(groups):
@@ -242,15 +284,19 @@ def step_vs_corners():
             tl.append(_cpu() - t0)
         t = float(np.median(ts))
         out[k] = t
-        print(f"      {k:8d} {len(groups[k]):6d} {_us(t)} {t / cd:15.2f} "
-              f"{_us(float(np.median(tl)))} {piv:8d}")
+        print(
+            f"      {k:8d} {len(groups[k]):6d} {_us(t)} {t / cd:15.2f} "
+            f"{_us(float(np.median(tl)))} {piv:8d}"
+        )
     return out
 
 
 def cases():
-    yield "tick: pinocchio step vs active corners, constraintDynamics (prints)", \
-        step_vs_corners, 0
+    yield "tick: pinocchio step vs active corners, constraintDynamics (prints)", step_vs_corners, 0
     for b in ("pinocchio", "pybullet", "dart"):
         yield f"tick: per-phase table, {b} (prints)", lambda b=b: tick_table(b), 0
-    yield "tick: per-phase table, pinocchio dt 1 ms (prints)", \
-        lambda: tick_table("pinocchio", 1e-3), 0
+    yield (
+        "tick: per-phase table, pinocchio dt 1 ms (prints)",
+        lambda: tick_table("pinocchio", 1e-3),
+        0,
+    )

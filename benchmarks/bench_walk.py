@@ -29,9 +29,17 @@ def _step_states(chain: StanceChain, gait: ReferenceGait, n: int = 64):
     out = []
     for t in np.linspace(0.0, 0.9 * gait.duration, n):
         q, dq = gait.q_of_time(t), gait.dq_of_time(t)
-        out.append(chain.to_state(StanceCoordinates("right", np.asarray(q, float),
-                                                    np.asarray(dq, float), pin.SE3.Identity(),
-                                                    np.zeros(6))))
+        out.append(
+            chain.to_state(
+                StanceCoordinates(
+                    "right",
+                    np.asarray(q, float),
+                    np.asarray(dq, float),
+                    pin.SE3.Identity(),
+                    np.zeros(6),
+                )
+            )
+        )
     return out
 
 
@@ -41,6 +49,7 @@ def _cycling(ctrl, states, contacts):
     def tick():
         i = it[0] = (it[0] + 1) % len(states)
         ctrl.torques(states[i], contacts, 0.0)
+
     return tick
 
 
@@ -48,8 +57,11 @@ def _walk_case(backend: str):
     def run():
         r = walk(backend, "wang2012", 2)
         m = r.metrics
-        print(f"    walk {backend}: {m['steps_completed']} steps, {m['reason']}, "
-              f"real-time factor {m['realtime_factor']:.3f}")
+        print(
+            f"    walk {backend}: {m['steps_completed']} steps, {m['reason']}, "
+            f"real-time factor {m['realtime_factor']:.3f}"
+        )
+
     return run
 
 
@@ -58,14 +70,18 @@ def cases():
     gait = ReferenceGait.load()
     chain = StanceChain(robot)
     states = _step_states(chain, gait)
-    contacts = {s: FootContact(s, s == "right", np.zeros(6), np.zeros(3)) for s in
-                ("right", "left")}
+    contacts = {
+        s: FootContact(s, s == "right", np.zeros(6), np.zeros(3)) for s in ("right", "left")
+    }
     w = Wang2012Controller(robot, reference=gait, m1={1: 2.0})
     w.reset(states[0], "right")
     ct = ComputedTorqueController(robot, reference=gait)
     ct.reset(states[0], "right")
     yield "walk: wang2012 tick (torques, states along a step)", _cycling(w, states, contacts), 200
-    yield "walk: computed-torque tick (torques, states along a step)", \
-        _cycling(ct, states, contacts), 200
+    yield (
+        "walk: computed-torque tick (torques, states along a step)",
+        _cycling(ct, states, contacts),
+        200,
+    )
     for b in ("pinocchio", "pybullet", "dart"):
         yield f"walk: wang2012 2 steps on {b} (prints real-time factor)", _walk_case(b), 1

@@ -36,9 +36,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-k", default="", help="run only cases whose label contains this")
     ap.add_argument("--repeat", type=int, default=7, help="repeats per case (default 7)")
-    ap.add_argument("--profile", action="store_true",
-                    help="run each selected case once under cProfile and print its 15 most "
-                         "expensive functions (own time) instead of timing it")
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="run each selected case once under cProfile and print its 15 most "
+        "expensive functions (own time) instead of timing it",
+    )
     args = ap.parse_args(argv)
     here = Path(__file__).parent
     failed = 0
@@ -71,8 +74,10 @@ def main(argv: list[str] | None = None) -> int:
                         for _ in range(number):
                             fn()
                         times.append((time.perf_counter() - t0) / number)
-                    print(f"{label:60s} {_fmt(statistics.median(times))} "
-                          f"{_fmt(min(times))} {_fmt(max(times))}")
+                    print(
+                        f"{label:60s} {_fmt(statistics.median(times))} "
+                        f"{_fmt(min(times))} {_fmt(max(times))}"
+                    )
             except Exception as e:  # noqa: BLE001 - report and go on
                 print(f"{label}: failed: {type(e).__name__}: {e}")
                 failed += 1

@@ -31,15 +31,27 @@ class ComputedTorqueController(PathController):
     name = "computed-torque"
     walks = True
 
-    default_params = {"reference": None, "kp": 1.0 / 0.03**2, "kd": 2.0 / 0.03,
-                      "correct_impacts": True, "transition": "rest", "rest_speed": 0.02,
-                      "rest_window": 0.01}
+    default_params = {
+        "reference": None,
+        "kp": 1.0 / 0.03**2,
+        "kd": 2.0 / 0.03,
+        "correct_impacts": True,
+        "transition": "rest",
+        "rest_speed": 0.02,
+        "rest_window": 0.01,
+    }
 
-    def __init__(self, robot: RobotParams, reference: ReferencePath | None = None,
-                 kp: float = 1.0 / 0.03**2, kd: float = 2.0 / 0.03,
-                 correct_impacts: bool = True,
-                 transition: str = "rest", rest_speed: float = 0.02,
-                 rest_window: float = 0.01) -> None:
+    def __init__(
+        self,
+        robot: RobotParams,
+        reference: ReferencePath | None = None,
+        kp: float = 1.0 / 0.03**2,
+        kd: float = 2.0 / 0.03,
+        correct_impacts: bool = True,
+        transition: str = "rest",
+        rest_speed: float = 0.02,
+        rest_window: float = 0.01,
+    ) -> None:
         super().__init__(robot, transition, rest_speed, rest_window)
         if not (kp > 0 and kd > 0):
             raise InvalidParameter("kp/kd", (kp, kd), "gains must be positive")
@@ -53,8 +65,9 @@ class ComputedTorqueController(PathController):
         self.chain = StanceChain(robot)
         self.theta_m = 0.5 * (reference.theta_i + reference.theta_f)
         self.q_c = Correction.zero(14)
-        self._theta_law = all(hasattr(reference, n) for n in
-                              ("time_of_theta", "dtheta_of_time", "ddq_of_time"))
+        self._theta_law = all(
+            hasattr(reference, n) for n in ("time_of_theta", "dtheta_of_time", "ddq_of_time")
+        )
         self._last: dict[str, np.ndarray] = {}
 
     def _start_step(self, q, dq) -> None:
@@ -81,8 +94,9 @@ class ComputedTorqueController(PathController):
         ddth_d = 0.0
         if self._theta_law:
             tn = self.ref.time_of_theta(th)
-            ddth_d = (float(THETA_WEIGHTS @ self.ref.ddq_of_time(tn))
-                      - self.kd * (dth - self.ref.dtheta_of_time(tn)))
+            ddth_d = float(THETA_WEIGHTS @ self.ref.ddq_of_time(tn)) - self.kd * (
+                dth - self.ref.dtheta_of_time(tn)
+            )
         return ddh * (dth * dth) + dh * ddth_d - self.kd * (dq - dh * dth) - self.kp * (q - h)
 
     def torques(self, state: RobotState, contacts: FootContacts, t: float) -> np.ndarray:
@@ -92,9 +106,13 @@ class ComputedTorqueController(PathController):
         tau, wrench = self.chain.rnea(c.q, c.dq, ddq)
         th = theta(c.q)
         zd = self.ref.zmp(th)
-        self._last = {"zmp_d": zd, "zmp_d_world": zmp_world(c, zd), "theta": np.array([th]),
-                      "q2_error": np.array([c.q[1] - self.ref.h(th)[1]]),
-                      "model_wrench": wrench}
+        self._last = {
+            "zmp_d": zd,
+            "zmp_d_world": zmp_world(c, zd),
+            "theta": np.array([th]),
+            "q2_error": np.array([c.q[1] - self.ref.h(th)[1]]),
+            "model_wrench": wrench,
+        }
         return self.chain.paper_torques_to_canonical(tau, self.stance)
 
     def diagnostics(self) -> dict[str, np.ndarray]:

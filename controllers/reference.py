@@ -66,8 +66,11 @@ class Correction:
         b = self.coefficient_b
         ab = self.y0 + b * x  # a + b x
         w2 = w * w
-        return (w2 * w) * ab, (-3.0 * w2 / L) * ab + (w2 * w / L) * b, \
-            (6.0 * w / (L * L)) * ab + (-6.0 * w2 / (L * L)) * b
+        return (
+            (w2 * w) * ab,
+            (-3.0 * w2 / L) * ab + (w2 * w / L) * b,
+            (6.0 * w / (L * L)) * ab + (-6.0 * w2 / (L * L)) * b,
+        )
 
 
 class SteeringCorrection:
@@ -140,14 +143,18 @@ class PathController(Controller):
 
     walks = True
 
-    def __init__(self, robot, transition: str = "rest", rest_speed: float = 0.02,
-                 rest_window: float = 0.01) -> None:
+    def __init__(
+        self, robot, transition: str = "rest", rest_speed: float = 0.02, rest_window: float = 0.01
+    ) -> None:
         super().__init__(robot)
         if transition not in TRANSITIONS:
             raise InvalidParameter("transition", transition, f"valid: {', '.join(TRANSITIONS)}")
         if not rest_speed > 0 or not rest_window >= 0:
-            raise InvalidParameter("rest_speed/rest_window", (rest_speed, rest_window),
-                                   "rest_speed must be positive, rest_window >= 0 (s)")
+            raise InvalidParameter(
+                "rest_speed/rest_window",
+                (rest_speed, rest_window),
+                "rest_speed must be positive, rest_window >= 0 (s)",
+            )
         self.transition = transition
         self.rest_speed = float(rest_speed)
         self.rest_window = float(rest_window)

@@ -85,15 +85,24 @@ class GaitImpact:
 class ReferenceGait:
     """One step of the periodic reference gait, in right-stance paper coordinates."""
 
-    def __init__(self, coefficients, duration: float, params: dict | None = None,
-                 metrics: dict | None = None, robot: dict | None = None,
-                 variables=None, design: dict | None = None) -> None:
+    def __init__(
+        self,
+        coefficients,
+        duration: float,
+        params: dict | None = None,
+        metrics: dict | None = None,
+        robot: dict | None = None,
+        variables=None,
+        design: dict | None = None,
+    ) -> None:
         C = np.array(coefficients, dtype=float)
         if C.shape == (14, DEGREE + 1):
             C = C.T
         if C.shape != (DEGREE + 1, 14):
-            raise InvalidInput(f"reference gait needs 14 polynomials of degree {DEGREE} "
-                               f"(coefficients shape (14, 7)), got {np.shape(coefficients)}")
+            raise InvalidInput(
+                f"reference gait needs 14 polynomials of degree {DEGREE} "
+                f"(coefficients shape (14, 7)), got {np.shape(coefficients)}"
+            )
         if not (math.isfinite(duration) and duration > 0):
             raise InvalidInput(f"reference gait duration must be positive, got {duration!r}")
         self.C = C  # (7, 14), lowest power first, in s = t/T
@@ -133,8 +142,11 @@ class ReferenceGait:
         order = np.argsort(th_s)
         s_u = np.interp(th_u, th_s[order], s[order])
         for _ in range(4):
-            s_u = np.clip(s_u - (np.polyval(self.cth[::-1], s_u) - th_u)
-                          / np.polyval(self.cth1[::-1], s_u), 0.0, 1.0)
+            s_u = np.clip(
+                s_u - (np.polyval(self.cth[::-1], s_u) - th_u) / np.polyval(self.cth1[::-1], s_u),
+                0.0,
+                1.0,
+            )
         self._s_u = [float(v) for v in s_u]
         self._s_u_arr = s_u
         self._th_u = th_u
@@ -142,8 +154,7 @@ class ReferenceGait:
         self._last: tuple[float, float] | None = None
         self._memo: tuple | None = None
         # ends for the quadratic continuation: (θ_end, h, h', h'') at s = 0 and s = 1
-        self._ends = {e: (self._th(e), *(a.copy() for a in self._path_at_s(e)))
-                      for e in (0.0, 1.0)}
+        self._ends = {e: (self._th(e), *(a.copy() for a in self._path_at_s(e))) for e in (0.0, 1.0)}
         self._dth_end = {e: self._dth(e) / self.duration for e in (0.0, 1.0)}
 
     # ------------------------------------------------------------------ file
@@ -159,8 +170,15 @@ class ReferenceGait:
         if not isinstance(d, dict) or d.get("format") != FORMAT:
             raise InvalidInput(f"{p} is not a reference gait file (format {FORMAT!r})")
         try:
-            return cls(d["coefficients"], float(d["duration"]), d.get("params"),
-                       d.get("metrics"), d.get("robot"), d.get("variables"), d.get("design"))
+            return cls(
+                d["coefficients"],
+                float(d["duration"]),
+                d.get("params"),
+                d.get("metrics"),
+                d.get("robot"),
+                d.get("variables"),
+                d.get("design"),
+            )
         except (KeyError, TypeError, ValueError) as e:
             raise InvalidInput(f"reference gait file {p} is malformed: {e}") from None
 
@@ -168,7 +186,7 @@ class ReferenceGait:
         return {
             "format": FORMAT,
             "description": "one step in right stance: q1..q14(s), s = t/duration, power basis "
-                           "lowest first (paper coordinates, stance sole at the identity)",
+            "lowest first (paper coordinates, stance sole at the identity)",
             "duration": self.duration,
             "coefficients": self.C.T.tolist(),
             "params": self.params,
@@ -241,10 +259,41 @@ class ReferenceGait:
         s3 = s2 * s
         s4 = s3 * s
         s5 = s4 * s
-        r = np.dot(np.array((1.0, s, s2, s3, s4, s5, s5 * s,
-                             a, a * s, a * s2, a * s3, a * s4, a * s5, 0.0,
-                             b, b * s, b * s2, b * s3, b * s4, b * s5, 0.0,
-                             c, c * s, c * s2, c * s3, c * s4, 0.0, 0.0)), self._Kb)
+        r = np.dot(
+            np.array(
+                (
+                    1.0,
+                    s,
+                    s2,
+                    s3,
+                    s4,
+                    s5,
+                    s5 * s,
+                    a,
+                    a * s,
+                    a * s2,
+                    a * s3,
+                    a * s4,
+                    a * s5,
+                    0.0,
+                    b,
+                    b * s,
+                    b * s2,
+                    b * s3,
+                    b * s4,
+                    b * s5,
+                    0.0,
+                    c,
+                    c * s,
+                    c * s2,
+                    c * s3,
+                    c * s4,
+                    0.0,
+                    0.0,
+                )
+            ),
+            self._Kb,
+        )
         return r[:14], r[14:28], r[28:]
 
     def _s_scalar(self, th: float) -> float:
@@ -318,8 +367,10 @@ class ReferenceGait:
         t2 = P[:, :-2] @ self.cth2
         dh = d1 / t1[:, None]
         ddh = (d2 - dh * t2[:, None]) / (t1 * t1)[:, None]
-        for end, mask in ((0.0, (th - self.theta_i) * self.direction < 0),
-                          (1.0, (th - self.theta_f) * self.direction > 0)):
+        for end, mask in (
+            (0.0, (th - self.theta_i) * self.direction < 0),
+            (1.0, (th - self.theta_f) * self.direction > 0),
+        ):
             if mask.any():
                 t0, qe, dhe, ddhe = self._ends[end]
                 for k in np.flatnonzero(mask):
@@ -436,8 +487,9 @@ class ReferenceGait:
             th = self.theta_of_time(t_arr)
             rate = np.where(t_arr > T, self._dth_end[1.0], self._dth_end[0.0])
             q, dh, ddh = self.path(np.atleast_1d(th))
-            ext = (q, dh * np.atleast_1d(rate)[:, None],
-                   ddh * (np.atleast_1d(rate) ** 2)[:, None])[which]
+            ext = (q, dh * np.atleast_1d(rate)[:, None], ddh * (np.atleast_1d(rate) ** 2)[:, None])[
+                which
+            ]
             if t_arr.ndim == 0:
                 return ext[0]
             out = np.where(inside[:, None], out, ext)
@@ -480,13 +532,16 @@ class ReferenceGait:
         if lam[2] > 0:
             local = sole.rotation.T @ (r.impulse_cop - sole.position)
             cop = local[:2]
-        return GaitImpact((q_f, dq_f), (c.q, c.dq), lam, cop, r.friction_ratio, r.released,
-                          r.old_corner_vz)
+        return GaitImpact(
+            (q_f, dq_f), (c.q, c.dq), lam, cop, r.friction_ratio, r.released, r.old_corner_vz
+        )
 
     def __repr__(self) -> str:
-        return (f"ReferenceGait(step_length={self.step_length:.3f} m, "
-                f"duration={self.duration:.3f} s, theta {self.theta_i:.4f} -> "
-                f"{self.theta_f:.4f} rad)")
+        return (
+            f"ReferenceGait(step_length={self.step_length:.3f} m, "
+            f"duration={self.duration:.3f} s, theta {self.theta_i:.4f} -> "
+            f"{self.theta_f:.4f} rad)"
+        )
 
 
 def _jsonable(o):
@@ -514,6 +569,9 @@ def _continue(h0: np.ndarray, h1: np.ndarray, h2: np.ndarray, x: float):
     0 beyond, D = RAMP with the sign of x; h and h' integrate it (C² at the end)."""
     D = RAMP if x >= 0 else -RAMP
     if abs(x) <= RAMP:
-        return (h0 + h1 * x + h2 * (x * x / 2 - x**3 / (6 * D)),
-                h1 + h2 * (x - x * x / (2 * D)), h2 * (1 - x / D))
+        return (
+            h0 + h1 * x + h2 * (x * x / 2 - x**3 / (6 * D)),
+            h1 + h2 * (x - x * x / (2 * D)),
+            h2 * (1 - x / D),
+        )
     return h0 + h1 * x + h2 * D * (x / 2 - D / 6), h1 + h2 * D / 2, np.zeros_like(h2)

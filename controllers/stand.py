@@ -39,11 +39,16 @@ class StandController(Controller):
     name = "stand"
     walks = False
 
-    default_params = {"posture": None, "omega": 60.0, "weight_share": None,
-                      "load_threshold": None}
+    default_params = {"posture": None, "omega": 60.0, "weight_share": None, "load_threshold": None}
 
-    def __init__(self, robot: RobotParams, posture=None, omega: float = 60.0,
-                 weight_share: float | None = None, load_threshold: float | None = None) -> None:
+    def __init__(
+        self,
+        robot: RobotParams,
+        posture=None,
+        omega: float = 60.0,
+        weight_share: float | None = None,
+        load_threshold: float | None = None,
+    ) -> None:
         super().__init__(robot)
         self.posture = np.zeros(N_JOINTS) if posture is None else np.asarray(posture, float)
         if self.posture.shape != (N_JOINTS,):
@@ -53,8 +58,9 @@ class StandController(Controller):
         if weight_share is not None and not 0.0 <= weight_share <= 1.0:
             raise InvalidParameter("weight_share", weight_share, "must be in [0, 1] or None")
         self.omega, self.weight_share = omega, weight_share
-        self.load_threshold = (0.05 * robot.total_mass * 9.81 if load_threshold is None
-                               else load_threshold)
+        self.load_threshold = (
+            0.05 * robot.total_mass * 9.81 if load_threshold is None else load_threshold
+        )
         self.chain = StanceChain(robot)
 
     def _gravity(self, state: RobotState, side: Side) -> np.ndarray:
@@ -91,8 +97,9 @@ class StandController(Controller):
         g = pin.computeGeneralizedGravity(m, d, q)
         pin.computeJointJacobians(m, d, q)
         pin.updateFramePlacements(m, d)
-        J = np.vstack([pin.getFrameJacobian(m, d, fm.sole_frame[s], pin.LOCAL_WORLD_ALIGNED)
-                       for s in SIDES])  # 12 x 20
+        J = np.vstack(
+            [pin.getFrameJacobian(m, d, fm.sole_frame[s], pin.LOCAL_WORLD_ALIGNED) for s in SIDES]
+        )  # 12 x 20
         # unknown F = [F_R, F_L] (12); base rows: J_bᵀ F = g_b. Minimise the moments,
         # tangential forces and the departure of the normal split from w.
         Jb = J[:, :6].T

@@ -119,14 +119,18 @@ class GoalTask(SteeringTask):
             return None
         a, b = midpoints[-2], midpoints[-1]
         if np.linalg.norm(self.goal - b) <= self.radius or float((self.goal - b) @ (b - a)) <= 0:
-            return (f"goal ({self.goal[0]:g}, {self.goal[1]:g}) reached: "
-                    f"{_polyline_distance(self.goal, np.array(midpoints)):.3f} m")
+            return (
+                f"goal ({self.goal[0]:g}, {self.goal[1]:g}) reached: "
+                f"{_polyline_distance(self.goal, np.array(midpoints)):.3f} m"
+            )
         return None
 
     def report(self, midpoints) -> dict[str, Any]:
-        return {"goal": self.goal.tolist(),
-                "goal_distance": _polyline_distance(self.goal, midpoints),
-                "final_distance": float(np.linalg.norm(self.goal - midpoints[-1]))}
+        return {
+            "goal": self.goal.tolist(),
+            "goal_distance": _polyline_distance(self.goal, midpoints),
+            "final_distance": float(np.linalg.norm(self.goal - midpoints[-1])),
+        }
 
 
 class PathTask(SteeringTask):
@@ -164,9 +168,13 @@ class PathTask(SteeringTask):
         xt = [_polyline_distance(p, path) for p in midpoints]
         # each waypoint's distance from the midpoints' path
         wd = [_polyline_distance(w, midpoints) for w in self.waypoints]
-        return {"cross_track_error": xt, "max_cross_track_error": float(max(xt)),
-                "waypoint_distance": wd, "waypoints_passed": int(self.current),
-                "waypoints": self.waypoints.tolist()}
+        return {
+            "cross_track_error": xt,
+            "max_cross_track_error": float(max(xt)),
+            "waypoint_distance": wd,
+            "waypoints_passed": int(self.current),
+            "waypoints": self.waypoints.tolist(),
+        }
 
 
 TASKS = {t.name: t for t in (DirectionTask, DoorTask, GoalTask, PathTask)}
@@ -211,15 +219,30 @@ class SteeringController(Wang2012Controller):
     """
 
     name = "wang2012-steer"
-    default_params = {**Wang2012Controller.default_params, "gain": None, "task": None,
-                      "qsat": 9.0, "x_star": None}
+    default_params = {
+        **Wang2012Controller.default_params,
+        "gain": None,
+        "task": None,
+        "qsat": 9.0,
+        "x_star": None,
+    }
 
-    def __init__(self, robot: RobotParams, gain=None, task: SteeringTask | None = None,
-                 qsat: float = 9.0, x_star=None, **kw) -> None:
+    def __init__(
+        self,
+        robot: RobotParams,
+        gain=None,
+        task: SteeringTask | None = None,
+        qsat: float = 9.0,
+        x_star=None,
+        **kw,
+    ) -> None:
         super().__init__(robot, **kw)
         if gain is None:
-            raise InvalidParameter("gain", None, "needs the 10 x 4 DLQR gain K "
-                                   "(analysis.steering.default_design().gain())")
+            raise InvalidParameter(
+                "gain",
+                None,
+                "needs the 10 x 4 DLQR gain K (analysis.steering.default_design().gain())",
+            )
         K = np.asarray(gain, float)
         if K.shape != (10, 4) or not np.all(np.isfinite(K)):
             raise InvalidParameter("gain", K.shape, "needs a finite 10 x 4 matrix")
@@ -261,8 +284,18 @@ class SteeringController(Wang2012Controller):
         (pl, ql), (pr, qr) = f["left"], f["right"]
         q0, mid = mean_angle(ql, qr), 0.5 * (pl[:2] + pr[:2])
         self._q0 = self._q0 + wrap(q0 - self._q0) if self.impacts else q0
-        self.impacts.append({"time": t, "step": step, "midpoint": mid, "left": pl[:2],
-                             "right": pr[:2], "q_l": ql, "q_r": qr, "q0": self._q0})
+        self.impacts.append(
+            {
+                "time": t,
+                "step": step,
+                "midpoint": mid,
+                "left": pl[:2],
+                "right": pr[:2],
+                "q_l": ql,
+                "q_r": qr,
+                "q0": self._q0,
+            }
+        )
         self._fired = False
         self._finished = self.task.on_impact([e["midpoint"] for e in self.impacts])
 
@@ -295,11 +328,23 @@ class SteeringController(Wang2012Controller):
         z = float(np.clip(dq0, -self.qsat, self.qsat))  # eq. (51)
         beta = -self.K @ np.concatenate([x - self.x_star[:3], [z]])
         self.set_steering(beta)
-        self.sections.append({"time": t, "step": len(self.impacts) - 1, "stance": self.stance,
-                              "x": x, "q_l": ql, "q_r": qr, "q0": self._q0, "C": C,
-                              # the direction the gait walks: q0 less its offset at the section
-                              "walking_heading": self._q0 - sign * self.x_star[3],
-                              "heading_error": sign * dq0, "saturated": z, "beta": beta})
+        self.sections.append(
+            {
+                "time": t,
+                "step": len(self.impacts) - 1,
+                "stance": self.stance,
+                "x": x,
+                "q_l": ql,
+                "q_r": qr,
+                "q0": self._q0,
+                "C": C,
+                # the direction the gait walks: q0 less its offset at the section
+                "walking_heading": self._q0 - sign * self.x_star[3],
+                "heading_error": sign * dq0,
+                "saturated": z,
+                "beta": beta,
+            }
+        )
 
 
 @hookimpl

@@ -53,8 +53,12 @@ _XYZQUAT_ID = np.array([0.0, 0, 0, 0, 0, 0, 1])
 #: a resting stance sole (the impact transient), torques scaled by the measured mass ratio
 #: (0.1 s), and the event-based speed correction through ZMP_d (model error). The paper's
 #: law is every one of them at its default.
-ROBUST_LAW = {"velocity": "projected", "mass_feedback": 0.1, "speed_gain": 0.1,
-              "speed_integral": 0.05}
+ROBUST_LAW = {
+    "velocity": "projected",
+    "mass_feedback": 0.1,
+    "speed_gain": 0.1,
+    "speed_integral": 0.05,
+}
 
 #: the joint rates the law runs on (`Wang2012Controller`'s ``velocity``)
 VELOCITIES = ("measured", "projected")
@@ -94,8 +98,7 @@ class Wang2012Gains:
             if not (v > 0 and np.isfinite(v)):
                 raise InvalidParameter(k, v, "must be positive and finite")
         if self.eps_yaw is not None and not (self.eps_yaw > 0 and np.isfinite(self.eps_yaw)):
-            raise InvalidParameter("eps_yaw", self.eps_yaw, "must be positive and finite, "
-                                   "or None")
+            raise InvalidParameter("eps_yaw", self.eps_yaw, "must be positive and finite, or None")
 
     def joint_gains(self) -> tuple[np.ndarray, np.ndarray]:
         """Per-row (Kd/ε, Kp/ε²) of the 10 partial-joint rows (eq. 29)."""
@@ -113,8 +116,18 @@ class Wang2012Gains:
 #: It has spectral radius 0.89 and transient gain 1.37 and, measured at each engine's walk
 #: defaults, walks 20 steps on all three engines from the gait's start, from 1, 1.5 and 2
 #: times the paper's perturbation and from four small ones (README.md).
-WALKING_M1 = {1: 2.145, 2: 0.4671, 3: 1.0063, 4: 0.6779, 5: 0.0237, 6: -0.3537, 7: -1.2449,
-              8: 1.5365, 9: 1.1715, 10: -1.3252}
+WALKING_M1 = {
+    1: 2.145,
+    2: 0.4671,
+    3: 1.0063,
+    4: 0.6779,
+    5: 0.0237,
+    6: -0.3537,
+    7: -1.2449,
+    8: 1.5365,
+    9: 1.1715,
+    10: -1.3252,
+}
 
 
 def parse_m1(m1) -> np.ndarray:
@@ -124,8 +137,12 @@ def parse_m1(m1) -> np.ndarray:
         return np.zeros(10)
     if isinstance(m1, str):
         if m1 != "default":
-            raise InvalidParameter("M1", m1, "valid: 'default' (wang2012.WALKING_M1), None "
-                                   "(M1 = 0), 10 entries or a {row: value} mapping")
+            raise InvalidParameter(
+                "M1",
+                m1,
+                "valid: 'default' (wang2012.WALKING_M1), None "
+                "(M1 = 0), 10 entries or a {row: value} mapping",
+            )
         m1 = WALKING_M1
     if isinstance(m1, dict):
         out = np.zeros(10)
@@ -206,21 +223,47 @@ class Wang2012Controller(PathController):
 
     name = "wang2012"
     walks = True
-    default_params = {"reference": None, "m1": None, "gains": None, "eps": None,
-                      "eps_yaw": None, "correct_impacts": True, "transition": "rest",
-                      "rest_speed": 0.02, "rest_window": 0.01, "velocity": "measured",
-                      "mass_feedback": None, "speed_gain": None, "speed_integral": 0.0,
-                      "zmp_shift_max": 0.01, "joint_noise": 0.0, "rate_noise": 0.0,
-                      "noise_seed": 0}
+    default_params = {
+        "reference": None,
+        "m1": None,
+        "gains": None,
+        "eps": None,
+        "eps_yaw": None,
+        "correct_impacts": True,
+        "transition": "rest",
+        "rest_speed": 0.02,
+        "rest_window": 0.01,
+        "velocity": "measured",
+        "mass_feedback": None,
+        "speed_gain": None,
+        "speed_integral": 0.0,
+        "zmp_shift_max": 0.01,
+        "joint_noise": 0.0,
+        "rate_noise": 0.0,
+        "noise_seed": 0,
+    }
 
-    def __init__(self, robot: RobotParams, reference: ReferencePath | None = None, m1=None,
-                 gains: Wang2012Gains | None = None, correct_impacts: bool = True,
-                 transition: str = "rest", rest_speed: float = 0.02,
-                 rest_window: float = 0.01, eps: float | None = None,
-                 eps_yaw: float | None = None, velocity: str = "measured",
-                 mass_feedback: float | None = None, speed_gain: float | None = None,
-                 speed_integral: float = 0.0, zmp_shift_max: float = 0.01,
-                 joint_noise: float = 0.0, rate_noise: float = 0.0, noise_seed: int = 0) -> None:
+    def __init__(
+        self,
+        robot: RobotParams,
+        reference: ReferencePath | None = None,
+        m1=None,
+        gains: Wang2012Gains | None = None,
+        correct_impacts: bool = True,
+        transition: str = "rest",
+        rest_speed: float = 0.02,
+        rest_window: float = 0.01,
+        eps: float | None = None,
+        eps_yaw: float | None = None,
+        velocity: str = "measured",
+        mass_feedback: float | None = None,
+        speed_gain: float | None = None,
+        speed_integral: float = 0.0,
+        zmp_shift_max: float = 0.01,
+        joint_noise: float = 0.0,
+        rate_noise: float = 0.0,
+        noise_seed: int = 0,
+    ) -> None:
         super().__init__(robot, transition, rest_speed, rest_window)
         if velocity not in VELOCITIES:
             raise InvalidParameter("velocity", velocity, f"valid: {', '.join(VELOCITIES)}")
@@ -229,17 +272,26 @@ class Wang2012Controller(PathController):
             try:
                 mass_feedback = float(mass_feedback)
             except (TypeError, ValueError):
-                raise InvalidParameter("mass_feedback", mass_feedback, "a time constant in s "
-                                       "(> 0), or None for the paper's law") from None
+                raise InvalidParameter(
+                    "mass_feedback",
+                    mass_feedback,
+                    "a time constant in s (> 0), or None for the paper's law",
+                ) from None
             if not (mass_feedback > 0 and np.isfinite(mass_feedback)):
-                raise InvalidParameter("mass_feedback", mass_feedback, "a time constant in s "
-                                       "(> 0), or None for the paper's law")
+                raise InvalidParameter(
+                    "mass_feedback",
+                    mass_feedback,
+                    "a time constant in s (> 0), or None for the paper's law",
+                )
         #: time constant (s) of the measured mass ratio (None: the paper's law, ratio 1)
         self.mass_feedback = mass_feedback
         self._weight_model = robot.total_mass * 9.81
         self.mass_ratio = 1.0
-        for k, v in (("speed_gain", speed_gain), ("speed_integral", speed_integral),
-                     ("zmp_shift_max", zmp_shift_max)):
+        for k, v in (
+            ("speed_gain", speed_gain),
+            ("speed_integral", speed_integral),
+            ("zmp_shift_max", zmp_shift_max),
+        ):
             if v is None and k == "speed_gain":
                 continue
             try:
@@ -247,9 +299,12 @@ class Wang2012Controller(PathController):
             except (TypeError, ValueError):
                 ok = False
             if not ok:
-                raise InvalidParameter(k, v, "a number >= 0 (m per rad/s; zmp_shift_max: m)"
-                                       + (", or None for the paper's law"
-                                          if k == "speed_gain" else ""))
+                raise InvalidParameter(
+                    k,
+                    v,
+                    "a number >= 0 (m per rad/s; zmp_shift_max: m)"
+                    + (", or None for the paper's law" if k == "speed_gain" else ""),
+                )
         #: the event-based speed correction (None: the paper's law): at the section, ZMP_d
         #: moves along the sole by δ = speed_gain e + speed_integral Σe (m), e the θ̇ error
         self.speed_gain = None if speed_gain is None else float(speed_gain)
@@ -337,15 +392,19 @@ class Wang2012Controller(PathController):
         """The event-based speed correction, once per step at θ*: set ZMP_d's shift."""
         self.mem.section_seen = True
         if self.dtheta_section is None:
-            raise InvalidParameter("speed_gain", self.speed_gain, "needs a reference with a "
-                                   "time law (dq_of_time, time_of_theta) for its target θ̇")
+            raise InvalidParameter(
+                "speed_gain",
+                self.speed_gain,
+                "needs a reference with a time law (dq_of_time, time_of_theta) for its target θ̇",
+            )
         e = dth - self.dtheta_section
         self._speed_sum += e
         ask = self.speed_gain * e + self.speed_integral * self._speed_sum
         d = float(np.clip(ask, -self.zmp_shift_max, self.zmp_shift_max))
         self.mem.zmp_shift, self.mem.zmp_shift_from = d, th
-        self.speed_log.append({"theta": th, "dtheta_error": e, "asked": ask, "shift": d,
-                               "saturated": d != ask})
+        self.speed_log.append(
+            {"theta": th, "dtheta_error": e, "asked": ask, "shift": d, "saturated": d != ask}
+        )
 
     def set_steering(self, beta, theta_s: float | None = None) -> None:
         """Set β (10 entries, in the stance chain's coordinates: mirrored for left stance like
@@ -452,17 +511,71 @@ class Wang2012Controller(PathController):
             compiled = _kernel is not None
         if compiled:
             if _kernel is None:
-                raise SimulationFailed("the compiled wang2012 kernel is not built "
-                                       "(pip install -e . builds it)")
+                raise SimulationFailed(
+                    "the compiled wang2012 kernel is not built (pip install -e . builds it)"
+                )
             uc, xc = self.mem.u_c, self.mem.xi_c
-            _kernel.assemble(M, nle, J, Jd, R, Rd, w, wd, drift, drift_d, q, dq, h, dh, ddh,
-                             px, py, self.S_u,
-                             uc.active, uc.theta0, uc.theta_m, uc.y0, uc.coefficient_b,
-                             xc.active, xc.theta0, xc.theta_m, xc.y0, xc.coefficient_b,
-                             self._k1, self._k2, kd, kp, c, A, B, xi)
+            _kernel.assemble(
+                M,
+                nle,
+                J,
+                Jd,
+                R,
+                Rd,
+                w,
+                wd,
+                drift,
+                drift_d,
+                q,
+                dq,
+                h,
+                dh,
+                ddh,
+                px,
+                py,
+                self.S_u,
+                uc.active,
+                uc.theta0,
+                uc.theta_m,
+                uc.y0,
+                uc.coefficient_b,
+                xc.active,
+                xc.theta0,
+                xc.theta_m,
+                xc.y0,
+                xc.coefficient_b,
+                self._k1,
+                self._k2,
+                kd,
+                kp,
+                c,
+                A,
+                B,
+                xi,
+            )
         else:
-            self._assemble_numpy(M, nle, J, Jd, R, Rd, w, wd, drift, drift_d, q, dq, h, dh,
-                                 ddh, p, self.mem.u_c(th), self.mem.xi_c(th), th, dth)
+            self._assemble_numpy(
+                M,
+                nle,
+                J,
+                Jd,
+                R,
+                Rd,
+                w,
+                wd,
+                drift,
+                drift_d,
+                q,
+                dq,
+                h,
+                dh,
+                ddh,
+                p,
+                self.mem.u_c(th),
+                self.mem.xi_c(th),
+                th,
+                dth,
+            )
         us = self.mem.u_s
         if us.active and th > us.theta_s:
             # eq. (43): y3cs = u − u_d − u_c − u_s, so ü_s = u_s'' θ̇² + u_s' θ̈ joins the rows
@@ -475,8 +588,9 @@ class Wang2012Controller(PathController):
         r.A, r.B = A, B
         return r
 
-    def _assemble_numpy(self, M, nle, J, Jd, R, Rd, w, wd, drift, drift_d, q, dq, h, dh, ddh,
-                        p, u_c, xi_c, th, dth) -> None:
+    def _assemble_numpy(
+        self, M, nle, J, Jd, R, Rd, w, wd, drift, drift_d, q, dq, h, dh, ddh, p, u_c, xi_c, th, dth
+    ) -> None:
         """The rows into ``self._A``, ``self._B``, ``self._xi`` with numpy (the kernel's
         reference: tests/test_wang2012.py compares the two)."""
         c = THETA_WEIGHTS
@@ -498,8 +612,12 @@ class Wang2012Controller(PathController):
         Ws = A[2:4]
         np.multiply((Jd[3:5, 6:] @ dh - dxic)[:, None], c, out=Ws)
         Ws -= J[3:5, 6:]
-        B[2:4] = ((drift_d - drift)[:2] - ddxic * dth2
-                  + self._k1 * (dxi - dxic * dth) + self._k2 * (xi - xic))
+        B[2:4] = (
+            (drift_d - drift)[:2]
+            - ddxic * dth2
+            + self._k1 * (dxi - dxic * dth)
+            + self._k2 * (xi - xic)
+        )
         # partial joints: ü = S q̈; ü_d = S (h'' θ̇² + h' θ̈); ü_c = u_c'' θ̇² + u_c' θ̈
         S = self.S_u
         uc, duc, dduc = u_c
@@ -516,8 +634,9 @@ class Wang2012Controller(PathController):
         r = self.rows(q, dq)
         _, _, x, info = _dgesv(r.A, r.B)
         if info != 0:
-            raise SimulationFailed(f"wang2012: A (eq. 30) is singular at q={q} "
-                                   f"(LAPACK dgesv info {info})")
+            raise SimulationFailed(
+                f"wang2012: A (eq. 30) is singular at q={q} (LAPACK dgesv info {info})"
+            )
         return -x, r
 
     def paper_torques(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, Rows, np.ndarray]:
@@ -533,8 +652,9 @@ class Wang2012Controller(PathController):
             return self.project_velocity(c.q, c.dq, c.sole_pose, c.sole_twist)
         return c.dq
 
-    def project_velocity(self, q: np.ndarray, dq: np.ndarray, sole_pose: pin.SE3,
-                         sole_twist: np.ndarray) -> np.ndarray:
+    def project_velocity(
+        self, q: np.ndarray, dq: np.ndarray, sole_pose: pin.SE3, sole_twist: np.ndarray
+    ) -> np.ndarray:
         """q̇ after a plastic impact that stops the stance sole (eq. 7 in the stance chain):
         q̇ + M_jj⁻¹ M_jr v_r, with v_r the sole's twist in its own frame (``sole_twist``:
         world axes, as `StanceCoordinates` has it)."""
@@ -576,7 +696,8 @@ class Wang2012Controller(PathController):
             n = state.q.shape[0]
             state = state.replace(
                 q=state.q + self._rng.uniform(-self.joint_noise, self.joint_noise, n),
-                dq=state.dq + self._rng.uniform(-self.rate_noise, self.rate_noise, n))
+                dq=state.dq + self._rng.uniform(-self.rate_noise, self.rate_noise, n),
+            )
         self._follow_landing(state, t)
         if self.mass_feedback is not None:
             self._update_mass_ratio(contacts, t)
@@ -599,9 +720,13 @@ class Wang2012Controller(PathController):
         state, q, r, ddq = self._tick
         c = self.chain.coordinates(state, self.stance)
         th = theta(q)
-        out = {"zmp_d": r.zmp_d, "zmp_d_world": zmp_world(c, r.zmp_d),
-               "theta": np.array([th]), "q2_error": np.array([q[1] - self.ref.h(th)[1]]),
-               "model_wrench": r.Mr @ ddq + r.hr}
+        out = {
+            "zmp_d": r.zmp_d,
+            "zmp_d_world": zmp_world(c, r.zmp_d),
+            "theta": np.array([th]),
+            "q2_error": np.array([q[1] - self.ref.h(th)[1]]),
+            "model_wrench": r.Mr @ ddq + r.hr,
+        }
         if self.mass_feedback is not None:
             out["mass_ratio"] = np.array([self.mass_ratio])
         return out

@@ -15,8 +15,7 @@ from .state import RobotState
 #: What the loop announces (`LoopEvent.kind`): a step begins (at the start and after every
 #: touchdown), θ crosses the controller's Poincaré section upwards (once per step, for
 #: controllers with a ``theta_section``), the swing foot lands, and how the run ended.
-EVENT_KINDS = ("step_started", "section_crossed", "touchdown", "fell", "diverged", "done",
-               "end")
+EVENT_KINDS = ("step_started", "section_crossed", "touchdown", "fell", "diverged", "done", "end")
 
 
 @dataclass(frozen=True)

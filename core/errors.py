@@ -21,8 +21,9 @@ def reject_unknown_fields(cls, given, what: str) -> None:
     known = {f.name for f in dataclasses.fields(cls)}
     bad = set(given) - known
     if bad:
-        raise InvalidInput(f"unknown {what}(s) {', '.join(sorted(bad))}; "
-                           f"valid: {', '.join(sorted(known))}")
+        raise InvalidInput(
+            f"unknown {what}(s) {', '.join(sorted(bad))}; valid: {', '.join(sorted(known))}"
+        )
 
 
 class InvalidParameter(InvalidInput):

@@ -126,9 +126,12 @@ class StanceLift:
         z = self.heights(tick.state, tick.stance)
         if z.max() > self.max_lift:
             j = int(np.argmax(z))
-            return Ending("fell", f"stance foot rotated: corner P{j + 1} of the {tick.stance} "
-                                  f"sole is {1e3 * z[j]:.1f} mm up (limit "
-                                  f"{1e3 * self.max_lift:g} mm)")
+            return Ending(
+                "fell",
+                f"stance foot rotated: corner P{j + 1} of the {tick.stance} "
+                f"sole is {1e3 * z[j]:.1f} mm up (limit "
+                f"{1e3 * self.max_lift:g} mm)",
+            )
         return None
 
 
@@ -235,9 +238,26 @@ class SectionCrossing:
         if th < self.theta:
             return None
         self.crossed = True
-        return Crossing(th, [float(qp[1]), float(dqp[1]),
-                             float(dqp[2] * THETA_WEIGHTS[2] + dqp[3] * THETA_WEIGHTS[3])])
+        return Crossing(
+            th,
+            [
+                float(qp[1]),
+                float(dqp[1]),
+                float(dqp[2] * THETA_WEIGHTS[2] + dqp[3] * THETA_WEIGHTS[3]),
+            ],
+        )
 
 
-__all__ = ["BodyContact", "Crossing", "Divergence", "Ending", "Guard", "Landing",
-           "SectionCrossing", "StanceLift", "Tick", "TorsoHeight", "Touchdown"]
+__all__ = [
+    "BodyContact",
+    "Crossing",
+    "Divergence",
+    "Ending",
+    "Guard",
+    "Landing",
+    "SectionCrossing",
+    "StanceLift",
+    "Tick",
+    "TorsoHeight",
+    "Touchdown",
+]

@@ -39,8 +39,9 @@ class ImpactResult:
     friction_ratio: float
 
 
-def impact_map(model: FloatingModel, pre: RobotState, new_stance: Side,
-               release_tol: float = 1e-9) -> ImpactResult:
+def impact_map(
+    model: FloatingModel, pre: RobotState, new_stance: Side, release_tol: float = 1e-9
+) -> ImpactResult:
     """Apply the flat-foot impact of the ``new_stance`` sole to the pre-impact ``pre``.
 
     ``release_tol`` (m/s): a corner moving down slower than this counts as staying; it only

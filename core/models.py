@@ -71,8 +71,9 @@ class FloatingModel:
         quat = np.asarray(q[3:7], float)
         quat = quat / np.linalg.norm(quat)
         R = pin.Quaternion(quat[3], quat[0], quat[1], quat[2]).toRotationMatrix()
-        return RobotState(q[:3], quat, R @ v[:3], R @ v[3:6], q[7:][self.pin_index],
-                          v[6:][self.pin_index])
+        return RobotState(
+            q[:3], quat, R @ v[:3], R @ v[3:6], q[7:][self.pin_index], v[6:][self.pin_index]
+        )
 
     def joint_selector(self) -> np.ndarray:
         """P (20x20) with v_pin = P @ [base(6), dq canonical(14)] for local base twist."""

@@ -119,8 +119,10 @@ TORQUE_LIMIT_CHOICES = ("robot", "none")
 def _check_torque_limit(value: Any) -> str | float | tuple[float, ...]:
     """`PlantSettings.torque_limit` in its stored form: "robot", "none", a float, or a tuple
     of 14 floats; anything else is a one-line `InvalidParameter` naming the valid forms."""
-    valid = ('valid: "robot" (the robot\'s effort limits), "none", a positive number (N m) '
-             f"or {N_JOINTS} positive numbers in canonical joint order")
+    valid = (
+        'valid: "robot" (the robot\'s effort limits), "none", a positive number (N m) '
+        f"or {N_JOINTS} positive numbers in canonical joint order"
+    )
     if isinstance(value, str):
         if value in TORQUE_LIMIT_CHOICES:
             return value
@@ -140,8 +142,9 @@ def _check_torque_limit(value: Any) -> str | float | tuple[float, ...]:
     return tuple(float(x) for x in arr)
 
 
-def resolve_torque_limit(setting: str | float | tuple[float, ...],
-                         robot: RobotParams) -> np.ndarray:
+def resolve_torque_limit(
+    setting: str | float | tuple[float, ...], robot: RobotParams
+) -> np.ndarray:
     """Per-joint limit (14, N m; inf where there is none) of a `PlantSettings.torque_limit`."""
     setting = _check_torque_limit(setting)
     if setting == "robot":
@@ -270,12 +273,18 @@ class OptionSpec:
         elif self.kind == "bool":
             ok = isinstance(value, bool | np.bool_)
         elif self.kind == "int":
-            ok = (isinstance(value, int | np.integer) and not isinstance(value, bool)
-                  and self.low <= value <= self.high)
+            ok = (
+                isinstance(value, int | np.integer)
+                and not isinstance(value, bool)
+                and self.low <= value <= self.high
+            )
         elif self.kind == "float":
-            ok = (isinstance(value, int | float | np.integer | np.floating)
-                  and not isinstance(value, bool) and math.isfinite(value)
-                  and self.low <= value <= self.high)
+            ok = (
+                isinstance(value, int | float | np.integer | np.floating)
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+                and self.low <= value <= self.high
+            )
         if not ok:
             raise InvalidParameter(f"options.{self.name}", value, self.requirement())
 
@@ -301,15 +310,24 @@ class Snapshot:
     payload: Any
 
     def __repr__(self) -> str:
-        return (f"Snapshot(backend={self.backend!r}, robot={self.robot}, dt={self.dt:g}, "
-                f"ground={self.ground.kind!r})")
+        return (
+            f"Snapshot(backend={self.backend!r}, robot={self.robot}, dt={self.dt:g}, "
+            f"ground={self.ground.kind!r})"
+        )
 
 
 # ---------------------------------------------------------------------- open/closed
 #: the interface members a closed plant refuses (checked by `Plant` in every subclass that
 #: defines them; a backend adds its own public extras in `Plant.open_only`)
-_OPEN_ONLY = ("reset", "state", "foot_contacts", "body_contacts", "foot_poses",
-              "mass_matrix", "bias_forces")
+_OPEN_ONLY = (
+    "reset",
+    "state",
+    "foot_contacts",
+    "body_contacts",
+    "foot_poses",
+    "mass_matrix",
+    "bias_forces",
+)
 
 
 def _open_only(fn, what: str):
@@ -399,8 +417,9 @@ class Plant(abc.ABC):
         self._torque_limits = limits
         #: the scalar limit when every joint has the same one (the fast path of `step`),
         #: None when the joints differ, inf when there is none
-        self._uniform_limit: float | None = (float(limits[0]) if np.all(limits == limits[0])
-                                             else None)
+        self._uniform_limit: float | None = (
+            float(limits[0]) if np.all(limits == limits[0]) else None
+        )
         self._applied = _ZERO_TORQUES
         self._saturated = _NO_SATURATION
 
@@ -412,10 +431,21 @@ class Plant(abc.ABC):
         # closed plant, and its `close` becomes idempotent and final
         for name in (*_OPEN_ONLY, *cls.__dict__.get("open_only", ())):
             member = cls.__dict__.get(name)
-            if isinstance(member, property) and member.fget is not None and not getattr(
-                    member.fget, "__stridelab_open_only__", False):
-                setattr(cls, name, property(_open_only(member.fget, f"read {name}"),
-                                            member.fset, member.fdel, member.__doc__))
+            if (
+                isinstance(member, property)
+                and member.fget is not None
+                and not getattr(member.fget, "__stridelab_open_only__", False)
+            ):
+                setattr(
+                    cls,
+                    name,
+                    property(
+                        _open_only(member.fget, f"read {name}"),
+                        member.fset,
+                        member.fdel,
+                        member.__doc__,
+                    ),
+                )
             elif callable(member) and not getattr(member, "__stridelab_open_only__", False):
                 setattr(cls, name, _open_only(member, name.replace("_", " ")))
         close = cls.__dict__.get("close")
@@ -423,8 +453,9 @@ class Plant(abc.ABC):
             cls.close = _closing(close)
         # the interface before torque limits: an engine that writes `step` itself and no
         # `_step` gets its `step` as `_step`, so that the public `step` still limits
-        if "step" in cls.__dict__ and not any("_step" in k.__dict__ for k in cls.__mro__
-                                              if k is not Plant):
+        if "step" in cls.__dict__ and not any(
+            "_step" in k.__dict__ for k in cls.__mro__ if k is not Plant
+        ):
             cls._step = cls.__dict__["step"]
             cls.step = Plant.step
 
@@ -478,8 +509,14 @@ class Plant(abc.ABC):
         return self._saturated
 
     # ------------------------------------------------------------------ external wrenches
-    def push(self, body: str, force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0),
-             start: float = 0.0, duration: float = 0.1) -> Push:
+    def push(
+        self,
+        body: str,
+        force=(0.0, 0.0, 0.0),
+        torque=(0.0, 0.0, 0.0),
+        start: float = 0.0,
+        duration: float = 0.1,
+    ) -> Push:
         """Schedule an external wrench on link ``body`` (a `core.robot.LINK_NAMES` name):
         ``force`` (N) through its centre of mass and ``torque`` (N m), world axes, from plant
         time ``start`` for ``duration`` s (needs ``external_wrench``). Pushes are kept across
@@ -489,17 +526,23 @@ class Plant(abc.ABC):
 
         self.require("external_wrench")
         if body not in LINK_NAMES:
-            raise InvalidInput(f"unknown body {body!r} for a push; valid: "
-                               f"{', '.join(LINK_NAMES)}")
+            raise InvalidInput(f"unknown body {body!r} for a push; valid: {', '.join(LINK_NAMES)}")
         f = np.asarray(force, float).reshape(-1)
         m = np.asarray(torque, float).reshape(-1)
-        if f.shape != (3,) or m.shape != (3,) or not (np.all(np.isfinite(f))
-                                                     and np.all(np.isfinite(m))):
-            raise InvalidInput(f"a push needs a finite 3-vector force (N) and torque (N m), "
-                               f"got {force!r}, {torque!r}")
+        if (
+            f.shape != (3,)
+            or m.shape != (3,)
+            or not (np.all(np.isfinite(f)) and np.all(np.isfinite(m)))
+        ):
+            raise InvalidInput(
+                f"a push needs a finite 3-vector force (N) and torque (N m), "
+                f"got {force!r}, {torque!r}"
+            )
         if not (np.isfinite(start) and start >= 0 and np.isfinite(duration) and duration > 0):
-            raise InvalidInput(f"a push needs start >= 0 and duration > 0 (s), got "
-                               f"start={start!r}, duration={duration!r}")
+            raise InvalidInput(
+                f"a push needs start >= 0 and duration > 0 (s), got "
+                f"start={start!r}, duration={duration!r}"
+            )
         p = Push(body, tuple(f.tolist()), tuple(m.tolist()), float(start), float(duration))
         self._pushes.append(p)
         return p
@@ -575,8 +618,7 @@ class Plant(abc.ABC):
         self.require("snapshot")
         if self._closed:
             raise SimulationFailed(f"the {self.name} plant is closed; cannot take a snapshot")
-        return Snapshot(self.name, self.robot_hash, self.dt, self.settings.ground,
-                        self._snapshot())
+        return Snapshot(self.name, self.robot_hash, self.dt, self.settings.ground, self._snapshot())
 
     def restore(self, snapshot: Snapshot) -> None:
         """Continue from ``snapshot``; one taken on another backend, robot, dt or ground (or
@@ -586,13 +628,14 @@ class Plant(abc.ABC):
             raise SimulationFailed(f"the {self.name} plant is closed; cannot restore")
         s = snapshot
         if not isinstance(s, Snapshot):
-            raise InvalidInput(f"restore needs a Snapshot from a {self.name} plant's "
-                               f"snapshot(), got {type(s).__name__}")
+            raise InvalidInput(
+                f"restore needs a Snapshot from a {self.name} plant's "
+                f"snapshot(), got {type(s).__name__}"
+            )
         if s.backend != self.name:
             why = f"backend {s.backend!r}, this plant is {self.name!r}"
         elif s.robot != self.robot_hash:
-            why = (f"another robot (parameters hash {s.robot}, this plant's "
-                   f"{self.robot_hash})")
+            why = f"another robot (parameters hash {s.robot}, this plant's {self.robot_hash})"
         elif s.dt != self.dt:
             why = f"dt = {s.dt:g} s, this plant steps {self.dt:g} s"
         elif s.ground != self.settings.ground:

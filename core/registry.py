@@ -134,12 +134,16 @@ class PluginHost:
                     self.failures[name] = f"{type(e).__name__}: {e}"
             impl = getattr(plugin, "stridelab_register_known_differences", None)
             if impl is not None:
-                def known(check: str, backend: str, bound: float, reason: str,
-                          _o: str = name) -> None:
+
+                def known(
+                    check: str, backend: str, bound: float, reason: str, _o: str = name
+                ) -> None:
                     b = float(bound)
                     if not b >= 0 or not str(reason).strip():
-                        raise InvalidInput(f"known difference {check!r} on {backend!r}: the "
-                                           f"bound must be >= 0 and the reason given")
+                        raise InvalidInput(
+                            f"known difference {check!r} on {backend!r}: the "
+                            f"bound must be >= 0 and the reason given"
+                        )
                     self.known[(check, backend)] = (b, str(reason), _o)
 
                 try:
@@ -271,12 +275,12 @@ def make_controller(name: str, robot=None, **params: Any):
     if declared is not None:
         bad = sorted(set(params) - set(declared))
         if bad:
-            raise InvalidInput(f"unknown parameter(s) {', '.join(bad)} for controller "
-                               f"{name!r}; valid: {', '.join(sorted(declared)) or '(none)'}")
+            raise InvalidInput(
+                f"unknown parameter(s) {', '.join(bad)} for controller "
+                f"{name!r}; valid: {', '.join(sorted(declared)) or '(none)'}"
+            )
     return factory(RobotParams() if robot is None else robot, **params)
 
 
 def available_backends() -> list[str]:
     return host().names("backend")
-
-

@@ -187,8 +187,9 @@ class RobotParams:
         """The robot of a parameter table (TOML, JSON): every field checked by type and value;
         anything else is one `InvalidParameter` naming the field and what is valid."""
         if not isinstance(data, dict):
-            raise InvalidParameter("robot", data, "must be a table of robot parameters; "
-                                   f"fields: {', '.join(_FIELDS)}")
+            raise InvalidParameter(
+                "robot", data, f"must be a table of robot parameters; fields: {', '.join(_FIELDS)}"
+            )
         _reject_unknown("", data, _FIELDS, "robot parameter")
         kw: dict = {}
         for k, v in data.items():
@@ -245,8 +246,15 @@ def _side_sign(side: Side) -> float:
     raise InvalidInput(f"unknown side {side!r}; valid: right, left")
 
 
-_LENGTHS = ("thigh_length", "shin_length", "hip_width", "ankle_height", "foot_length",
-            "foot_width", "sole_thickness")
+_LENGTHS = (
+    "thigh_length",
+    "shin_length",
+    "hip_width",
+    "ankle_height",
+    "foot_length",
+    "foot_width",
+    "sole_thickness",
+)
 _BODIES = ("torso", "thigh", "shin", "foot", "housing")
 _LIMIT_PAIRS = tuple(jn for jn, _ in LEG_JOINTS)
 #: a robot name: it becomes the URDF's <robot name="...">, which every engine parses
@@ -296,8 +304,11 @@ def _numbers(field: str, v: object, n: int, r: _Range, what: str) -> tuple[float
     """``v`` as ``n`` floats (``what``: the list, e.g. "coordinates x, y, z"), each checked
     by `_number`."""
     if not isinstance(v, list | tuple) or len(v) != n:
-        got = (f"{len(v)} entr{'y' if len(v) == 1 else 'ies'}" if isinstance(v, list | tuple)
-               else _kind(v))
+        got = (
+            f"{len(v)} entr{'y' if len(v) == 1 else 'ies'}"
+            if isinstance(v, list | tuple)
+            else _kind(v)
+        )
         raise InvalidParameter(field, v, f"must be a list of {n} {what}, not {got}")
     return tuple(_number(f"{field}[{i}]", x, r) for i, x in enumerate(v))
 
@@ -308,9 +319,15 @@ _PAIR = (_ANGLE, "angles (rad), lower then upper")
 
 
 def _kind(v: object) -> str:
-    return {bool: "a boolean", str: "a string", dict: "a table", list: "a list",
-            tuple: "a list", int: "an integer", float: "a number"}.get(
-        type(v), f"a {type(v).__name__}")
+    return {
+        bool: "a boolean",
+        str: "a string",
+        dict: "a table",
+        list: "a list",
+        tuple: "a list",
+        int: "an integer",
+        float: "a number",
+    }.get(type(v), f"a {type(v).__name__}")
 
 
 def _reject_unknown(prefix: str, given: dict, known: tuple[str, ...], what: str) -> None:
@@ -318,30 +335,37 @@ def _reject_unknown(prefix: str, given: dict, known: tuple[str, ...], what: str)
     if bad:
         k = bad[0]  # a key that is no name (a newline in it, ...) is shown quoted
         shown = k if isinstance(k, str) and k.isidentifier() else repr(k)
-        raise InvalidParameter(prefix + shown, given[k],
-                               f"unknown {what}; valid: {', '.join(sorted(known))}")
+        raise InvalidParameter(
+            prefix + shown, given[k], f"unknown {what}; valid: {', '.join(sorted(known))}"
+        )
 
 
 def _body_from(name: str, v: object) -> Body:
     fields = ("mass", "com", "inertia")
     if not isinstance(v, dict):
-        raise InvalidParameter(name, v, f"must be a table with {', '.join(fields)}, "
-                               f"not {_kind(v)}")
+        raise InvalidParameter(name, v, f"must be a table with {', '.join(fields)}, not {_kind(v)}")
     _reject_unknown(f"{name}.", v, fields, "body field")
     missing = [f for f in fields if f not in v]
     if missing:
-        raise InvalidParameter(name, v, f"needs mass (kg), com (3 numbers, m) and inertia "
-                               f"(3 numbers, kg m²); missing {', '.join(missing)}")
-    return Body(_number(f"{name}.mass", v["mass"], _MASS),
-                _numbers(f"{name}.com", v["com"], 3, *_COM),
-                _numbers(f"{name}.inertia", v["inertia"], 3, *_INERTIA))
+        raise InvalidParameter(
+            name,
+            v,
+            f"needs mass (kg), com (3 numbers, m) and inertia "
+            f"(3 numbers, kg m²); missing {', '.join(missing)}",
+        )
+    return Body(
+        _number(f"{name}.mass", v["mass"], _MASS),
+        _numbers(f"{name}.com", v["com"], 3, *_COM),
+        _numbers(f"{name}.inertia", v["inertia"], 3, *_INERTIA),
+    )
 
 
 def _limits_from(v: object) -> JointLimits:
     known = tuple(f.name for f in dataclasses.fields(JointLimits))
     if not isinstance(v, dict):
-        raise InvalidParameter("limits", v, f"must be a table with any of {', '.join(known)}, "
-                               f"not {_kind(v)}")
+        raise InvalidParameter(
+            "limits", v, f"must be a table with any of {', '.join(known)}, not {_kind(v)}"
+        )
     _reject_unknown("limits.", v, known, "joint-limit field")
     kw: dict = {}
     for k, x in v.items():
@@ -492,6 +516,15 @@ FOOT_LINKS: dict[Side, str] = {"right": "right_foot", "left": "left_foot"}
 BASE_LINK = "torso"
 #: every link of the URDF (`RobotParams.urdf`): the torso, then each leg pelvis to foot
 LINK_NAMES: tuple[str, ...] = (BASE_LINK,) + tuple(
-    f"{side}_{n}" for side in ("right", "left")
-    for n in ("hip_yaw_link", "hip_roll_link", "thigh", "shin", "ankle_pitch_link",
-              "ankle_roll_link", "foot"))
+    f"{side}_{n}"
+    for side in ("right", "left")
+    for n in (
+        "hip_yaw_link",
+        "hip_roll_link",
+        "thigh",
+        "shin",
+        "ankle_pitch_link",
+        "ankle_roll_link",
+        "foot",
+    )
+)

@@ -173,16 +173,23 @@ def simulate(
     model = FloatingModel(plant.robot)
     robot = plant.robot
     weight = robot.total_mass * plant.settings.gravity
-    min_points = (ls.touchdown_min_points_soft if plant.settings.ground.kind == "soft"
-                  else ls.touchdown_min_points)
+    min_points = (
+        ls.touchdown_min_points_soft
+        if plant.settings.ground.kind == "soft"
+        else ls.touchdown_min_points
+    )
     clock = _time.process_time
     prof = profile
     # ------------------------------------------------------------------ the guards
     divergence = Divergence(ls.max_abs_state)
-    touchdown = Touchdown(ls.touchdown_force * weight, ls.min_step_time, min_points,
-                          ls.touchdown_max_wait)
-    body = (BodyContact(plant, clock if prof is not None else None)
-            if "body_contacts" in plant.capabilities else None)
+    touchdown = Touchdown(
+        ls.touchdown_force * weight, ls.min_step_time, min_points, ls.touchdown_max_wait
+    )
+    body = (
+        BodyContact(plant, clock if prof is not None else None)
+        if "body_contacts" in plant.capabilities
+        else None
+    )
     ending: list[Any] = [TorsoHeight(ls.fall_height * robot.leg_length)]
     if ls.max_stance_lift is not None:
         ending.append(StanceLift(model, ls.max_stance_lift, touchdown))
@@ -259,15 +266,38 @@ def simulate(
             if landed is not None:
                 # the reset: the legs exchange roles
                 step_index += 1
-                controller.on_touchdown(StepEvent(
-                    t, step_index, landed.new_stance, state,
-                    {"points": landed.points, "force": landed.force, "wait": landed.wait}))
-                rec.events.append({"kind": "touchdown", "time": t, "step": step_index,
-                                   "new_stance": landed.new_stance, "points": landed.points,
-                                   "wait": landed.wait, "flat": landed.flat})
+                controller.on_touchdown(
+                    StepEvent(
+                        t,
+                        step_index,
+                        landed.new_stance,
+                        state,
+                        {"points": landed.points, "force": landed.force, "wait": landed.wait},
+                    )
+                )
+                rec.events.append(
+                    {
+                        "kind": "touchdown",
+                        "time": t,
+                        "step": step_index,
+                        "new_stance": landed.new_stance,
+                        "points": landed.points,
+                        "wait": landed.wait,
+                        "flat": landed.flat,
+                    }
+                )
                 if listeners:
-                    emit("touchdown", t, state, {"points": landed.points, "wait": landed.wait,
-                                                 "flat": landed.flat, "force": landed.force})
+                    emit(
+                        "touchdown",
+                        t,
+                        state,
+                        {
+                            "points": landed.points,
+                            "wait": landed.wait,
+                            "flat": landed.flat,
+                            "force": landed.force,
+                        },
+                    )
                     emit("step_started", t, state)
                 if section is not None:
                     section.reset()
@@ -278,12 +308,19 @@ def simulate(
             if section is not None:
                 crossing = section.check(tick)
                 if crossing is not None:
-                    rec.events.append({"kind": "section_crossed", "time": t,
-                                       "step": step_index, "theta": crossing.theta,
-                                       "x": crossing.x})
+                    rec.events.append(
+                        {
+                            "kind": "section_crossed",
+                            "time": t,
+                            "step": step_index,
+                            "theta": crossing.theta,
+                            "x": crossing.x,
+                        }
+                    )
                     if listeners:
-                        emit("section_crossed", t, state,
-                             {"theta": crossing.theta, "x": crossing.x})
+                        emit(
+                            "section_crossed", t, state, {"theta": crossing.theta, "x": crossing.x}
+                        )
             if prof is not None:
                 c3 = clock()
                 prof["checks"] += c3 - c2
@@ -295,8 +332,13 @@ def simulate(
                 reason, detail = "error", f"controller raised {type(e).__name__}: {e}"
                 break
             if tau.shape != (N_JOINTS,):
-                reason, detail = "error", (f"controller returned torques of shape {tau.shape}, "
-                                           f"expected ({N_JOINTS},) in canonical joint order")
+                reason, detail = (
+                    "error",
+                    (
+                        f"controller returned torques of shape {tau.shape}, "
+                        f"expected ({N_JOINTS},) in canonical joint order"
+                    ),
+                )
                 break
             if not np.all(np.isfinite(tau)):
                 reason, detail = "diverged", "controller returned non-finite torques"
@@ -361,24 +403,23 @@ def simulate(
         "options": plant.options,
         "robot": robot.to_dict(),
         "initial_stance": stance,
-        "torque_limits": (None if limits is None
-                          else [None if not np.isfinite(v) else float(v) for v in limits]),
+        "torque_limits": (
+            None if limits is None else [None if not np.isfinite(v) else float(v) for v in limits]
+        ),
         "reason": reason,
         "detail": detail,
         **(meta or {}),
     }
     traj = rec.freeze(info, model)
     end_state = state if reason not in ("diverged", "error", "interrupted") else good
-    result = SimulationResult(traj, fell, reason, detail, end_state, plant.time, wall,
-                              step_index)
+    result = SimulationResult(traj, fell, reason, detail, end_state, plant.time, wall, step_index)
     if interrupted:
         raise RunInterrupted(result)
     return result
 
 
 #: the phases `simulate(profile=...)` times
-_PHASES = ("state", "contacts", "checks", "body", "controller", "diagnostics", "record",
-           "step")
+_PHASES = ("state", "contacts", "checks", "body", "controller", "diagnostics", "record", "step")
 
 
 def _engine_fault(phase: str, e: Exception) -> tuple[str, str]:

@@ -84,8 +84,9 @@ def mirror_state(s: RobotState) -> RobotState:
     q = np.concatenate([s.q[7:], s.q[:7]]) * MIRROR_SIGN
     dq = np.concatenate([s.dq[7:], s.dq[:7]]) * MIRROR_SIGN
     m = np.array([1.0, -1.0, 1.0])
-    return RobotState(s.base_pos * m, (-x, y, -z, w), s.base_lin_vel * m, -s.base_ang_vel * m,
-                      q, dq)
+    return RobotState(
+        s.base_pos * m, (-x, y, -z, w), s.base_lin_vel * m, -s.base_ang_vel * m, q, dq
+    )
 
 
 def mirror_torques(tau: np.ndarray) -> np.ndarray:
@@ -149,9 +150,19 @@ class StanceChain:
         for j in range(1, fm.njoints):
             if not np.allclose(fd.oMi[j].rotation, np.eye(3), atol=1e-12):
                 raise AssertionError("joint frames must be world-aligned at zero configuration")
-        axis_of = {f"{s}_{jn}": ax for s in SIDES for jn, ax in
-                   (("hip_yaw", "z"), ("hip_roll", "x"), ("hip_pitch", "y"), ("knee", "y"),
-                    ("ankle_pitch", "y"), ("ankle_roll", "x"), ("ankle_yaw", "z"))}
+        axis_of = {
+            f"{s}_{jn}": ax
+            for s in SIDES
+            for jn, ax in (
+                ("hip_yaw", "z"),
+                ("hip_roll", "x"),
+                ("hip_pitch", "y"),
+                ("knee", "y"),
+                ("ankle_pitch", "y"),
+                ("ankle_roll", "x"),
+                ("ankle_yaw", "z"),
+            )
+        }
         for n in JOINT_NAMES:
             ax = fm.joints[fm.getJointId(n)].shortname()
             if not ax.endswith(axis_of[n].upper()):
@@ -165,8 +176,9 @@ class StanceChain:
         m.name = "stance_chain"
         m.gravity.linear = np.array([0.0, 0.0, -9.81])
         root = m.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "stance_sole_root")
-        m.appendBodyToJoint(root, moved(inert["right_ankle_yaw"], pos["right_ankle_yaw"], sole0),
-                            pin.SE3.Identity())
+        m.appendBodyToJoint(
+            root, moved(inert["right_ankle_yaw"], pos["right_ankle_yaw"], sole0), pin.SE3.Identity()
+        )
         # stance leg reversed: (joint, body carried after it, origin of that body's inertia)
         rev = [
             ("right_ankle_yaw", "right_ankle_roll"),
@@ -182,24 +194,44 @@ class StanceChain:
         parent, parent_pos = root, sole0
         for jn, body in rev:
             p = pos[jn]
-            jid = m.addJoint(parent, pin.JointModelRevoluteUnaligned(-_AXIS[axis_of[jn]]),
-                             pin.SE3(np.eye(3), p - parent_pos), f"stance_{jn}")
+            jid = m.addJoint(
+                parent,
+                pin.JointModelRevoluteUnaligned(-_AXIS[axis_of[jn]]),
+                pin.SE3(np.eye(3), p - parent_pos),
+                f"stance_{jn}",
+            )
             m.appendBodyToJoint(jid, moved(inert[body], pos[body], p), pin.SE3.Identity())
             parent, parent_pos = jid, p
         torso_joint = parent
-        m.addFrame(pin.Frame("torso", torso_joint, 0,
-                             pin.SE3(np.eye(3), pos["root_joint"] - parent_pos),
-                             pin.FrameType.OP_FRAME))
+        m.addFrame(
+            pin.Frame(
+                "torso",
+                torso_joint,
+                0,
+                pin.SE3(np.eye(3), pos["root_joint"] - parent_pos),
+                pin.FrameType.OP_FRAME,
+            )
+        )
         for jn in JOINT_NAMES[7:]:
             p = pos[jn]
-            jid = m.addJoint(parent, pin.JointModelRevoluteUnaligned(_AXIS[axis_of[jn]]),
-                             pin.SE3(np.eye(3), p - parent_pos), f"swing_{jn}")
+            jid = m.addJoint(
+                parent,
+                pin.JointModelRevoluteUnaligned(_AXIS[axis_of[jn]]),
+                pin.SE3(np.eye(3), p - parent_pos),
+                f"swing_{jn}",
+            )
             m.appendBodyToJoint(jid, inert[jn], pin.SE3.Identity())
             parent, parent_pos = jid, p
         m.addFrame(pin.Frame("swing_foot", parent, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
-        m.addFrame(pin.Frame("swing_sole", parent, 0,
-                             pin.SE3(np.eye(3), self.robot.sole_center_in_foot()),
-                             pin.FrameType.OP_FRAME))
+        m.addFrame(
+            pin.Frame(
+                "swing_sole",
+                parent,
+                0,
+                pin.SE3(np.eye(3), self.robot.sole_center_in_foot()),
+                pin.FrameType.OP_FRAME,
+            )
+        )
         m.addFrame(pin.Frame("stance_sole", root, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
         return m
 
@@ -218,8 +250,7 @@ class StanceChain:
         fl = self.floating
         fl.update(s)
         M = fl.data.oMf[fl.sole_frame["right"]]
-        v = pin.getFrameVelocity(fl.model, fl.data, fl.sole_frame["right"],
-                                 pin.LOCAL_WORLD_ALIGNED)
+        v = pin.getFrameVelocity(fl.model, fl.data, fl.sole_frame["right"], pin.LOCAL_WORLD_ALIGNED)
         return StanceCoordinates(side, q, dq, M.copy(), np.concatenate([v.linear, v.angular]))
 
     def pin_configuration(self, q: np.ndarray, sole_pose: pin.SE3 | None = None) -> np.ndarray:
@@ -227,8 +258,9 @@ class StanceChain:
         M = pin.SE3.Identity() if sole_pose is None else sole_pose
         return np.concatenate([pin.SE3ToXYZQUAT(M), np.asarray(q, float)])
 
-    def pin_velocity(self, dq: np.ndarray, sole_pose: pin.SE3 | None = None,
-                     sole_twist: np.ndarray | None = None) -> np.ndarray:
+    def pin_velocity(
+        self, dq: np.ndarray, sole_pose: pin.SE3 | None = None, sole_twist: np.ndarray | None = None
+    ) -> np.ndarray:
         """Velocity vector of the stance model: [sole twist local (6), dq1..dq14]."""
         if sole_twist is None:
             return np.concatenate([np.zeros(6), np.asarray(dq, float)])
@@ -249,8 +281,9 @@ class StanceChain:
         canon_q[PAPER_FROM_CANONICAL] = c.q
         canon_dq[PAPER_FROM_CANONICAL] = c.dq
         quat = pin.Quaternion(M.rotation).coeffs()  # x, y, z, w
-        s = RobotState(M.translation, quat / np.linalg.norm(quat), v.linear, v.angular,
-                       canon_q, canon_dq)
+        s = RobotState(
+            M.translation, quat / np.linalg.norm(quat), v.linear, v.angular, canon_q, canon_dq
+        )
         return mirror_state(s) if c.side == "left" else s
 
     def paper_torques_to_canonical(self, tau_paper: np.ndarray, side: Side) -> np.ndarray:
@@ -260,8 +293,9 @@ class StanceChain:
         return mirror_torques(t) if side == "left" else t
 
     # ------------------------------------------------------------------ dynamics
-    def rnea(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
-             sole_pose: pin.SE3 | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def rnea(
+        self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, sole_pose: pin.SE3 | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Single-support inverse dynamics (eq. 1): the stance sole fixed (at ``sole_pose``,
         default the identity), returns (Γ (14), ground wrench on the stance foot at the sole
         centre in the sole frame [F, M] (6))."""

@@ -86,8 +86,10 @@ class RobotState:
         return cls(x[0:3], x[3:7], x[7:10], x[10:13], x[13 : 13 + n], x[13 + n : 13 + 2 * n])
 
     def replace(self, **kw) -> RobotState:
-        d = {k: getattr(self, k) for k in
-             ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "q", "dq")}
+        d = {
+            k: getattr(self, k)
+            for k in ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "q", "dq")
+        }
         d.update(kw)
         return RobotState(**d)
 

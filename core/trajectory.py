@@ -85,12 +85,17 @@ class Trajectory:
 
         sat = self.saturated
         lim = self.torque_limits
-        ratio = (float(np.max(np.abs(self.torques) / lim)) if lim is not None and len(self)
-                 and np.all(lim > 0) else None)
+        ratio = (
+            float(np.max(np.abs(self.torques) / lim))
+            if lim is not None and len(self) and np.all(lim > 0)
+            else None
+        )
         per = sat.sum(axis=0)
-        return {"ticks": int(sat.any(axis=1).sum()),
-                "per_joint": {JOINT_NAMES[j]: int(per[j]) for j in np.flatnonzero(per)},
-                "max_torque_over_limit": ratio}
+        return {
+            "ticks": int(sat.any(axis=1).sum()),
+            "per_joint": {JOINT_NAMES[j]: int(per[j]) for j in np.flatnonzero(per)},
+            "max_torque_over_limit": ratio,
+        }
 
     def state(self, i: int) -> RobotState:
         return RobotState.from_vector(self.states[i])
@@ -209,8 +214,16 @@ class Recorder:
             self._raw[k] = a
         self._cap = cap
 
-    def add(self, t: float, state_vector: np.ndarray, torques, contacts, stance: int,
-            step: int, extras: dict[str, Any] | None = None) -> None:
+    def add(
+        self,
+        t: float,
+        state_vector: np.ndarray,
+        torques,
+        contacts,
+        stance: int,
+        step: int,
+        extras: dict[str, Any] | None = None,
+    ) -> None:
         """One tick: ``contacts`` is the plant's `FootContacts` (right, left)."""
         n = self._n
         if n == self._cap:
@@ -252,8 +265,11 @@ class Recorder:
         a = {k: v[:n].copy() for k, v in self._raw.items()}
         origins = a.pop("origins")
         a["zmp"] = zmp_of_ticks(a["wrenches"], origins, a["in_contact"], a["stance"])
-        a["sole_corners"] = (sole_corners_of_states(model, a["states"]) if model is not None
-                             else np.zeros((n, 2, 4, 3)))
+        a["sole_corners"] = (
+            sole_corners_of_states(model, a["states"])
+            if model is not None
+            else np.zeros((n, 2, 4, 3))
+        )
         extras = {}
         for k, col in self._extras.items():
             if len(col) < n:
@@ -262,8 +278,13 @@ class Recorder:
         return Trajectory(**a, events=list(self.events), meta=meta, extras=extras)
 
 
-def zmp_of_ticks(wrenches: np.ndarray, origins: np.ndarray, in_contact: np.ndarray,
-                 stance: np.ndarray, min_fz: float = 1e-6) -> np.ndarray:
+def zmp_of_ticks(
+    wrenches: np.ndarray,
+    origins: np.ndarray,
+    in_contact: np.ndarray,
+    stance: np.ndarray,
+    min_fz: float = 1e-6,
+) -> np.ndarray:
     """ZMP (N, 3) of the total ground wrench on the stance sole plane per tick, NaN where no
     foot is in contact or the normal force is not above ``min_fz``: per tick the numbers of
     `core.contact_geometry.combined_wrench` about the stance sole centre and `zmp_from_wrench`,

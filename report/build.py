@@ -50,11 +50,29 @@ def plan(backends: tuple[str, ...], quick: bool, run_dir: str) -> Plan:
     steps = 10 if quick else 20
     pts: list[dict] = []
 
-    def walk(rid, backend, controller="wang2012", *, perturb="paper", m1="default", n=steps,
-             ground="rigid"):
-        pts.append({"kind": "walk", "id": rid, "backend": backend, "controller": controller,
-                    "perturb": perturb, "m1": m1, "steps": n, "ground": ground,
-                    "dir": run_dir})
+    def walk(
+        rid,
+        backend,
+        controller="wang2012",
+        *,
+        perturb="paper",
+        m1="default",
+        n=steps,
+        ground="rigid",
+    ):
+        pts.append(
+            {
+                "kind": "walk",
+                "id": rid,
+                "backend": backend,
+                "controller": controller,
+                "perturb": perturb,
+                "m1": m1,
+                "steps": n,
+                "ground": ground,
+                "dir": run_dir,
+            }
+        )
 
     for m1 in (ZERO_M1, PAPER_M1, "default"):
         pts.append({"kind": "poincare", "id": f"ideal_{_m1_tag(m1)}", "m1": _m1_vector(m1)})
@@ -73,16 +91,43 @@ def plan(backends: tuple[str, ...], quick: bool, run_dir: str) -> Plan:
             walk(f"{b}_soft_computed_torque_perturbed", b, "computed-torque", ground="soft")
     steer_backends = backends[:1] if quick else backends
     for b in steer_backends:
-        pts.append({"kind": "steer", "id": f"{b}_steer_goal", "backend": b, "task": "goal",
-                    "args": {"x": 6.0, "y": 1.0, "radius": 0.2}, "steps": 30,
-                    "perturb": "paper", "dir": run_dir})
+        pts.append(
+            {
+                "kind": "steer",
+                "id": f"{b}_steer_goal",
+                "backend": b,
+                "task": "goal",
+                "args": {"x": 6.0, "y": 1.0, "radius": 0.2},
+                "steps": 30,
+                "perturb": "paper",
+                "dir": run_dir,
+            }
+        )
         if not quick:
-            pts.append({"kind": "steer", "id": f"{b}_steer_turn", "backend": b,
-                        "task": "direction", "args": {"heading": 180.0}, "steps": 50,
-                        "perturb": "paper", "dir": run_dir})
-            pts.append({"kind": "steer", "id": f"{b}_steer_door", "backend": b, "task": "door",
-                        "args": {"y": -0.5, "k1": 0.8}, "steps": 40, "perturb": "paper",
-                        "dir": run_dir})
+            pts.append(
+                {
+                    "kind": "steer",
+                    "id": f"{b}_steer_turn",
+                    "backend": b,
+                    "task": "direction",
+                    "args": {"heading": 180.0},
+                    "steps": 50,
+                    "perturb": "paper",
+                    "dir": run_dir,
+                }
+            )
+            pts.append(
+                {
+                    "kind": "steer",
+                    "id": f"{b}_steer_door",
+                    "backend": b,
+                    "task": "door",
+                    "args": {"y": -0.5, "k1": 0.8},
+                    "steps": 40,
+                    "perturb": "paper",
+                    "dir": run_dir,
+                }
+            )
     return Plan(tuple(backends), quick, pts)
 
 
@@ -114,9 +159,14 @@ def check_backends(names: tuple[str, ...]) -> tuple[str, ...]:
     return names
 
 
-def run_report(backends: tuple[str, ...], out: str | Path, quick: bool = False,
-               jobs: int | None = None, scheduler: str | None = None,
-               progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+def run_report(
+    backends: tuple[str, ...],
+    out: str | Path,
+    quick: bool = False,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
     """Run the missing experiments and write ``out/index.html``; returns a summary."""
     from ..analysis.sweep import run_sweep
 
@@ -131,17 +181,30 @@ def run_report(backends: tuple[str, ...], out: str | Path, quick: bool = False,
     key = {"report": EXPERIMENT_VERSION, "sources": source_digest()}
     results = out / "results.jsonl"
     before = _count_reusable(results, key, p)
-    records = run_sweep(evaluate, p.points, out=results, key=key, jobs=jobs,
-                        scheduler=scheduler, progress=progress, label="report")
+    records = run_sweep(
+        evaluate,
+        p.points,
+        out=results,
+        key=key,
+        jobs=jobs,
+        scheduler=scheduler,
+        progress=progress,
+        label="report",
+    )
     by_id = {r["point"]["id"]: r for r in records}
     from .html import write_page
 
     wall = time.perf_counter() - t0
-    summary = {"backends": list(backends), "quick": quick, "experiments": len(p.points),
-               "reused": before, "run": len(p.points) - before, "wall_time": wall,
-               "cpu_time": sum((r.get("result") or {}).get("cpu_time", 0.0)
-                               for r in records),
-               "errors": {i: r["error"] for i, r in by_id.items() if "error" in r}}
+    summary = {
+        "backends": list(backends),
+        "quick": quick,
+        "experiments": len(p.points),
+        "reused": before,
+        "run": len(p.points) - before,
+        "wall_time": wall,
+        "cpu_time": sum((r.get("result") or {}).get("cpu_time", 0.0) for r in records),
+        "errors": {i: r["error"] for i, r in by_id.items() if "error" in r},
+    }
     page = write_page(out, p, by_id, summary)
     summary["index"] = str(page)
     return summary

@@ -9,14 +9,31 @@ import click
 
 
 @click.command("report")
-@click.option("--backends", default="pinocchio,pybullet,dart", show_default=True,
-              help="engines, comma-separated")
-@click.option("--out", "out", type=click.Path(file_okay=False), default="report",
-              show_default=True, help="directory of index.html, figures, runs and results")
-@click.option("--quick", is_flag=True,
-              help="a reduced set (10-step walks, the ideal map at 3 M1, one steering task)")
-@click.option("--jobs", type=click.IntRange(1, 256), default=None,
-              help="worker processes (default: every core)")
+@click.option(
+    "--backends",
+    default="pinocchio,pybullet,dart",
+    show_default=True,
+    help="engines, comma-separated",
+)
+@click.option(
+    "--out",
+    "out",
+    type=click.Path(file_okay=False),
+    default="report",
+    show_default=True,
+    help="directory of index.html, figures, runs and results",
+)
+@click.option(
+    "--quick",
+    is_flag=True,
+    help="a reduced set (10-step walks, the ideal map at 3 M1, one steering task)",
+)
+@click.option(
+    "--jobs",
+    type=click.IntRange(1, 256),
+    default=None,
+    help="worker processes (default: every core)",
+)
 @click.option("--scheduler", default=None, help="an existing Dask scheduler, tcp://HOST:PORT")
 @click.option("--json", "as_json", is_flag=True, help="print the summary as one JSON object")
 def report(backends, out, quick, jobs, scheduler, as_json):
@@ -38,7 +55,9 @@ def report(backends, out, quick, jobs, scheduler, as_json):
     if as_json:
         click.echo(json.dumps(s))
     else:
-        click.echo(f"wrote {s['index']}: {s['experiments']} experiments ({s['reused']} reused, "
-                   f"{s['run']} run), {s['wall_time']:.0f} s")
+        click.echo(
+            f"wrote {s['index']}: {s['experiments']} experiments ({s['reused']} reused, "
+            f"{s['run']} run), {s['wall_time']:.0f} s"
+        )
         for i, e in s["errors"].items():
             click.echo(f"  {i}: {e}", err=True)

@@ -56,9 +56,20 @@ def _decimate(tr, every: int):
     idx = np.arange(0, len(tr), every)
     if idx[-1] != len(tr) - 1:
         idx = np.append(idx, len(tr) - 1)
-    arrays = {k: getattr(tr, k)[idx] for k in ("time", "states", "torques", "wrenches",
-                                                "in_contact", "zmp", "sole_corners", "stance",
-                                                "step_index")}
+    arrays = {
+        k: getattr(tr, k)[idx]
+        for k in (
+            "time",
+            "states",
+            "torques",
+            "wrenches",
+            "in_contact",
+            "zmp",
+            "sole_corners",
+            "stance",
+            "step_index",
+        )
+    }
     return replace(tr, **arrays, extras={k: v[idx] for k, v in tr.extras.items()})
 
 
@@ -71,8 +82,10 @@ def _keep_run(tr, run_dir: str | None, rid: str) -> dict[str, Any]:
     zd = small.extras.get("zmp_d_world")
     if zd is not None and zd.shape[1:] == (3,):
         err = np.linalg.norm((small.zmp - zd)[:, :2], axis=1)
-        out["zmp_error_trace"] = {"t": small.time.tolist(),
-                                  "e": [None if not np.isfinite(v) else float(v) for v in err]}
+        out["zmp_error_trace"] = {
+            "t": small.time.tolist(),
+            "e": [None if not np.isfinite(v) else float(v) for v in err],
+        }
     st = small.stance.astype(int)
     corners = small.sole_corners[np.arange(len(small)), st, :, 2]  # (n, 4) stance corners z
     out["stance_corners_trace"] = {"t": small.time.tolist(), "z": corners.tolist()}
@@ -109,10 +122,24 @@ def _jsonable(o: Any) -> Any:
     return o
 
 
-_WALK_KEYS = ("steps_completed", "fell", "reason", "detail", "fall_time", "sim_time",
-              "max_zmp_error_settled", "zmp_settled_within_5mm", "max_stance_corner_height",
-              "q2_error_at_sections", "mean_speed", "dt", "sink", "lateral_offset",
-              "impact_heading_deg", "midpoints")
+_WALK_KEYS = (
+    "steps_completed",
+    "fell",
+    "reason",
+    "detail",
+    "fall_time",
+    "sim_time",
+    "max_zmp_error_settled",
+    "zmp_settled_within_5mm",
+    "max_stance_corner_height",
+    "q2_error_at_sections",
+    "mean_speed",
+    "dt",
+    "sink",
+    "lateral_offset",
+    "impact_heading_deg",
+    "midpoints",
+)
 
 
 def evaluate(point: dict) -> dict:
@@ -127,10 +154,15 @@ def evaluate(point: dict) -> dict:
     elif kind == "walk":
         from ..analysis.runspec import RunSpec, run
 
-        spec = RunSpec(backend=point["backend"], controller=point["controller"],
-                       params={"m1": point.get("m1", "default")}, steps=point["steps"],
-                       perturb=point.get("perturb") or {}, ground=point.get("ground", "rigid"),
-                       ground_params=point.get("ground_params") or {})
+        spec = RunSpec(
+            backend=point["backend"],
+            controller=point["controller"],
+            params={"m1": point.get("m1", "default")},
+            steps=point["steps"],
+            perturb=point.get("perturb") or {},
+            ground=point.get("ground", "rigid"),
+            ground_params=point.get("ground_params") or {},
+        )
         w = run(spec)
         res = {k: w.metrics.get(k) for k in _WALK_KEYS}
         tr = w.sim.trajectory
@@ -149,8 +181,13 @@ def evaluate(point: dict) -> dict:
             t = st.DoorTask(a["y"], a.get("k1", 0.8))
         else:
             t = st.DirectionTask(a["heading"])
-        r = steer(t, point["backend"], point["steps"], design_=default_design(progress=None),
-                  perturb=parse_perturbation(point.get("perturb")))
+        r = steer(
+            t,
+            point["backend"],
+            point["steps"],
+            design_=default_design(progress=None),
+            perturb=parse_perturbation(point.get("perturb")),
+        )
         m = dict(r.metrics)
         m.pop("feet", None)
         res = m

@@ -43,8 +43,13 @@ class Holder:
         return self.ctrl.torques(p.state(), p.foot_contacts(), p.time)
 
 
-def random_state(rng: np.random.Generator, robot: RobotParams, lin: float = 1.0,
-                 ang: float = 2.0, joint: float = 3.0) -> RobotState:
+def random_state(
+    rng: np.random.Generator,
+    robot: RobotParams,
+    lin: float = 1.0,
+    ang: float = 2.0,
+    joint: float = 3.0,
+) -> RobotState:
     """A floating state with every component non-trivial (for round-trip checks): base
     velocity up to ``lin`` m/s, angular ``ang`` rad/s, joint rates ``joint`` rad/s."""
     lo, hi = robot.joint_limits()
@@ -74,9 +79,17 @@ def check_round_trip(make: PlantFactory, n: int = 60, seed: int = 0) -> float:
     rng = np.random.default_rng(seed)
     with make() as plant:
         plant.step(np.zeros(N_JOINTS))
-        edge = [RobotState((0.1, -0.2, 1.5), q, (0.3, -1.0, 0.2), (1.0, -2.0, 3.0),
-                           np.zeros(N_JOINTS), np.linspace(-2.0, 2.0, N_JOINTS))
-                for q in ((0.0, 0.0, 0.0, 1.0), (5e-10, 0.0, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0))]
+        edge = [
+            RobotState(
+                (0.1, -0.2, 1.5),
+                q,
+                (0.3, -1.0, 0.2),
+                (1.0, -2.0, 3.0),
+                np.zeros(N_JOINTS),
+                np.linspace(-2.0, 2.0, N_JOINTS),
+            )
+            for q in ((0.0, 0.0, 0.0, 1.0), (5e-10, 0.0, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0))
+        ]
         worst = 0.0
         for s in [*edge, *(random_state(rng, plant.robot, 3.0, 5.0, 10.0) for _ in range(n))]:
             plant.reset(s)
@@ -107,10 +120,14 @@ def check_interface(make: PlantFactory) -> None:
         assert plant.time == 0.0, f"{plant.name}: time {plant.time} after reset"
         for side, c in plant.foot_contacts().items():
             assert not c.in_contact and c.points == () and not np.any(c.wrench), (
-                f"{plant.name}: the {side} foot reports contact before the first step")
+                f"{plant.name}: the {side} foot reports contact before the first step"
+            )
         before = plant.state().as_vector()
-        for bad, word in ((np.zeros(N_JOINTS - 1), "14"), (np.full(N_JOINTS, np.nan), "finite"),
-                          (np.zeros((2, N_JOINTS)), "14")):
+        for bad, word in (
+            (np.zeros(N_JOINTS - 1), "14"),
+            (np.full(N_JOINTS, np.nan), "finite"),
+            (np.zeros((2, N_JOINTS)), "14"),
+        ):
             try:
                 plant.step(bad)
             except InvalidInput as e:
@@ -118,7 +135,8 @@ def check_interface(make: PlantFactory) -> None:
             else:
                 raise AssertionError(f"{plant.name}: step accepted torques {bad!r}")
         assert plant.time == 0.0 and np.array_equal(plant.state().as_vector(), before), (
-            f"{plant.name}: a refused step moved the plant")
+            f"{plant.name}: a refused step moved the plant"
+        )
 
 
 def check_free_fall(make: PlantFactory, duration: float = 0.2) -> dict:
@@ -134,8 +152,9 @@ def check_free_fall(make: PlantFactory, duration: float = 0.2) -> dict:
         robot = plant.robot
         lo, hi = robot.joint_limits()
         q0 = 0.3 * (lo + hi) / 2 + 0.1 * (hi - lo) / 2 * np.sin(np.arange(N_JOINTS))
-        s0 = RobotState((0.1, -0.2, 3.0), (0, 0, 0, 1), np.zeros(3), np.zeros(3), q0,
-                        np.zeros(N_JOINTS))
+        s0 = RobotState(
+            (0.1, -0.2, 3.0), (0, 0, 0, 1), np.zeros(3), np.zeros(3), q0, np.zeros(N_JOINTS)
+        )
         plant.reset(s0)
         n = int(round(duration / plant.dt))
         for _ in range(n):
@@ -162,9 +181,11 @@ def check_free_fall(make: PlantFactory, duration: float = 0.2) -> dict:
             plant.step(np.zeros(N_JOINTS))
         vz = float(plant.state().base_lin_vel[2])
         assert plant.dt == 2e-3 and abs(plant.time - 0.02) <= 1e-12 * 0.02, (
-            f"{plant.name}: dt {plant.dt}, time {plant.time} after 10 steps of 2 ms")
+            f"{plant.name}: dt {plant.dt}, time {plant.time} after 10 steps of 2 ms"
+        )
         assert abs(vz + 0.1) <= 1e-12 * 0.1, (
-            f"{plant.name}: v_z {vz} after 10 steps of 2 ms under 5 m/s², expected -0.1")
+            f"{plant.name}: v_z {vz} after 10 steps of 2 ms under 5 m/s², expected -0.1"
+        )
     return {"z_error": dz, "joint_drift": dq}
 
 
@@ -230,11 +251,13 @@ def check_snapshot(make: PlantFactory, n: int = 100) -> None:
         snap = plant.snapshot()
         assert isinstance(snap, Snapshot), f"{plant.name}: snapshot() gave {type(snap)}"
         other_ground = GroundModel("soft" if plant.settings.ground.kind == "rigid" else "rigid")
-        for what, foreign in (("an object", object()),
-                              ("another backend", dataclasses.replace(snap, backend="other")),
-                              ("another robot", dataclasses.replace(snap, robot="0" * 16)),
-                              ("another dt", dataclasses.replace(snap, dt=2 * snap.dt)),
-                              ("another ground", dataclasses.replace(snap, ground=other_ground))):
+        for what, foreign in (
+            ("an object", object()),
+            ("another backend", dataclasses.replace(snap, backend="other")),
+            ("another robot", dataclasses.replace(snap, robot="0" * 16)),
+            ("another dt", dataclasses.replace(snap, dt=2 * snap.dt)),
+            ("another ground", dataclasses.replace(snap, ground=other_ground)),
+        ):
             try:
                 plant.restore(foreign)
             except InvalidInput as e:
@@ -245,19 +268,25 @@ def check_snapshot(make: PlantFactory, n: int = 100) -> None:
         a = _run(plant, n, seed=2, trace=True)
         for _ in range(2):  # a snapshot can be restored again
             plant.restore(snap)
-            assert plant.time == t0, (f"{plant.name}: restore gave time {plant.time}, "
-                                      f"expected {t0}")
+            assert plant.time == t0, f"{plant.name}: restore gave time {plant.time}, expected {t0}"
             b = _run(plant, n, seed=2, trace=True)
             diff = float(np.max(np.abs(a - b)))
-            assert np.array_equal(a, b), (f"{plant.name}: restored run (state and contact "
-                                          f"reports) differs by {diff:.3e}")
+            assert np.array_equal(a, b), (
+                f"{plant.name}: restored run (state and contact reports) differs by {diff:.3e}"
+            )
 
 
 def _trace(plant: Plant) -> np.ndarray:
     """The state and both feet's contact reports, one row (what a run records)."""
     c = plant.foot_contacts()
-    return np.concatenate([plant.state().as_vector(), c["right"].wrench, c["left"].wrench,
-                           [len(c["right"].points), len(c["left"].points)]])
+    return np.concatenate(
+        [
+            plant.state().as_vector(),
+            c["right"].wrench,
+            c["left"].wrench,
+            [len(c["right"].points), len(c["left"].points)],
+        ]
+    )
 
 
 def check_independence(make: PlantFactory, n: int = 100) -> None:
@@ -272,8 +301,8 @@ def check_independence(make: PlantFactory, n: int = 100) -> None:
         again = _run(alone, n, seed=3, trace=True)
         diff = float(np.max(np.abs(again - ref)))
         assert np.array_equal(again, ref), (
-            f"{alone.name}: a used plant reset to the start differs from a new one by "
-            f"{diff:.3e}")
+            f"{alone.name}: a used plant reset to the start differs from a new one by {diff:.3e}"
+        )
     a, b = make(), make(friction=0.3, dt=2e-3)
     try:
         a.reset(RobotState.standing(a.robot))
@@ -292,7 +321,8 @@ def check_independence(make: PlantFactory, n: int = 100) -> None:
                 hold_b = Holder(b)
         diff = float(np.max(np.abs(np.array(out) - ref)))
         assert np.array_equal(np.array(out), ref), (
-            f"{a.name}: plant stepped beside another differs from alone by {diff:.3e}")
+            f"{a.name}: plant stepped beside another differs from alone by {diff:.3e}"
+        )
     finally:
         a.close()
         b.close()
@@ -365,19 +395,23 @@ def check_joint_limits(make: PlantFactory) -> dict:
         qdd = (plant.state().dq - s.dq) / plant.dt
         ref = np.linalg.solve(M, np.concatenate([np.zeros(6), tau]) - h)[6:]
         err = float(np.abs(qdd - ref).max() / np.abs(ref).max())
-        assert err < 1e-6, (f"{plant.name}: beyond its URDF limit the knee's acceleration "
-                            f"differs from the free dynamics by {err:.2e} of the largest")
+        assert err < 1e-6, (
+            f"{plant.name}: beyond its URDF limit the knee's acceleration "
+            f"differs from the free dynamics by {err:.2e} of the largest"
+        )
         t_upper = None
         for i in range(int(round(0.2 / plant.dt))):
             plant.step(tau)
             st = plant.state()
             if t_upper is None and st.q[j] > hi[j] + 0.2:
                 t_upper = (i + 2) * plant.dt
-        assert st.q[k] < lo[k] - 1.0, (f"{plant.name}: the right knee stopped at "
-                                       f"{st.q[k]:.3f} rad (lower limit {lo[k]:.3f})")
+        assert st.q[k] < lo[k] - 1.0, (
+            f"{plant.name}: the right knee stopped at {st.q[k]:.3f} rad (lower limit {lo[k]:.3f})"
+        )
         assert t_upper is not None and t_upper <= 0.1 + 1e-9, (
             f"{plant.name}: the left knee did not pass its upper limit {hi[j]:.3f} by 0.2 rad "
-            f"within 0.1 s (at {st.q[j]:.3f} rad after 0.2 s)")
+            f"within 0.1 s (at {st.q[j]:.3f} rad after 0.2 s)"
+        )
         return {"relative_error": err, "upper_passed_after": t_upper}
 
 
@@ -393,15 +427,22 @@ def check_body_contacts(make: PlantFactory) -> None:
             plant.step(hold())
             got = plant.body_contacts()
             assert got == frozenset(), f"{plant.name}: standing, body contacts {set(got)}"
-        flip = RobotState((0.0, 0.0, 0.4 - 2e-3), (1.0, 0.0, 0.0, 0.0), np.zeros(3),
-                          np.zeros(3), np.zeros(N_JOINTS), np.zeros(N_JOINTS))
+        flip = RobotState(
+            (0.0, 0.0, 0.4 - 2e-3),
+            (1.0, 0.0, 0.0, 0.0),
+            np.zeros(3),
+            np.zeros(3),
+            np.zeros(N_JOINTS),
+            np.zeros(N_JOINTS),
+        )
         plant.reset(flip)  # upside down: the torso box (0.4 m above the pelvis) hangs below
         plant.step(np.zeros(N_JOINTS))
         got = plant.body_contacts()
         assert got == frozenset({"torso"}), f"{plant.name}: upside down, body contacts {got}"
         c = plant.foot_contacts()
         assert not c["right"].in_contact and not c["left"].in_contact, (
-            f"{plant.name}: upside down, a foot reports contact")
+            f"{plant.name}: upside down, a foot reports contact"
+        )
 
 
 def one_leg_posture(robot: RobotParams) -> np.ndarray:
@@ -433,8 +474,9 @@ def one_leg_posture(robot: RobotParams) -> np.ndarray:
     return posture(0.5 * (lo + hi))
 
 
-def check_walk_grade(make: PlantFactory, hold_time: float = 0.3, drop: float = 2e-3,
-                     speed: float = 0.2) -> dict:
+def check_walk_grade(
+    make: PlantFactory, hold_time: float = 0.3, drop: float = 2e-3, speed: float = 0.2
+) -> dict:
     """What the walking loop needs of contact reports (`core.simulation`, docs/design.md):
     a flat landing is seen as flat, and a loaded single-support sole's contact set stays put.
 
@@ -465,8 +507,10 @@ def check_walk_grade(make: PlantFactory, hold_time: float = 0.3, drop: float = 2
         from ..core.models import FloatingModel
 
         s = FloatingModel(robot).standing_state(q_ref)
-        s = s.replace(base_pos=s.base_pos + np.array([0.0, 0.0, drop]),
-                      base_lin_vel=np.array([0.0, 0.0, -speed]))
+        s = s.replace(
+            base_pos=s.base_pos + np.array([0.0, 0.0, drop]),
+            base_lin_vel=np.array([0.0, 0.0, -speed]),
+        )
         plant.reset(s)
         hold = Holder(plant, q_ref)
         weight = robot.total_mass * G
@@ -486,22 +530,29 @@ def check_walk_grade(make: PlantFactory, hold_time: float = 0.3, drop: float = 2
                 assert k - loaded <= 3, (
                     f"{plant.name}: a flat sole landing at {speed} m/s reported "
                     f"{len(c.points)} contact points 3 ticks after taking load "
-                    f"(dt = {dt:g}); the walking loop needs {ls.touchdown_min_points}")
+                    f"(dt = {dt:g}); the walking loop needs {ls.touchdown_min_points}"
+                )
                 continue
             if k - loaded - flat > n_hold:
                 break
             assert c.in_contact and fz > 0.5 * weight, (
                 f"{plant.name}: the loaded sole carried {fz:.1f} N at t = {plant.time:.4f} s "
-                f"(weight {weight:.1f} N)")
+                f"(weight {weight:.1f} N)"
+            )
             fewest = min(fewest, len(c.points))
             full += len(c.points) == 4
             assert len(c.points) >= ls.touchdown_min_points, (
                 f"{plant.name}: the loaded sole reported {len(c.points)} contact points at "
                 f"t = {plant.time:.4f} s (dt = {dt:g}); the walking loop needs "
-                f"{ls.touchdown_min_points}")
+                f"{ls.touchdown_min_points}"
+            )
         assert loaded is not None, f"{plant.name}: the dropped sole never carried load"
-        return {"dt": dt, "ticks_to_flat": flat, "fewest_points": fewest,
-                "all_four_share": full / max(n_hold, 1)}
+        return {
+            "dt": dt,
+            "ticks_to_flat": flat,
+            "fewest_points": fewest,
+            "all_four_share": full / max(n_hold, 1),
+        }
 
 
 def check_external_wrench(make: PlantFactory, ticks: int = 5) -> dict:
@@ -551,17 +602,22 @@ def check_external_wrench(make: PlantFactory, ticks: int = 5) -> dict:
             got = np.concatenate([h.linear, h.angular])
             err_lin = float(np.abs(got[:3] - want[:3]).max() / np.abs(want[:3]).max())
             err_ang = float(np.abs(got[3:] - want[3:]).max() / np.abs(want[3:]).max())
-            assert err_lin < 1e-3, (f"{plant.name}: push on {body}: linear momentum "
-                                    f"{got[:3]} vs f t = {want[:3]} (rel. {err_lin:.2e})")
-            assert err_ang < 1e-2, (f"{plant.name}: push on {body}: angular momentum "
-                                    f"{got[3:]} vs {want[3:]} (rel. {err_ang:.2e})")
+            assert err_lin < 1e-3, (
+                f"{plant.name}: push on {body}: linear momentum "
+                f"{got[:3]} vs f t = {want[:3]} (rel. {err_lin:.2e})"
+            )
+            assert err_ang < 1e-2, (
+                f"{plant.name}: push on {body}: angular momentum "
+                f"{got[3:]} vs {want[3:]} (rel. {err_ang:.2e})"
+            )
             # once the window is over nothing pushes: momentum stays
             for _ in range(3):
                 plant.step(np.zeros(N_JOINTS))
             q2, v2 = fm.to_pinocchio(plant.state())
             h2 = pin.computeCentroidalMomentum(fm.model, fm.data, q2, v2)
             assert np.allclose(h2.linear, h.linear, rtol=1e-3, atol=1e-6), (
-                f"{plant.name}: the push on {body} went on after its window")
+                f"{plant.name}: the push on {body} went on after its window"
+            )
             out[body] = (err_lin, err_ang)
         plant.clear_pushes()
         return out
@@ -596,19 +652,29 @@ def check_torque_limit(make: PlantFactory) -> dict:
             lo, hi = robot.joint_limits()
             q0 = 0.3 * (lo + hi) / 2 + 0.1 * (hi - lo) / 2 * np.sin(np.arange(N_JOINTS) + 1.0)
             dq0 = 0.5 * np.cos(np.arange(N_JOINTS))
-            s0 = RobotState((0.0, 0.0, 3.0), (0.0, 0.0, np.sin(0.1), np.cos(0.1)),
-                            (0.2, -0.1, 0.0), (0.1, 0.2, -0.3), q0, dq0)
+            s0 = RobotState(
+                (0.0, 0.0, 3.0),
+                (0.0, 0.0, np.sin(0.1), np.cos(0.1)),
+                (0.2, -0.1, 0.0),
+                (0.1, 0.2, -0.3),
+                q0,
+                dq0,
+            )
             plant.reset(s0)
             limits = np.asarray(plant.torque_limits, float)
             want_limits = {"robot": lim_robot, "none": np.full(N_JOINTS, np.inf)}.get(
-                setting if isinstance(setting, str) else "", np.full(N_JOINTS, 40.0))
+                setting if isinstance(setting, str) else "", np.full(N_JOINTS, 40.0)
+            )
             assert limits.shape == (N_JOINTS,) and np.array_equal(limits, want_limits), (
                 f"{plant.name}: torque_limits {limits} for torque_limit={setting!r}, "
-                f"expected {want_limits}")
+                f"expected {want_limits}"
+            )
             cmd = np.zeros(N_JOINTS)
-            cmd[knee], cmd[hip_roll], cmd[hip_pitch] = (3 * lim_robot[knee],
-                                                        -3 * lim_robot[hip_roll],
-                                                        0.5 * lim_robot[hip_pitch])
+            cmd[knee], cmd[hip_roll], cmd[hip_pitch] = (
+                3 * lim_robot[knee],
+                -3 * lim_robot[hip_roll],
+                0.5 * lim_robot[hip_pitch],
+            )
             if "forward_dynamics" in plant.capabilities:
                 M, h = plant.mass_matrix(), plant.bias_forces()
             else:
@@ -621,9 +687,11 @@ def check_torque_limit(make: PlantFactory) -> dict:
             expect = np.clip(cmd, -limits, limits)
             assert np.array_equal(applied, expect), (
                 f"{plant.name}: applied_torques {applied} for command {cmd} and limits "
-                f"{limits}, expected {expect}")
+                f"{limits}, expected {expect}"
+            )
             assert np.array_equal(sat, np.abs(cmd) > limits), (
-                f"{plant.name}: saturated {sat} for command {cmd} and limits {limits}")
+                f"{plant.name}: saturated {sat} for command {cmd} and limits {limits}"
+            )
             a = (plant.state().generalized_velocity() - v0)[6:] / plant.dt
 
             def accel(tau, M=M, h=h):
@@ -636,7 +704,8 @@ def check_torque_limit(make: PlantFactory) -> dict:
                 f"{plant.name}: with torque_limit={setting!r} the joint accelerations differ "
                 f"from those of the applied torques by {err:.2e} of the limit's excess "
                 f"(commanding 3x the limit; the engine must apply {applied[knee]:g} N m on "
-                "the right knee)")
+                "the right knee)"
+            )
             out[setting if isinstance(setting, str) else "per_joint"] = err
     return out
 
@@ -653,7 +722,8 @@ def check_options(make: PlantFactory) -> dict:
     cls, robot, settings = type(probe), probe.robot, probe.settings
     try:
         assert probe.options == cls.default_options, (
-            f"{cls.name}: plant options {probe.options} != default_options")
+            f"{cls.name}: plant options {probe.options} != default_options"
+        )
     finally:
         probe.close()
 
@@ -663,9 +733,14 @@ def check_options(make: PlantFactory) -> dict:
     specs = cls.option_specs
     if specs:
         assert {o.name: o.default for o in specs} == cls.default_options, (
-            f"{cls.name}: option_specs defaults differ from default_options")
-    bad_values = {"choice": ["no-such-choice"], "bool": ["yes", 1],
-                  "int": ["1", 1.5, True], "float": ["1.0", float("nan"), True]}
+            f"{cls.name}: option_specs defaults differ from default_options"
+        )
+    bad_values = {
+        "choice": ["no-such-choice"],
+        "bool": ["yes", 1],
+        "int": ["1", 1.5, True],
+        "float": ["1.0", float("nan"), True],
+    }
     tried = 0
     for o in specs:
         o.check(o.default)
@@ -681,7 +756,8 @@ def check_options(make: PlantFactory) -> dict:
             except InvalidInput as e:
                 msg = str(e)
                 assert o.name in msg and "\n" not in msg, (
-                    f"{cls.name}: option {o.name}={v!r} refused with {msg!r}")
+                    f"{cls.name}: option {o.name}={v!r} refused with {msg!r}"
+                )
                 tried += 1
             else:
                 raise AssertionError(f"{cls.name}: option {o.name}={v!r} was accepted")
@@ -690,7 +766,8 @@ def check_options(make: PlantFactory) -> dict:
     except InvalidInput as e:
         msg = str(e)
         assert "no_such_option" in msg and all(k in msg for k in cls.default_options), (
-            f"{cls.name}: an unknown option's message does not name the valid ones: {msg}")
+            f"{cls.name}: an unknown option's message does not name the valid ones: {msg}"
+        )
     else:
         raise AssertionError(f"{cls.name}: an unknown option name was accepted")
     return {"rows": len(specs), "refused": tried}
@@ -706,14 +783,19 @@ def check_lifecycle(make: PlantFactory) -> None:
     plant.step(np.zeros(N_JOINTS))
     plant.close()
     plant.close()
-    calls = {"step": lambda: plant.step(np.zeros(N_JOINTS)),
-             "reset": lambda: plant.reset(RobotState.standing(plant.robot)),
-             "state": plant.state, "foot_contacts": plant.foot_contacts}
-    optional = {"body_contacts": ("body_contacts", plant.body_contacts),
-                "foot_poses": ("kinematics", plant.foot_poses),
-                "snapshot": ("snapshot", plant.snapshot),
-                "mass_matrix": ("forward_dynamics", plant.mass_matrix),
-                "bias_forces": ("forward_dynamics", plant.bias_forces)}
+    calls = {
+        "step": lambda: plant.step(np.zeros(N_JOINTS)),
+        "reset": lambda: plant.reset(RobotState.standing(plant.robot)),
+        "state": plant.state,
+        "foot_contacts": plant.foot_contacts,
+    }
+    optional = {
+        "body_contacts": ("body_contacts", plant.body_contacts),
+        "foot_poses": ("kinematics", plant.foot_poses),
+        "snapshot": ("snapshot", plant.snapshot),
+        "mass_matrix": ("forward_dynamics", plant.mass_matrix),
+        "bias_forces": ("forward_dynamics", plant.bias_forces),
+    }
     for name, (cap, fn) in optional.items():
         if cap in plant.capabilities:
             calls[name] = fn

@@ -69,8 +69,9 @@ def check_mass_matrix(make, state: RobotState) -> Measurement:
         fm = _model(plant.robot)
         M, b = plant.mass_matrix(), plant.bias_forces()
         Mm, bm = fm.mass_matrix(state), fm.bias_forces(state)
-        e = max(np.abs(M - Mm).max() / np.abs(Mm).max(),
-                np.abs(b - bm).max() / (1 + np.abs(bm).max()))
+        e = max(
+            np.abs(M - Mm).max() / np.abs(Mm).max(), np.abs(b - bm).max() / (1 + np.abs(bm).max())
+        )
         # 1e-9: two rigid-body codes from the same URDF agree to ~1e-13, except where DART's
         # second-order exponential map (torso rotation vectors under 1e-3 rad) tilts its
         # torso by up to 1.35e-10 rad: 7e-9 N m on gravity torques of ~300 N m, 2e-11
@@ -190,12 +191,16 @@ def check_slide(make, example) -> Measurement:
                     else:
                         continue
                     if e > worst:
-                        worst, where = e, f"t={plant.time:.3f} {side} ratio {ratio:.3f} " \
-                                          f"speed {speed:.2e}"
+                        worst, where = (
+                            e,
+                            f"t={plant.time:.3f} {side} ratio {ratio:.3f} speed {speed:.2e}",
+                        )
         if slid == 0 or stuck == 0:
-            return Measurement(float("inf"), 0.05,
-                               f"scenario did not slide and stick ({slid} sliding, {stuck} "
-                               f"sticking point-ticks)")
+            return Measurement(
+                float("inf"),
+                0.05,
+                f"scenario did not slide and stick ({slid} sliding, {stuck} sticking point-ticks)",
+            )
         return Measurement(worst, 0.05, f"{slid} sliding, {stuck} sticking; worst at {where}")
 
 
@@ -238,13 +243,19 @@ def check_impact(make, example) -> Measurement:
 
     # the flat-foot map holds only if its impulse is one the sole can give: inside the sole
     # and the friction cone (else the real foot rolls onto an edge or slides)
-    res = impact_map(_model(RobotParams()), posture.state.replace(
-        base_lin_vel=np.array([0, 0, v_down])), posture.stance)
+    res = impact_map(
+        _model(RobotParams()),
+        posture.state.replace(base_lin_vel=np.array([0, 0, v_down])),
+        posture.stance,
+    )
     assume(res.inside_sole and res.friction_ratio < 0.7)
     e1, d1 = _impact_error(make, posture, v_down, 1e-3)
     e4, d4 = _impact_error(make, posture, v_down, 2.5e-4)
-    return Measurement(max(e1 / 0.05, e4 / 0.0125), 1.0,
-                       f"error {e1:.2e} at 1 ms ({d1}), {e4:.2e} at 0.25 ms ({d4})")
+    return Measurement(
+        max(e1 / 0.05, e4 / 0.0125),
+        1.0,
+        f"error {e1:.2e} at 1 ms ({d1}), {e4:.2e} at 0.25 ms ({d4})",
+    )
 
 
 # --------------------------------------------------------------------------- convergence
@@ -265,8 +276,9 @@ def check_convergence(make, example) -> Measurement:
     def rhs(_t, y):
         s = _from_y(y)
         xd = fm.forward_dynamics(s, torques(s))
-        return np.concatenate([s.base_lin_vel, _quat_rate(s.base_quat, s.base_ang_vel), s.dq,
-                               xd[:3], xd[3:6], xd[6:]])
+        return np.concatenate(
+            [s.base_lin_vel, _quat_rate(s.base_quat, s.base_ang_vel), s.dq, xd[:3], xd[3:6], xd[6:]]
+        )
 
     y0 = _to_y(state)
     ref = solve_ivp(rhs, (0, 0.2), y0, rtol=1e-10, atol=1e-12).y[:, -1]
@@ -278,23 +290,29 @@ def check_convergence(make, example) -> Measurement:
             for _ in range(int(round(0.2 / dt))):
                 plant.step(torques(plant.state()))
             s = plant.state()
-        errs[dt] = float(max(np.abs(s.q - ref_state.q).max(),
-                             np.abs(s.base_pos - ref_state.base_pos).max()))
+        errs[dt] = float(
+            max(np.abs(s.q - ref_state.q).max(), np.abs(s.base_pos - ref_state.base_pos).max())
+        )
     ratio = errs[5e-4] / errs[2e-3] if errs[2e-3] > 1e-7 else 0.0
-    return Measurement(ratio if errs[5e-4] > 1e-7 else 0.0, 0.5,
-                       f"error {errs[2e-3]:.2e} at 2 ms, {errs[5e-4]:.2e} at 0.5 ms")
+    return Measurement(
+        ratio if errs[5e-4] > 1e-7 else 0.0,
+        0.5,
+        f"error {errs[2e-3]:.2e} at 2 ms, {errs[5e-4]:.2e} at 0.5 ms",
+    )
 
 
 def _quat_rate(quat: np.ndarray, w_world: np.ndarray) -> np.ndarray:
     x, y, z, w = quat
     wx, wy, wz = w_world
     # q̇ = ½ (0, ω) ⊗ q for a world-frame angular velocity (Hamilton product, xyzw storage)
-    return 0.5 * np.array([
-        wx * w + wy * z - wz * y,
-        -wx * z + wy * w + wz * x,
-        wx * y - wy * x + wz * w,
-        -wx * x - wy * y - wz * z,
-    ])
+    return 0.5 * np.array(
+        [
+            wx * w + wy * z - wz * y,
+            -wx * z + wy * w + wz * x,
+            wx * y - wy * x + wz * w,
+            -wx * x - wy * y - wz * z,
+        ]
+    )
 
 
 def _to_y(s: RobotState) -> np.ndarray:
@@ -308,56 +326,94 @@ def _from_y(y: np.ndarray) -> RobotState:
 
 # --------------------------------------------------------------------------- registry
 def _air_states(robot):
-    return sls.robot_states(robot, height=(2.0, 3.0), max_lin_vel=1.0, max_ang_vel=1.0,
-                            max_joint_vel=1.0, joint_scale=0.5)
+    return sls.robot_states(
+        robot,
+        height=(2.0, 3.0),
+        max_lin_vel=1.0,
+        max_ang_vel=1.0,
+        max_joint_vel=1.0,
+        joint_scale=0.5,
+    )
 
 
 PROPERTIES: dict[str, Property] = {
     p.name: p
     for p in (
-        Property("mass_matrix", check_mass_matrix,
-                 lambda r: sls.robot_states(r, height=(2.0, 3.0), max_lin_vel=2.0,
-                                            max_ang_vel=4.0, max_joint_vel=6.0),
-                 "same URDF numbers through different algorithms: only round-off differs",
-                 capability="forward_dynamics", max_examples=20),
-        Property("one_step", check_one_step,
-                 lambda r: st.tuples(_air_states(r), sls.torques(10.0)),
-                 "a first-order stepper's velocity change matches a(q0, v0) up to O(dt) "
-                 "terms of the velocity-dependent forces and coordinate maps: measured <= "
-                 "1.2e-5 relative at dt = 1 ms with velocities <= 1; dt relative leaves two "
-                 "orders of margin, while a 5 % mass error shows at about 1e-2",
-                 max_examples=10),
-        Property("kinematics", check_kinematics, _air_states,
-                 "the same kinematic tree: only round-off differs", capability="kinematics",
-                 max_examples=10),
-        Property("standing_weight", check_standing_weight,
-                 lambda r: sls.standing_postures(r, margin=0.03),
-                 "at rest the mean normal force is m g up to the residual vertical "
-                 "acceleration of the held body", max_examples=3),
-        Property("standing_cop", check_standing_cop,
-                 lambda r: sls.standing_postures(r, margin=0.03),
-                 "at rest the CoP is the CoM projection up to the residual accelerations of "
-                 "the PD-held joints (< 1 mm) and the engine's contact compliance",
-                 max_examples=3),
-        Property("slide", check_slide,
-                 lambda r: st.tuples(st.floats(0.05, 0.3), st.floats(0.1, 0.3),
-                                     st.sampled_from([0.0, np.pi / 2, np.pi, 3 * np.pi / 2])),
-                 "Coulomb friction: on the cone when sliding, inside only when sticking. "
-                 "Launched along x or y, where the exact cone, Bullet's cone, our inscribed "
-                 "pyramid and DART's box pyramid coincide (off-axis they differ by design: an "
-                 "inscribed 4-edge pyramid gives 0.71 μ f_n diagonally, a box 1.41 μ f_n); "
-                 "5 % covers solver tolerances",
-                 max_examples=3),
-        Property("impact", check_impact,
-                 lambda r: st.tuples(sls.standing_postures(r, margin=0.03),
-                                     st.floats(-0.5, -0.1)),
-                 "a time-stepped contact resolves the impact within one tick; what differs from "
-                 "the instantaneous map is O(dt): the tolerance is 5 % of the landing speed "
-                 "times dt / 1 ms",
-                 max_examples=3),
-        Property("convergence", check_convergence,
-                 lambda r: st.tuples(_air_states(r), sls.joint_configurations(r, scale=0.3)),
-                 "first-order steppers: the error falls with dt", max_examples=2),
+        Property(
+            "mass_matrix",
+            check_mass_matrix,
+            lambda r: sls.robot_states(
+                r, height=(2.0, 3.0), max_lin_vel=2.0, max_ang_vel=4.0, max_joint_vel=6.0
+            ),
+            "same URDF numbers through different algorithms: only round-off differs",
+            capability="forward_dynamics",
+            max_examples=20,
+        ),
+        Property(
+            "one_step",
+            check_one_step,
+            lambda r: st.tuples(_air_states(r), sls.torques(10.0)),
+            "a first-order stepper's velocity change matches a(q0, v0) up to O(dt) "
+            "terms of the velocity-dependent forces and coordinate maps: measured <= "
+            "1.2e-5 relative at dt = 1 ms with velocities <= 1; dt relative leaves two "
+            "orders of margin, while a 5 % mass error shows at about 1e-2",
+            max_examples=10,
+        ),
+        Property(
+            "kinematics",
+            check_kinematics,
+            _air_states,
+            "the same kinematic tree: only round-off differs",
+            capability="kinematics",
+            max_examples=10,
+        ),
+        Property(
+            "standing_weight",
+            check_standing_weight,
+            lambda r: sls.standing_postures(r, margin=0.03),
+            "at rest the mean normal force is m g up to the residual vertical "
+            "acceleration of the held body",
+            max_examples=3,
+        ),
+        Property(
+            "standing_cop",
+            check_standing_cop,
+            lambda r: sls.standing_postures(r, margin=0.03),
+            "at rest the CoP is the CoM projection up to the residual accelerations of "
+            "the PD-held joints (< 1 mm) and the engine's contact compliance",
+            max_examples=3,
+        ),
+        Property(
+            "slide",
+            check_slide,
+            lambda r: st.tuples(
+                st.floats(0.05, 0.3),
+                st.floats(0.1, 0.3),
+                st.sampled_from([0.0, np.pi / 2, np.pi, 3 * np.pi / 2]),
+            ),
+            "Coulomb friction: on the cone when sliding, inside only when sticking. "
+            "Launched along x or y, where the exact cone, Bullet's cone, our inscribed "
+            "pyramid and DART's box pyramid coincide (off-axis they differ by design: an "
+            "inscribed 4-edge pyramid gives 0.71 μ f_n diagonally, a box 1.41 μ f_n); "
+            "5 % covers solver tolerances",
+            max_examples=3,
+        ),
+        Property(
+            "impact",
+            check_impact,
+            lambda r: st.tuples(sls.standing_postures(r, margin=0.03), st.floats(-0.5, -0.1)),
+            "a time-stepped contact resolves the impact within one tick; what differs from "
+            "the instantaneous map is O(dt): the tolerance is 5 % of the landing speed "
+            "times dt / 1 ms",
+            max_examples=3,
+        ),
+        Property(
+            "convergence",
+            check_convergence,
+            lambda r: st.tuples(_air_states(r), sls.joint_configurations(r, scale=0.3)),
+            "first-order steppers: the error falls with dt",
+            max_examples=2,
+        ),
     )
 }
 
@@ -398,8 +454,19 @@ class Report:
         return "pass" if self.passed else "FAIL"
 
     def as_dict(self) -> dict[str, Any]:
-        d = {k: getattr(self, k) for k in ("check", "backend", "worst", "tolerance",
-                                           "passed", "examples", "worst_example", "skipped")}
+        d = {
+            k: getattr(self, k)
+            for k in (
+                "check",
+                "backend",
+                "worst",
+                "tolerance",
+                "passed",
+                "examples",
+                "worst_example",
+                "skipped",
+            )
+        }
         d["verdict"] = self.verdict
         known = known_difference(self.check, self.backend)
         if known is not None:
@@ -407,9 +474,15 @@ class Report:
         return d
 
 
-def run_property(prop: Property, backend: str, examples: int | None = None, seed: int = 0,
-                 robot: RobotParams | None = None, make=None,
-                 options: dict[str, Any] | None = None) -> Report:
+def run_property(
+    prop: Property,
+    backend: str,
+    examples: int | None = None,
+    seed: int = 0,
+    robot: RobotParams | None = None,
+    make=None,
+    options: dict[str, Any] | None = None,
+) -> Report:
     """Run one property on one backend over hypothesis-generated examples (no shrinking,
     no example database: a deterministic sweep for ``seed``; ``options`` are the engine's
     knobs, as `make_plant` takes them); never raises on a failed
@@ -434,8 +507,13 @@ def run_property(prop: Property, backend: str, examples: int | None = None, seed
 
     n = examples or prop.max_examples
 
-    @settings(max_examples=n, database=None, deadline=None, phases=[Phase.generate],
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=n,
+        database=None,
+        deadline=None,
+        phases=[Phase.generate],
+        suppress_health_check=list(HealthCheck),
+    )
     @hseed(seed)
     @given(prop.strategy(robot))
     def sweep(example):

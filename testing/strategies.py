@@ -35,8 +35,9 @@ def vectors(n: int, lo: float, hi: float) -> st.SearchStrategy[np.ndarray]:
     return st.lists(_floats(lo, hi), min_size=n, max_size=n).map(np.array)
 
 
-def joint_configurations(robot: RobotParams | None = None, margin: float = 0.0,
-                         scale: float = 1.0) -> st.SearchStrategy[np.ndarray]:
+def joint_configurations(
+    robot: RobotParams | None = None, margin: float = 0.0, scale: float = 1.0
+) -> st.SearchStrategy[np.ndarray]:
     """Joint angles (14, canonical order) inside the joint limits shrunk by ``margin`` rad
     at each end; ``scale`` in (0, 1] shrinks the range towards its middle."""
     r = robot or RobotParams()
@@ -60,10 +61,16 @@ def unit_quaternions(draw, max_tilt: float = np.pi) -> np.ndarray:
 
 
 @st.composite
-def robot_states(draw, robot: RobotParams | None = None, max_lin_vel: float = 1.0,
-                 max_ang_vel: float = 2.0, max_joint_vel: float = 3.0,
-                 height: tuple[float, float] = (1.0, 2.0), max_tilt: float = np.pi,
-                 joint_scale: float = 1.0) -> RobotState:
+def robot_states(
+    draw,
+    robot: RobotParams | None = None,
+    max_lin_vel: float = 1.0,
+    max_ang_vel: float = 2.0,
+    max_joint_vel: float = 3.0,
+    height: tuple[float, float] = (1.0, 2.0),
+    max_tilt: float = np.pi,
+    joint_scale: float = 1.0,
+) -> RobotState:
     """Floating states: base anywhere above the ground at ``height`` (m), any orientation
     up to ``max_tilt``, base twist and joint rates capped (m/s, rad/s)."""
     r = robot or RobotParams()
@@ -87,8 +94,12 @@ def torques(max_torque: float = 50.0) -> st.SearchStrategy[np.ndarray]:
 def torque_limits(low: float = 1.0, high: float = 300.0) -> st.SearchStrategy:
     """Values of `PlantSettings.torque_limit`: ``"robot"``, ``"none"``, one limit or 14
     per-joint limits in [``low``, ``high``] N m."""
-    return st.one_of(st.just("robot"), st.just("none"), _floats(low, high),
-                     vectors(N_JOINTS, low, high).map(lambda a: tuple(a.tolist())))
+    return st.one_of(
+        st.just("robot"),
+        st.just("none"),
+        _floats(low, high),
+        vectors(N_JOINTS, low, high).map(lambda a: tuple(a.tolist())),
+    )
 
 
 @dataclass(frozen=True)
@@ -104,8 +115,9 @@ class StandingPosture:
 
 
 @st.composite
-def standing_postures(draw, robot: RobotParams | None = None, margin: float = 0.02,
-                      stance: Side = "right") -> StandingPosture:
+def standing_postures(
+    draw, robot: RobotParams | None = None, margin: float = 0.02, stance: Side = "right"
+) -> StandingPosture:
     """Single-support postures whose CoM projects on a hypothesis-chosen point of the sole
     at least ``margin`` (m) inside its edges. The stance ankle pitch and roll are solved
     (Newton) to put the CoM there; the swing leg is folded to lift its sole 3–8 cm."""
@@ -163,9 +175,12 @@ class ContactScenario:
     landing_velocity: float
 
 
-def contact_scenarios(max_slope_deg: float = 30.0, friction: tuple[float, float] = (0.2, 1.2),
-                      max_drop: float = 0.05, max_landing_speed: float = 1.0
-                      ) -> st.SearchStrategy[ContactScenario]:
+def contact_scenarios(
+    max_slope_deg: float = 30.0,
+    friction: tuple[float, float] = (0.2, 1.2),
+    max_drop: float = 0.05,
+    max_landing_speed: float = 1.0,
+) -> st.SearchStrategy[ContactScenario]:
     """Contact scenarios with documented ranges (defaults: slopes up to 30°, μ in
     [0.2, 1.2], drops up to 5 cm, landing speeds up to 1 m/s)."""
     return st.builds(

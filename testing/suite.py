@@ -59,16 +59,23 @@ def test_property(plant_factory, stridelab_backend, name):
 
     # derandomized and without shrinking: every example costs a simulation, and a failing
     # one is reported with the measured figure and its detail, which is what one debugs
-    @settings(max_examples=prop.max_examples, deadline=None, derandomize=True,
-              phases=[Phase.explicit, Phase.generate], database=None,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+    @settings(
+        max_examples=prop.max_examples,
+        deadline=None,
+        derandomize=True,
+        phases=[Phase.explicit, Phase.generate],
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+    )
     @given(prop.strategy(plant_factory().robot))
     def check(example):
         m = prop.check(plant_factory, example)
         worst.append(m.discrepancy)
         if known is None:
-            assert m.passed, f"{name} on {backend}: {m.discrepancy:.3e} > {m.tolerance:.1e} " \
-                             f"({prop.reason}): {m.detail}"
+            assert m.passed, (
+                f"{name} on {backend}: {m.discrepancy:.3e} > {m.tolerance:.1e} "
+                f"({prop.reason}): {m.detail}"
+            )
 
     check()
     if known is not None:

@@ -85,8 +85,13 @@ def test_registered_and_loads_the_urdf_exactly():
     with make_plant("dart") as p:
         assert isinstance(p, DartPlant) and p.name == "dart"
         assert p.options == DartPlant.default_options
-        assert {"rigid_contact", "snapshot", "contact_points", "body_contacts",
-                "forward_dynamics"} <= p.capabilities
+        assert {
+            "rigid_contact",
+            "snapshot",
+            "contact_points",
+            "body_contacts",
+            "forward_dynamics",
+        } <= p.capabilities
         assert "soft_contact" not in p.capabilities
         sk = p._skel
         assert sk.getRootJoint().getType() == "FreeJoint"
@@ -94,8 +99,10 @@ def test_registered_and_loads_the_urdf_exactly():
         # <inertial>; ours all have one). 1e-12: the masses are parsed from repr()-printed
         # floats and summed over 15 links.
         assert sk.getMass() == pytest.approx(ROBOT.total_mass, rel=1e-12, abs=0)
-        masses = {sk.getBodyNode(i).getName(): sk.getBodyNode(i).getMass()
-                  for i in range(sk.getNumBodyNodes())}
+        masses = {
+            sk.getBodyNode(i).getName(): sk.getBodyNode(i).getMass()
+            for i in range(sk.getNumBodyNodes())
+        }
         assert masses["torso"] == ROBOT.torso.mass
         assert masses["left_thigh"] == ROBOT.thigh.mass
         assert masses["right_foot"] == ROBOT.foot.mass
@@ -104,8 +111,11 @@ def test_registered_and_loads_the_urdf_exactly():
             j = sk.getJoint(name)
             assert j.getActuatorType().name == "FORCE"
             assert not j.areLimitsEnforced()
-            assert (j.getDampingCoefficient(0), j.getSpringStiffness(0),
-                    j.getCoulombFriction(0)) == (0.0, 0.0, 0.0)
+            assert (
+                j.getDampingCoefficient(0),
+                j.getSpringStiffness(0),
+                j.getCoulombFriction(0),
+            ) == (0.0, 0.0, 0.0)
         assert not p._world.getDeactivationOptions().mEnabled
 
 
@@ -155,8 +165,9 @@ def test_dart_frames_match_the_reference_model(air, s):
 
 @settings(max_examples=25, deadline=None)
 @given(
-    s=sls.robot_states(ROBOT, max_lin_vel=2.0, max_ang_vel=4.0, max_joint_vel=15.0,
-                       height=(5.0, 6.0)),
+    s=sls.robot_states(
+        ROBOT, max_lin_vel=2.0, max_ang_vel=4.0, max_joint_vel=15.0, height=(5.0, 6.0)
+    ),
     tau=st.lists(st.floats(-400.0, 400.0), min_size=N_JOINTS, max_size=N_JOINTS).map(np.array),
 )
 def test_one_step_in_the_air_is_the_free_dynamics(air, s, tau):
@@ -249,8 +260,9 @@ def test_centre_of_pressure_is_the_zmp_and_inside_the_support(standing):
         # points (depth ~4e-7 m) times the friction force over the normal force (~1e-6)
         np.testing.assert_allclose(cop[:2], zmp[:2], atol=1e-9)
         for side in SIDES:
-            cp = cop_from_points([q.position for q in c[side].points],
-                                 [q.force for q in c[side].points])
+            cp = cop_from_points(
+                [q.position for q in c[side].points], [q.force for q in c[side].points]
+            )
             zp = zmp_from_wrench(c[side].wrench, c[side].origin)
             np.testing.assert_allclose(cp[:2], zp[:2], atol=1e-9)
         # inside the support polygon (the two soles' hull) with margin, and where a robot at
@@ -319,8 +331,7 @@ def _tilted_on_toes(depth: float = 5e-4) -> RobotState:
     return s.replace(base_pos=s.base_pos - np.array([0.0, 0.0, low + depth]))
 
 
-@pytest.mark.parametrize("detector, expected", [("ode", 2), ("fcl", 2), ("bullet", 2),
-                                                ("dart", 4)])
+@pytest.mark.parametrize("detector, expected", [("ode", 2), ("fcl", 2), ("bullet", 2), ("dart", 4)])
 def test_toe_edge_contact_points_per_detector(detector, expected):
     """On a toe edge the true contacts are its two corners; DART's own detector adds two
     depth-0 points where the tilted sole crosses the ground (why ODE is the default)."""
@@ -357,8 +368,7 @@ def _sliding(vel, solver, friction=0.1):
                 assert np.linalg.norm(MODEL.sole_twist(s, sd)[:2]) > 0.05  # still sliding
                 f = c[sd].force
                 feet.append(np.linalg.norm(f[:2]) / f[2])
-                points += [(abs(q.force[0]), abs(q.force[1]), q.normal_force)
-                           for q in c[sd].points]
+                points += [(abs(q.force[0]), abs(q.force[1]), q.normal_force) for q in c[sd].points]
         return np.array(feet), np.array(points)
 
 
@@ -399,6 +409,7 @@ def test_dantzig_friction_bounds_are_only_approximate():
 def test_light_tangential_load_does_not_slide():
     """Hip-roll torques push the feet apart: ±20 N m make about 25 N of friction per sole,
     well inside μ f_n = 95 N; the soles stick. ±150 N m exceed it and they slide."""
+
     def spread(tau_roll):
         extra = np.zeros(N_JOINTS)
         extra[JOINT_NAMES.index("right_hip_roll")] = -tau_roll
@@ -410,10 +421,15 @@ def test_light_tangential_load_does_not_slide():
             run(p, 300, extra=extra)
             s1 = p.state()
             c = p.foot_contacts()
-            moved = max(np.linalg.norm(MODEL.sole_pose(s1, sd).position[:2]
-                                       - MODEL.sole_pose(s0, sd).position[:2]) for sd in SIDES)
+            moved = max(
+                np.linalg.norm(
+                    MODEL.sole_pose(s1, sd).position[:2] - MODEL.sole_pose(s0, sd).position[:2]
+                )
+                for sd in SIDES
+            )
             ratio = max(np.linalg.norm(c[sd].force[:2]) / c[sd].force[2] for sd in SIDES)
             return moved, ratio
+
     moved, ratio = spread(20.0)
     # 1e-6 m over 0.3 s: sticking contacts have zero tangential velocity up to the LCP's
     # constraint-force mixing (1e-5 relative compliance)
@@ -429,8 +445,16 @@ def _trajectory(p, n, seed):
     for _ in range(n):
         p.step(pd(p) + rng.normal(0.0, 5.0, N_JOINTS))
         c = p.foot_contacts()
-        out.append(np.concatenate([p.state().as_vector(), c["right"].wrench, c["left"].wrench,
-                                   [len(c["right"].points), len(c["left"].points)]]))
+        out.append(
+            np.concatenate(
+                [
+                    p.state().as_vector(),
+                    c["right"].wrench,
+                    c["left"].wrench,
+                    [len(c["right"].points), len(c["left"].points)],
+                ]
+            )
+        )
     return np.array(out)
 
 
@@ -448,8 +472,7 @@ def _scenario(name: str) -> tuple[RobotState, int]:
 @pytest.mark.parametrize("solver", ["dantzig", "pgs"])
 def test_snapshot_restores_bit_for_bit(solver, scenario):
     start, before = _scenario(scenario)
-    with make_plant("dart", lcp_solver=solver) as p, \
-            make_plant("dart", lcp_solver=solver) as other:
+    with make_plant("dart", lcp_solver=solver) as p, make_plant("dart", lcp_solver=solver) as other:
         p.reset(start)
         _trajectory(p, before, seed=0)
         snap = p.snapshot()
@@ -478,9 +501,11 @@ class _FailingWorld:
     """Proxy of a dartpy World whose step prints DART's Dantzig failure message (dartpy
     offers no way to make Dantzig fail on demand); everything else is the real world."""
 
-    MESSAGE = (b"\x1b[1;31mError [BoxedLcpConstraintSolver.cpp:1]\x1b[0m [BoxedLcpConstraint"
-               b"Solver] Primary LCP solver failed to find a solution. The constraint impulses"
-               b" are set to zero for safety.\n")
+    MESSAGE = (
+        b"\x1b[1;31mError [BoxedLcpConstraintSolver.cpp:1]\x1b[0m [BoxedLcpConstraint"
+        b"Solver] Primary LCP solver failed to find a solution. The constraint impulses"
+        b" are set to zero for safety.\n"
+    )
 
     def __init__(self, world, plant, fail_steps):
         self._w, self._plant, self._fail, self.calls = world, plant, set(fail_steps), 0
@@ -526,10 +551,24 @@ def test_dantzig_failure_falls_back_to_pgs(capfd):
 def _snapshot_as(src, dst):
     """``src``'s state as a snapshot of ``dst`` (other options)."""
     s = src.snapshot().payload
-    return Snapshot("dart", dst.robot_hash, dst.dt, dst.settings.ground,
-                    DartSnapshot(dst.robot, dst.settings, dst._key(), s.positions,
-                                 s.velocities, s.accelerations, s.time, s.foot_contacts,
-                                 s.body_contacts, s.generalized_contact_forces))
+    return Snapshot(
+        "dart",
+        dst.robot_hash,
+        dst.dt,
+        dst.settings.ground,
+        DartSnapshot(
+            dst.robot,
+            dst.settings,
+            dst._key(),
+            s.positions,
+            s.velocities,
+            s.accelerations,
+            s.time,
+            s.foot_contacts,
+            s.body_contacts,
+            s.generalized_contact_forces,
+        ),
+    )
 
 
 def test_dantzig_failure_raises_when_asked_and_keeps_the_state():
@@ -563,11 +602,14 @@ def test_non_finite_state_raises_simulation_failed():
 
 def test_solver_iterations_cap_pgs_only():
     """settings.solver_iterations caps PGS's sweeps; Dantzig (pivoting) ignores it."""
+
     def landing(solver, iterations):
-        with make_plant("dart", settings=PlantSettings(solver_iterations=iterations),
-                        lcp_solver=solver) as p:
+        with make_plant(
+            "dart", settings=PlantSettings(solver_iterations=iterations), lcp_solver=solver
+        ) as p:
             p.reset(RobotState.standing(ROBOT, base_pos=(0.0, 0.0, ROBOT.leg_length + 0.01)))
             run(p, 80)
             return p.state().as_vector()
+
     assert np.array_equal(landing("dantzig", 1), landing("dantzig", 100))
     assert not np.array_equal(landing("pgs", 1), landing("pgs", 100))

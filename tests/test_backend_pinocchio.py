@@ -51,16 +51,27 @@ def total_fz(p) -> float:
 def test_registered_and_inelastic_only():
     assert host().backend("pinocchio") is PinocchioPlant
     with plant() as p:
-        assert {"rigid_contact", "soft_contact", "snapshot", "contact_points",
-                "forward_dynamics"} <= p.capabilities
+        assert {
+            "rigid_contact",
+            "soft_contact",
+            "snapshot",
+            "contact_points",
+            "forward_dynamics",
+        } <= p.capabilities
     # option names and values: the conformance suite's `options` (every declared row)
     with pytest.raises(InvalidParameter, match="restitution"):
         plant(settings=PlantSettings(restitution=0.5))
 
 
 def test_reset_state_round_trip_is_exact_and_time_restarts():
-    s = RobotState((0.1, -0.2, 1.3), (0.1, 0.2, 0.3, 0.9273618495495703), (0.3, 0, -1),
-                   (0.5, -0.1, 0.2), np.linspace(-0.3, 0.3, 14), np.linspace(1, -1, 14))
+    s = RobotState(
+        (0.1, -0.2, 1.3),
+        (0.1, 0.2, 0.3, 0.9273618495495703),
+        (0.3, 0, -1),
+        (0.5, -0.1, 0.2),
+        np.linspace(-0.3, 0.3, 14),
+        np.linspace(1, -1, 14),
+    )
     with plant() as p:
         p.step(np.zeros(N_JOINTS))
         p.reset(s)
@@ -73,8 +84,14 @@ def test_reset_state_round_trip_is_exact_and_time_restarts():
 def test_free_flight_is_semi_implicit_euler_on_aba():
     """In the air one step is exactly v⁺ = v + dt ABA(q, v, τ), q⁺ = q ⊕ dt v⁺."""
     rng = np.random.default_rng(4)
-    s = RobotState((0, 0, 2.0), (0, 0, 0, 1), rng.normal(size=3), rng.normal(size=3),
-                   rng.uniform(-0.3, 0.3, 14), rng.normal(size=14))
+    s = RobotState(
+        (0, 0, 2.0),
+        (0, 0, 0, 1),
+        rng.normal(size=3),
+        rng.normal(size=3),
+        rng.uniform(-0.3, 0.3, 14),
+        rng.normal(size=14),
+    )
     tau = rng.normal(0, 10, 14)
     with plant() as p:
         p.reset(s)
@@ -93,8 +110,14 @@ def test_free_flight_is_semi_implicit_euler_on_aba():
 
 def test_forward_dynamics_is_the_floating_model_with_the_plant_gravity():
     rng = np.random.default_rng(5)
-    s = RobotState((0, 0, 1.0), (0.2, 0.1, 0.0, 0.9746794344808963), rng.normal(size=3),
-                   rng.normal(size=3), rng.uniform(-0.3, 0.3, 14), rng.normal(size=14))
+    s = RobotState(
+        (0, 0, 1.0),
+        (0.2, 0.1, 0.0, 0.9746794344808963),
+        rng.normal(size=3),
+        rng.normal(size=3),
+        rng.uniform(-0.3, 0.3, 14),
+        rng.normal(size=14),
+    )
     with make_plant("pinocchio", settings=PlantSettings(gravity=5.0)) as p:
         p.reset(s)
         np.testing.assert_array_equal(p.mass_matrix(), FM.mass_matrix(s))
@@ -201,8 +224,9 @@ def _static_torques(p, state: RobotState) -> np.ndarray:
     pin.computeJointJacobians(m, d, q)
     pin.updateFramePlacements(m, d)
     T = FM.velocity_map(state)
-    J = np.vstack([pin.getFrameJacobian(m, d, FM.sole_frame[s], pin.LOCAL_WORLD_ALIGNED) @ T
-                   for s in SIDES])
+    J = np.vstack(
+        [pin.getFrameJacobian(m, d, FM.sole_frame[s], pin.LOCAL_WORLD_ALIGNED) @ T for s in SIDES]
+    )
     F = np.linalg.lstsq(J[:, :6].T, h[:6], rcond=None)[0]
     return h[6:] - J[:, 6:].T @ F
 
@@ -325,8 +349,7 @@ def test_foot_contacts_report_the_points():
             fc = c[side]
             assert fc.in_contact and len(fc.points) >= 2
             # origin: the sole centre where the step's problem was set up (the pre-step state)
-            np.testing.assert_allclose(fc.origin, FM.sole_pose(before, side).position,
-                                       atol=1e-15)
+            np.testing.assert_allclose(fc.origin, FM.sole_pose(before, side).position, atol=1e-15)
             w = np.zeros(6)
             for pt in fc.points:
                 np.testing.assert_array_equal(pt.normal, [0.0, 0.0, 1.0])
@@ -347,18 +370,28 @@ def test_body_contacts_and_foot_poses():
             M = FM.model.frames[FM.foot_frame[side]]
             assert M.name == f"{side}_foot"
             sole = FM.sole_pose(p.state(), side)
-            np.testing.assert_allclose(poses[side][0] + poses[side][1] @
-                                       ROBOT.sole_center_in_foot(), sole.position, atol=1e-15)
+            np.testing.assert_allclose(
+                poses[side][0] + poses[side][1] @ ROBOT.sole_center_in_foot(),
+                sole.position,
+                atol=1e-15,
+            )
         # lying on its back: torso box and thighs on the ground
-        lying = RobotState((0, 0, 0.06), (0, -np.sin(np.pi / 4), 0, np.cos(np.pi / 4)),
-                           np.zeros(3), np.zeros(3), np.zeros(14), np.zeros(14))
+        lying = RobotState(
+            (0, 0, 0.06),
+            (0, -np.sin(np.pi / 4), 0, np.cos(np.pi / 4)),
+            np.zeros(3),
+            np.zeros(3),
+            np.zeros(14),
+            np.zeros(14),
+        )
         p.reset(lying)
         assert "torso" in p.body_contacts()
 
 
 # ---------------------------------------------------------------------- snapshots
-@pytest.mark.parametrize("solver,ground", [("lemke", "rigid"), ("lemke", "soft"),
-                                           ("pgs", "rigid"), ("admm", "soft")])
+@pytest.mark.parametrize(
+    "solver,ground", [("lemke", "rigid"), ("lemke", "soft"), ("pgs", "rigid"), ("admm", "soft")]
+)
 def test_snapshot_restore_is_bit_for_bit(solver, ground):
     rng = np.random.default_rng(9)
     noise = rng.normal(0, 3.0, (150, N_JOINTS))
@@ -368,8 +401,7 @@ def test_snapshot_restore_is_bit_for_bit(solver, ground):
         for r in rows:
             p.step(pd(p) + r)
             c = p.foot_contacts()
-            out.append(np.concatenate([p.state().as_vector(), c["right"].wrench,
-                                       c["left"].wrench]))
+            out.append(np.concatenate([p.state().as_vector(), c["right"].wrench, c["left"].wrench]))
         return np.array(out)
 
     with plant(solver, ground) as p:
@@ -475,12 +507,15 @@ def test_foot_wrenches_compiled_numpy_and_from_points_agree_bit_for_bit():
         C = rng.normal(size=(2, 3)) * 0.1
         got = [f(P, F, C) for f in impls]
         for i, side in enumerate(SIDES):
-            pts = tuple(ContactPoint(P[j], np.array([0.0, 0, 1]), F[j])
-                        for j in range(4 * i, 4 * i + 4) if F[j, 2] > 0)
+            pts = tuple(
+                ContactPoint(P[j], np.array([0.0, 0, 1]), F[j])
+                for j in range(4 * i, 4 * i + 4)
+                if F[j, 2] > 0
+            )
             ref = FootContact.from_points(side, C[i], pts).wrench
             for W, loaded in got:
                 assert np.array_equal(W[i], ref)
-                assert np.array_equal(loaded[4 * i:4 * i + 4], F[4 * i:4 * i + 4, 2] > 0)
+                assert np.array_equal(loaded[4 * i : 4 * i + 4], F[4 * i : 4 * i + 4, 2] > 0)
 
 
 def test_body_check_shortcuts_give_the_full_answer():
@@ -497,15 +532,23 @@ def test_body_check_shortcuts_give_the_full_answer():
     hits = 0
     for _ in range(2000):
         quat = rng.normal(size=4)
-        s = RobotState(np.array([0.0, 0.0, rng.uniform(-0.1, 1.2)]), quat / np.linalg.norm(quat),
-                       np.zeros(3), np.zeros(3), rng.uniform(lo, hi), np.zeros(N_JOINTS))
+        s = RobotState(
+            np.array([0.0, 0.0, rng.uniform(-0.1, 1.2)]),
+            quat / np.linalg.norm(quat),
+            np.zeros(3),
+            np.zeros(3),
+            rng.uniform(lo, hi),
+            np.zeros(N_JOINTS),
+        )
         fm.update(s)
         full = set()
         if np.min(_CORNERS @ s.rotation.T[:, 2] + s.base_pos[2]) < 0.0:
             full.add("torso")
         for side in SIDES:
-            zs = [fm.data.oMi[fm.model.getJointId(f"{side}_{j}")].translation[2]
-                  for j in ("hip_pitch", "knee", "ankle_pitch")]
+            zs = [
+                fm.data.oMi[fm.model.getJointId(f"{side}_{j}")].translation[2]
+                for j in ("hip_pitch", "knee", "ankle_pitch")
+            ]
             if min(zs[0], zs[1]) < _LEG_RADIUS:
                 full.add(f"{side}_thigh")
             if min(zs[1], zs[2]) < _LEG_RADIUS:

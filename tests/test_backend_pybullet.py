@@ -87,8 +87,14 @@ def test_registered_and_built_by_name():
     with make_plant("pybullet") as p:
         assert isinstance(p, PyBulletPlant)
         assert p.name == "pybullet"
-        assert {"rigid_contact", "soft_contact", "snapshot", "contact_points",
-                "body_contacts", "forward_dynamics"} <= p.capabilities
+        assert {
+            "rigid_contact",
+            "soft_contact",
+            "snapshot",
+            "contact_points",
+            "body_contacts",
+            "forward_dynamics",
+        } <= p.capabilities
 
 
 def test_settings_pybullet_cannot_honour_are_refused():
@@ -114,21 +120,34 @@ def test_state_matches_pinocchio_kinematics(shared):
     rng = np.random.default_rng(5)
     lo, hi = ROBOT.joint_limits()
     q = rng.normal(size=4)
-    s = RobotState((0.3, -0.2, 1.5), q / np.linalg.norm(q), (0.1, 0.2, 0.3), (0.5, -0.4, 0.3),
-                   rng.uniform(lo, hi), rng.uniform(-2, 2, N_JOINTS))
+    s = RobotState(
+        (0.3, -0.2, 1.5),
+        q / np.linalg.norm(q),
+        (0.1, 0.2, 0.3),
+        (0.5, -0.4, 0.3),
+        rng.uniform(lo, hi),
+        rng.uniform(-2, 2, N_JOINTS),
+    )
     shared.reset(s)
     fc = shared.foot_contacts()
     for side in SIDES:
         assert not fc[side].in_contact  # no step yet: no contact forces
         # tolerance: two forward-kinematics chains of 7 joints in double precision
-        np.testing.assert_allclose(fc[side].origin, MODEL.sole_pose(s, side).position,
-                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            fc[side].origin, MODEL.sole_pose(s, side).position, rtol=0, atol=1e-12
+        )
 
 
 def test_quaternion_sign_stays_continuous_through_w_zero():
     with PyBulletPlant(ROBOT, PlantSettings()) as p:
-        s = RobotState((0, 0, 5.0), (0, 0, 0, 1), np.zeros(3), (0.0, 0.0, 12.0),
-                       np.zeros(N_JOINTS), np.zeros(N_JOINTS))
+        s = RobotState(
+            (0, 0, 5.0),
+            (0, 0, 0, 1),
+            np.zeros(3),
+            (0.0, 0.0, 12.0),
+            np.zeros(N_JOINTS),
+            np.zeros(N_JOINTS),
+        )
         p.reset(s)
         prev = p.state().base_quat
         ws = []
@@ -167,8 +186,9 @@ def test_standing_weight_cop_and_zmp(standing):
     pos = np.array([pt.position for side in SIDES for pt in fc[side].points])
     frc = np.array([pt.force for side in SIDES for pt in fc[side].points])
     cop = cop_from_points(pos, frc)
-    w = combined_wrench([fc[sd].wrench for sd in SIDES], [fc[sd].origin for sd in SIDES],
-                        np.zeros(3))
+    w = combined_wrench(
+        [fc[sd].wrench for sd in SIDES], [fc[sd].origin for sd in SIDES], np.zeros(3)
+    )
     zmp = zmp_from_wrench(w, np.zeros(3))
     # tolerance: the same numbers summed two ways (points at z = 0 exactly), rounding only
     np.testing.assert_allclose(zmp, cop, rtol=0, atol=1e-12)
@@ -186,8 +206,9 @@ def test_foot_origin_is_the_sole_centre_of_the_reported_state(standing):
     fc = standing.foot_contacts()
     for side in SIDES:
         # tolerance: two forward-kinematics chains in double precision
-        np.testing.assert_allclose(fc[side].origin, MODEL.sole_pose(s, side).position,
-                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            fc[side].origin, MODEL.sole_pose(s, side).position, rtol=0, atol=1e-12
+        )
 
 
 def test_dropped_flat_comes_to_rest_on_four_corners_per_foot():
@@ -243,8 +264,14 @@ def test_soft_ground_sinks_by_weight_over_eight_springs():
 def test_body_contacts_only_after_the_first_step():
     with PyBulletPlant(ROBOT, PlantSettings()) as p:
         # upside down: the torso box (0.4 m tall above the pelvis) pushes 2 mm into the ground
-        s = RobotState((0.0, 0.0, 0.398), (1.0, 0.0, 0.0, 0.0), np.zeros(3), np.zeros(3),
-                       np.zeros(N_JOINTS), np.zeros(N_JOINTS))
+        s = RobotState(
+            (0.0, 0.0, 0.398),
+            (1.0, 0.0, 0.0, 0.0),
+            np.zeros(3),
+            np.zeros(3),
+            np.zeros(N_JOINTS),
+            np.zeros(N_JOINTS),
+        )
         p.reset(s)
         # nothing before the first step: Bullet has no contact points until a collision
         # pass (after it the torso is reported: the conformance suite's `body_contacts`)
@@ -304,8 +331,14 @@ def test_small_push_does_not_slide(standing):
         impulse = np.zeros(3)
         for i in range(800):
             f = min(1.0, i / 200) * push  # ramped over 0.2 s
-            pb.applyExternalForce(p._body, -1, f.tolist(), p.state().base_pos.tolist(),
-                                  pb.WORLD_FRAME, physicsClientId=p._cid)
+            pb.applyExternalForce(
+                p._body,
+                -1,
+                f.tolist(),
+                p.state().base_pos.tolist(),
+                pb.WORLD_FRAME,
+                physicsClientId=p._cid,
+            )
             p.step(hold(p))
             fc = p.foot_contacts()
             impulse += p.dt * (f + sum(fc[sd].force for sd in SIDES) - [0.0, 0.0, MG])

@@ -12,8 +12,9 @@ from stridelab.core.trajectory import Trajectory
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "stridelab.cli", *args], capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "stridelab.cli", *args], capture_output=True, text=True, timeout=300
+    )
 
 
 @pytest.mark.parametrize(
@@ -35,8 +36,7 @@ def run(*args):
         (("walk", "--steps", "1", "--gait", "/dev/zero"), "/dev/zero is not a regular file"),
         (("walk", "--spec", "/dev/zero"), "run spec /dev/zero is not a regular file"),
         (("poincare", "--gait", "/dev/zero"), "/dev/zero is not a regular file"),
-        (("simulate", "--duration", "0.01", "--out", "/dev/full"),
-         "/dev/full: not a regular file"),
+        (("simulate", "--duration", "0.01", "--out", "/dev/full"), "/dev/full: not a regular file"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, needle):
@@ -48,8 +48,7 @@ def test_bad_input_is_one_line_and_exit_2(args, needle):
 
 def test_simulate_json_and_trajectory_file(tmp_path):
     out = tmp_path / "run.npz"
-    r = run("simulate", "--backend", "pinocchio", "--duration", "0.3", "--json", "--out",
-            str(out))
+    r = run("simulate", "--backend", "pinocchio", "--duration", "0.3", "--json", "--out", str(out))
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)  # stdout is one JSON object (engine banners go to stderr)
     for k in ("fell", "reason", "sim_time", "wall_time", "realtime_factor"):
@@ -84,9 +83,22 @@ def test_validate_passes_engine_options():
 
     from stridelab.cli import main
 
-    r = CliRunner().invoke(main, ["validate", "--backends", "pybullet,dart", "--checks",
-                                  "kinematics", "--examples", "1", "--walk-options",
-                                  "--option", "dart:lcp_solver=pgs", "--json"])
+    r = CliRunner().invoke(
+        main,
+        [
+            "validate",
+            "--backends",
+            "pybullet,dart",
+            "--checks",
+            "kinematics",
+            "--examples",
+            "1",
+            "--walk-options",
+            "--option",
+            "dart:lcp_solver=pgs",
+            "--json",
+        ],
+    )
     assert r.exit_code == 0, r.output
     d = _json.loads(r.output.strip().splitlines()[-1])
     assert d["options"] == {"pybullet": {"contact_erp": 0.01}, "dart": {"lcp_solver": "pgs"}}
@@ -94,17 +106,20 @@ def test_validate_passes_engine_options():
     assert bad.exit_code == 2 and "unknown option(s) nope for backend 'pybullet'" in bad.output
 
 
-@pytest.mark.parametrize("args,needle", [
-    (("walk", "--m1", "6=nan"), "M1(6,1)=nan: must be finite"),
-    (("walk", "--eps", "inf"), "eps=inf: must be positive and finite"),
-    (("walk", "--sink", "inf"), "sink must be finite"),
-    (("walk", "--ground", "soft", "--stiffness", "inf"), "stiffness must be finite"),
-    (("walk", "--duration", "1e300"), "at most 3600 s"),
-    (("simulate", "--duration", "inf"), "at most 3600 s"),
-    (("poincare", "--m1", "6=nan"), "must be finite"),
-    (("walk", "--push", "torso:1,2@0+1"), "--push needs BODY:FX,FY,FZ"),
-    (("walk", "--backend", "dart", "--ground", "soft"), "lacks capability 'soft_contact'"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (("walk", "--m1", "6=nan"), "M1(6,1)=nan: must be finite"),
+        (("walk", "--eps", "inf"), "eps=inf: must be positive and finite"),
+        (("walk", "--sink", "inf"), "sink must be finite"),
+        (("walk", "--ground", "soft", "--stiffness", "inf"), "stiffness must be finite"),
+        (("walk", "--duration", "1e300"), "at most 3600 s"),
+        (("simulate", "--duration", "inf"), "at most 3600 s"),
+        (("poincare", "--m1", "6=nan"), "must be finite"),
+        (("walk", "--push", "torso:1,2@0+1"), "--push needs BODY:FX,FY,FZ"),
+        (("walk", "--backend", "dart", "--ground", "soft"), "lacks capability 'soft_contact'"),
+    ],
+)
 def test_numbers_are_checked_where_they_are_parsed(args, needle):
     """Non-finite or unbounded numbers are bad input (exit 2, one line), not a run."""
     r = run(*args)
@@ -122,9 +137,21 @@ def test_a_killed_walk_leaves_no_partial_trajectory(tmp_path):
 
     out = tmp_path / "run.npz"
     for delay in (1.0, 4.0, 8.0):
-        p = subprocess.Popen([sys.executable, "-m", "stridelab.cli", "walk", "--steps", "2",
-                              "--out", str(out), "--json"], stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL)
+        p = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "stridelab.cli",
+                "walk",
+                "--steps",
+                "2",
+                "--out",
+                str(out),
+                "--json",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         time.sleep(delay)
         p.send_signal(signal.SIGKILL)
         p.wait()
@@ -139,9 +166,12 @@ def test_ctrl_c_during_a_walk_keeps_the_trajectory_so_far_and_exits_130(tmp_path
     import time
 
     out = tmp_path / "run.npz"
-    p = subprocess.Popen([sys.executable, "-m", "stridelab.cli", "walk", "--steps", "20",
-                          "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "stridelab.cli", "walk", "--steps", "20", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         # the progress bar (stderr) is drawn from the first tick on; wait for it instead of
         # a fixed sleep so a loaded machine only makes the test slower

@@ -50,7 +50,8 @@ def test_walk_grade_on_the_reference_engine():
     """Measured: the landing is flat within 1 tick, and the loaded sole keeps at least 3
     points (an LCP vertex: 3 of 4 corners carry a resting sole; pybullet and dart report 4)."""
     r = conformance.check_walk_grade(
-        lambda **kw: make_plant("pinocchio", settings=PlantSettings(**kw)))
+        lambda **kw: make_plant("pinocchio", settings=PlantSettings(**kw))
+    )
     assert r["ticks_to_flat"] <= 1 and r["fewest_points"] >= 3
 
 
@@ -70,8 +71,22 @@ def test_torque_limit_catches_an_engine_that_clips_on_its_own():
         conformance.check_torque_limit(lambda **kw: OwnClip(RobotParams(), PlantSettings(**kw)))
 
 
-@pytest.mark.parametrize("bad", ["robots", "", -1.0, 0.0, float("nan"), float("inf"), True,
-                                 (150.0,) * 13, (150.0,) * 13 + (-1.0,), "150", [1, "a"] * 7])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        "robots",
+        "",
+        -1.0,
+        0.0,
+        float("nan"),
+        float("inf"),
+        True,
+        (150.0,) * 13,
+        (150.0,) * 13 + (-1.0,),
+        "150",
+        [1, "a"] * 7,
+    ],
+)
 def test_torque_limit_setting_is_validated_in_one_line(bad):
     with pytest.raises(InvalidParameter) as e:
         PlantSettings(torque_limit=bad)
@@ -160,9 +175,17 @@ def test_step_applies_the_clip_and_records_it(limited_plants, setting, cmd):
 
 # ---------------------------------------------------------------------- the options table
 @settings(max_examples=60, deadline=None)
-@given(low=st.floats(-1e3, 1e3), width=st.floats(0.0, 1e3),
-       value=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-2000, 2000),
-                       st.booleans(), st.text(max_size=3), st.none()))
+@given(
+    low=st.floats(-1e3, 1e3),
+    width=st.floats(0.0, 1e3),
+    value=st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.integers(-2000, 2000),
+        st.booleans(),
+        st.text(max_size=3),
+        st.none(),
+    ),
+)
 def test_option_spec_accepts_exactly_its_range(low, width, value):
     """A "float" row accepts a finite real number (not a bool) in [low, high], and None only
     when nullable; anything else is one line naming the option and the range."""
@@ -170,8 +193,11 @@ def test_option_spec_accepts_exactly_its_range(low, width, value):
     for nullable in (False, True):
         spec = OptionSpec("knob", "float", low, "a knob", low=low, high=high, nullable=nullable)
         ok = (value is None and nullable) or (
-            isinstance(value, int | float) and not isinstance(value, bool)
-            and np.isfinite(value) and low <= value <= high)
+            isinstance(value, int | float)
+            and not isinstance(value, bool)
+            and np.isfinite(value)
+            and low <= value <= high
+        )
         if ok:
             spec.check(value)
         else:

@@ -16,8 +16,11 @@ coord = st.floats(-0.2, 0.2)
 
 @settings(max_examples=100, deadline=None)
 @given(
-    st.lists(st.tuples(coord, coord, st.floats(0.1, 100), st.floats(-30, 30), st.floats(-30, 30)),
-             min_size=1, max_size=8),
+    st.lists(
+        st.tuples(coord, coord, st.floats(0.1, 100), st.floats(-30, 30), st.floats(-30, 30)),
+        min_size=1,
+        max_size=8,
+    ),
     st.tuples(coord, coord),
 )
 def test_zmp_equals_cop_of_coplanar_point_forces(pts, origin_xy):
@@ -27,8 +30,11 @@ def test_zmp_equals_cop_of_coplanar_point_forces(pts, origin_xy):
     points = tuple(ContactPoint(p, np.array([0, 0, 1.0]), f) for p, f in zip(pos, frc, strict=True))
     fc = FootContact.from_points("right", origin, points)
     # tolerance: a handful of products of O(100) numbers; relative round-off 1e-12
-    np.testing.assert_allclose(zmp_from_wrench(fc.wrench, origin), cop_from_points(pos, frc),
-                               atol=1e-12 * (1 + np.abs(frc).sum()))
+    np.testing.assert_allclose(
+        zmp_from_wrench(fc.wrench, origin),
+        cop_from_points(pos, frc),
+        atol=1e-12 * (1 + np.abs(frc).sum()),
+    )
 
 
 def test_wrench_about_moves_the_moment():

@@ -16,8 +16,11 @@ from stridelab.core.registry import host, make_controller
 
 
 def test_unknown_parameter_names_the_valid_ones():
-    with pytest.raises(InvalidInput, match=r"unknown parameter\(s\) epsilon for controller "
-                                           r"'wang2012'; valid: .*eps, eps_yaw"):
+    with pytest.raises(
+        InvalidInput,
+        match=r"unknown parameter\(s\) epsilon for controller "
+        r"'wang2012'; valid: .*eps, eps_yaw",
+    ):
         make_controller("wang2012", epsilon=0.1)
     with pytest.raises(InvalidInput, match="valid: load_threshold, omega"):
         make_controller("stand", kp=3)
@@ -39,7 +42,9 @@ def test_every_builtin_declares_what_its_constructor_takes():
         takes = {p for p in sig.parameters if p not in ("self", "robot", "kw")}
         if name == "wang2012-steer":  # its own, then wang2012's through **kw
             takes |= set(inspect.signature(Wang2012Controller.__init__).parameters) - {
-                "self", "robot"}
+                "self",
+                "robot",
+            }
         assert set(cls.default_params) == takes, name
 
 
@@ -73,14 +78,16 @@ def slow_wang():
 def test_a_plugin_controller_with_declared_parameters_walks_through_the_cli(slow_wang):
     """The plugin's own parameter reaches it through ``--param`` and it walks a step on the
     reference engine; a parameter it does not declare is bad input (exit 2, one line)."""
-    r = CliRunner().invoke(main, ["walk", "--controller", "slow-wang", "--param", "slow=1.2",
-                                  "--steps", "1", "--json"])
+    r = CliRunner().invoke(
+        main, ["walk", "--controller", "slow-wang", "--param", "slow=1.2", "--steps", "1", "--json"]
+    )
     assert r.exit_code == 0, r.output
     m = json.loads(r.output.strip().splitlines()[-1])
     assert m["steps_completed"] == 1 and m["reason"] == "steps"
     assert m["params"] == {"slow": 1.2}
-    bad = CliRunner().invoke(main, ["walk", "--controller", "slow-wang", "--param", "fast=2",
-                                    "--steps", "1"])
+    bad = CliRunner().invoke(
+        main, ["walk", "--controller", "slow-wang", "--param", "fast=2", "--steps", "1"]
+    )
     assert bad.exit_code == 2
     assert "unknown parameter(s) fast for controller 'slow-wang'" in bad.output
 

@@ -38,8 +38,10 @@ def test_a_plugin_declares_a_known_difference():
 
     name = host().register(Plug(), name="test-known")
     try:
-        assert known_difference("standing_cop", "myengine") == (0.01,
-                                                                "a test engine's CoP estimate")
+        assert known_difference("standing_cop", "myengine") == (
+            0.01,
+            "a test engine's CoP estimate",
+        )
         assert Report("standing_cop", "myengine", worst=0.005, passed=False).verdict == "known"
         assert Report("standing_cop", "myengine", worst=0.02).verdict == "FAIL"
     finally:
@@ -88,8 +90,9 @@ def _swapped_joints_factory():
     return lambda **kw: Swapped(ROBOT, PlantSettings(**kw))
 
 
-@pytest.mark.parametrize("factory", [_wrong_mass_factory, _swapped_joints_factory],
-                         ids=["mass+5%", "swapped-joints"])
+@pytest.mark.parametrize(
+    "factory", [_wrong_mass_factory, _swapped_joints_factory], ids=["mass+5%", "swapped-joints"]
+)
 def test_wrong_backend_is_caught(factory):
     make = factory()
     caught = []

@@ -209,7 +209,6 @@ def test_halving_a_perturbation_near_x_star_halves_the_section_error(backend):
     assert np.linalg.norm(e1 - 2 * e2) <= 5e-3 * np.linalg.norm(e1)
 
 
-
 # ---------------------------------------------------------------------- helpers
 def test_bisect_scale_finds_the_edge_and_records_every_run():
     """Bisection on a known edge (pure logic, no engine): the largest passing scale is
@@ -252,8 +251,19 @@ def test_scan_command_writes_each_point_and_resumes(tmp_path):
     from stridelab.analysis.engine_poincare_cli import poincare_scan
 
     out = tmp_path / "scan.jsonl"
-    args = ["--scan", "6=-1:-1:1", "--backends", "ideal", "--jobs", "1", "--out", str(out),
-            "--plot", str(tmp_path), "--json"]
+    args = [
+        "--scan",
+        "6=-1:-1:1",
+        "--backends",
+        "ideal",
+        "--jobs",
+        "1",
+        "--out",
+        str(out),
+        "--plot",
+        str(tmp_path),
+        "--json",
+    ]
     r1 = CliRunner().invoke(poincare_scan, args)
     assert r1.exit_code == 0, r1.output
     recs = json.loads(r1.stdout)

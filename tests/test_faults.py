@@ -36,8 +36,9 @@ def _cpu_seconds(pid: int) -> float:
 
 
 def _start(args: list[str], cwd: Path) -> subprocess.Popen:
-    return subprocess.Popen([STRIDELAB, *args], cwd=cwd, env=ENV, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE)
+    return subprocess.Popen(
+        [STRIDELAB, *args], cwd=cwd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
 
 
 def _kill_when(proc: subprocess.Popen, ready, timeout: float = 300.0) -> None:
@@ -47,8 +48,10 @@ def _kill_when(proc: subprocess.Popen, ready, timeout: float = 300.0) -> None:
     try:
         while time.monotonic() < t_end:
             if proc.poll() is not None:
-                pytest.fail(f"the process ended (status {proc.returncode}) before the kill: "
-                            f"{proc.stderr.read().decode()[-500:]}")
+                pytest.fail(
+                    f"the process ended (status {proc.returncode}) before the kill: "
+                    f"{proc.stderr.read().decode()[-500:]}"
+                )
             if ready():
                 proc.send_signal(signal.SIGKILL)
                 proc.wait(timeout=30)
@@ -87,12 +90,18 @@ def test_kill_9_during_a_sweep_keeps_finished_records_and_resume_recomputes_none
     assert all("result" in r and "spectral_radius" in r["result"] for r in recs)
     finished = {json.dumps(r["point"], sort_keys=True) for r in recs}
 
-    again = subprocess.run([STRIDELAB, *args, "--json"], cwd=tmp_path, env=ENV,
-                           capture_output=True, text=True, timeout=300)
+    again = subprocess.run(
+        [STRIDELAB, *args, "--json"],
+        cwd=tmp_path,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert again.returncode == 0, again.stderr
     lines = _complete_lines(out)
-    assert lines[:len(kept)] == kept  # the finished records untouched
-    new = [json.loads(ln) for ln in lines[len(kept):]]
+    assert lines[: len(kept)] == kept  # the finished records untouched
+    new = [json.loads(ln) for ln in lines[len(kept) :]]
     # none of the finished points computed again; exactly the missing ones
     assert len(new) == 3 - len(kept)
     assert not {json.dumps(r["point"], sort_keys=True) for r in new} & finished
@@ -106,9 +115,14 @@ def test_kill_9_during_walk_out_leaves_the_previous_file_whole(tmp_path):
     -9 mid-run (after 4 s of its CPU time, about 1 s into the simulation): x.npz is still
     the first run's trajectory, complete and loadable, and no other file is left."""
     x = tmp_path / "x.npz"
-    first = subprocess.run([STRIDELAB, "walk", "--steps", "1", "--out", str(x), "--json"],
-                           cwd=tmp_path, env=ENV, capture_output=True, text=True,
-                           timeout=300)
+    first = subprocess.run(
+        [STRIDELAB, "walk", "--steps", "1", "--out", str(x), "--json"],
+        cwd=tmp_path,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert first.returncode == 0, first.stderr
     before = Trajectory.load(x)
     assert before.meta["reason"] == "steps" and json.loads(first.stdout)["steps_completed"] == 1
@@ -128,8 +142,14 @@ def test_kill_9_at_any_moment_of_walk_out_leaves_nothing_or_the_whole_run(tmp_pa
     temporary file ``.y.npz.<pid>.tmp`` beside it, never a y.npz that does not load.
     About 60 s."""
     ref = tmp_path / "ref.npz"
-    full = subprocess.run([STRIDELAB, "walk", "--steps", "2", "--out", str(ref)], cwd=tmp_path,
-                          env=ENV, capture_output=True, text=True, timeout=300)
+    full = subprocess.run(
+        [STRIDELAB, "walk", "--steps", "2", "--out", str(ref)],
+        cwd=tmp_path,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert full.returncode == 0, full.stderr
     n_full = len(Trajectory.load(ref))
     seen = {"absent": 0, "complete": 0}
@@ -140,8 +160,9 @@ def test_kill_9_at_any_moment_of_walk_out_leaves_nothing_or_the_whole_run(tmp_pa
         victim = _start(["walk", "--steps", "2", "--out", str(y)], d)
         t_kill = 2.0 + 0.3 * k  # CPU seconds: from the imports to past the end of the run
         t_end = time.monotonic() + 300
-        while victim.poll() is None and _cpu_seconds(victim.pid) < t_kill and \
-                time.monotonic() < t_end:
+        while (
+            victim.poll() is None and _cpu_seconds(victim.pid) < t_kill and time.monotonic() < t_end
+        ):
             time.sleep(0.01)
         if victim.poll() is None:
             victim.send_signal(signal.SIGKILL)

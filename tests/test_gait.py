@@ -137,13 +137,15 @@ def test_swing_sole_clear_and_lands_flat(fine):
     assert low[mid].min() >= 0.01
     # landing: 6D pose of the left sole at the end, including yaw (straight mirrored gait)
     pose = FLOAT.sole_pose(_state(Q[-1], DQ[-1]), "left")
-    np.testing.assert_allclose(pose.position, [PAR["step_length"], PAR["step_width"], 0.0],
-                               atol=1e-7)  # the optimiser's equality tolerance, scaled
+    np.testing.assert_allclose(
+        pose.position, [PAR["step_length"], PAR["step_width"], 0.0], atol=1e-7
+    )  # the optimiser's equality tolerance, scaled
     np.testing.assert_allclose(pose.rotation, np.eye(3), atol=1e-7)
     # and the start: the released sole flat on the ground half a period behind
     pose0 = FLOAT.sole_pose(_state(Q[0], DQ[0]), "left")
-    np.testing.assert_allclose(pose0.position, [-PAR["step_length"], PAR["step_width"], 0.0],
-                               atol=1e-7)
+    np.testing.assert_allclose(
+        pose0.position, [-PAR["step_length"], PAR["step_width"], 0.0], atol=1e-7
+    )
 
 
 def test_feet_do_not_collide(fine):
@@ -202,8 +204,7 @@ def test_attributes():
     assert g.step_length == PAR["step_length"] and g.step_width == PAR["step_width"]
     assert g.speed == pytest.approx(g.step_length / g.duration)
     assert 0.4 <= g.step_length <= 0.5 and 0.5 <= g.speed <= 0.8
-    for k in ("cost", "zmp_margin", "friction_ratio", "swing_clearance",
-              "periodicity_residual"):
+    for k in ("cost", "zmp_margin", "friction_ratio", "swing_clearance", "periodicity_residual"):
         assert k in g.metrics
     q_i, dq_i = g.initial_state()
     q_f, dq_f = g.final_state()
@@ -221,8 +222,9 @@ def test_h_matches_time_polynomials():
     th = GAIT.theta_of_time(t)
     np.testing.assert_allclose(GAIT.h(th), GAIT.q_of_time(t), atol=1e-12)
     for tk in t[::30]:
-        np.testing.assert_allclose(GAIT.h(float(GAIT.theta_of_time(tk))),
-                                   GAIT.q_of_time(tk), atol=1e-12)
+        np.testing.assert_allclose(
+            GAIT.h(float(GAIT.theta_of_time(tk))), GAIT.q_of_time(tk), atol=1e-12
+        )
     np.testing.assert_allclose(GAIT.time_of_theta(th), t, atol=1e-12)
     np.testing.assert_allclose(GAIT.q_of_time(t), _poly(t / GAIT.duration), atol=1e-13)
 
@@ -236,8 +238,7 @@ def test_chain_rule_eq9():
     q, h1, h2 = GAIT.path(th)
     scale = np.abs(ddq).max()
     np.testing.assert_allclose(h1 * dth[:, None], dq, atol=1e-11 * np.abs(dq).max())
-    np.testing.assert_allclose(h2 * dth[:, None] ** 2 + h1 * ddth[:, None], ddq,
-                               atol=1e-10 * scale)
+    np.testing.assert_allclose(h2 * dth[:, None] ** 2 + h1 * ddth[:, None], ddq, atol=1e-10 * scale)
 
 
 def test_derivatives_against_finite_differences():
@@ -265,10 +266,12 @@ def test_derivatives_against_finite_differences():
     tol2 = 10 * (M4 * d**2 / 6 + noise2 / d)
     assert tol1 < 1e-6 * np.abs(h1).max() and tol2 < 1e-4 * np.abs(h2).max()  # has teeth
     for t in GAIT.theta_i + span * np.linspace(0.02, 0.98, 17):
-        np.testing.assert_allclose(GAIT.dh(t), (GAIT.h(t + d) - GAIT.h(t - d)) / (2 * d),
-                                   rtol=0, atol=tol1)
-        np.testing.assert_allclose(GAIT.ddh(t), (GAIT.dh(t + d) - GAIT.dh(t - d)) / (2 * d),
-                                   rtol=0, atol=tol2)
+        np.testing.assert_allclose(
+            GAIT.dh(t), (GAIT.h(t + d) - GAIT.h(t - d)) / (2 * d), rtol=0, atol=tol1
+        )
+        np.testing.assert_allclose(
+            GAIT.ddh(t), (GAIT.dh(t + d) - GAIT.dh(t - d)) / (2 * d), rtol=0, atol=tol2
+        )
 
 
 def test_extrapolation_ramps_curvature_to_zero():
@@ -291,8 +294,7 @@ def test_extrapolation_ramps_curvature_to_zero():
         D = RAMP * out
         np.testing.assert_allclose(GAIT.dh(far), h1 + h2 * D / 2, atol=1e-12)
         x = far - end
-        np.testing.assert_allclose(GAIT.h(far), q0 + h1 * x + h2 * D * (x / 2 - D / 6),
-                                   atol=1e-12)
+        np.testing.assert_allclose(GAIT.h(far), q0 + h1 * x + h2 * D * (x / 2 - D / 6), atol=1e-12)
     # vectorised and scalar paths agree, also outside
     th = GAIT.theta_i + span * np.linspace(-0.1, 1.1, 25)
     vec = GAIT.path(th)
@@ -364,8 +366,9 @@ def test_paper_impact_map_agrees_with_core():
         q, dq = rng.uniform(-0.3, 0.3, 14), rng.uniform(-1, 1, 14)
         res = impact_map(FLOAT, _state(q, dq), "left")
         im = impact_map_paper(CHAIN, q)
-        np.testing.assert_allclose(im.relabel @ dq, CHAIN.coordinates(res.state, "left").dq,
-                                   atol=1e-10)
+        np.testing.assert_allclose(
+            im.relabel @ dq, CHAIN.coordinates(res.state, "left").dq, atol=1e-10
+        )
         np.testing.assert_allclose(im.impulse @ dq, res.impulse, atol=1e-10)
         np.testing.assert_allclose(im.corner_vz(dq), res.old_corner_vz, atol=1e-10)
 
@@ -432,8 +435,9 @@ def test_design_reports_failure_and_progress():
 
     events = []
     with pytest.raises(SolverFailure, match="--starts"):
-        design(GaitParams(**PAR), ROBOT, starts=1, maxiter=2,
-               progress=lambda *e: events.append(e[0]))
+        design(
+            GaitParams(**PAR), ROBOT, starts=1, maxiter=2, progress=lambda *e: events.append(e[0])
+        )
     assert "iter" in events and events[-1] == "done"
     with pytest.raises(InvalidInput, match="valid 1..32"):
         design(starts=0)
@@ -451,8 +455,9 @@ def test_at_is_h_dh_ddh_and_zmp_in_one_call_and_read_only():
     zmp give, inside the step and on both continuations, and its memo arrays cannot be
     written (they are shared with every later query of the same θ)."""
     span = GAIT.theta_f - GAIT.theta_i
-    for th in np.concatenate([GAIT.theta_i + span * np.linspace(0.0, 1.0, 9),
-                              [GAIT.theta_i - 0.01, GAIT.theta_f + 0.01]]):
+    for th in np.concatenate(
+        [GAIT.theta_i + span * np.linspace(0.0, 1.0, 9), [GAIT.theta_i - 0.01, GAIT.theta_f + 0.01]]
+    ):
         th = float(th)
         h, dh, ddh, zx, zy = GAIT.at(th)
         np.testing.assert_array_equal(h, GAIT.h(th))

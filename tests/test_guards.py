@@ -50,8 +50,10 @@ class _Faulty:
 
 EXPECTED = {
     "raise": ("error", "controller raised ZeroDivisionError: a bug in the law"),
-    "short": ("error", "controller returned torques of shape (13,), expected (14,) in "
-                       "canonical joint order"),
+    "short": (
+        "error",
+        "controller returned torques of shape (13,), expected (14,) in canonical joint order",
+    ),
     "nan": ("diverged", "controller returned non-finite torques"),
 }
 
@@ -117,15 +119,16 @@ def test_ctrl_c_raises_a_keyboard_interrupt_that_keeps_the_run_so_far():
 
 
 def _foot(side: str, fz: float, n_points: int) -> FootContact:
-    pts = tuple(ContactPoint(np.zeros(3), np.array([0, 0, 1.0]),
-                             np.array([0, 0, fz / n_points])) for _ in range(n_points))
+    pts = tuple(
+        ContactPoint(np.zeros(3), np.array([0, 0, 1.0]), np.array([0, 0, fz / n_points]))
+        for _ in range(n_points)
+    )
     return FootContact(side, fz > 0, np.array([0.0, 0.0, fz, 0, 0, 0]), np.zeros(3), pts)
 
 
 @settings(max_examples=200, deadline=None)
 @given(air=st.integers(0, 120), wait=st.integers(0, 60), points=st.integers(1, 4))
-def test_touchdown_fires_once_after_lift_off_and_a_flat_or_long_enough_landing(air, wait,
-                                                                                points):
+def test_touchdown_fires_once_after_lift_off_and_a_flat_or_long_enough_landing(air, wait, points):
     # 1 ms ticks: ``air`` ticks unloaded, then loaded with ``points`` contact points for
     # ``wait`` ticks. The foot left the ground at tick 0; a landing counts once min_air has
     # passed since then (tick 50) and the sole is flat (≥ 3 points) or has been loaded for
@@ -137,15 +140,18 @@ def test_touchdown_fires_once_after_lift_off_and_a_flat_or_long_enough_landing(a
     fired = []
     for k in range(air + wait):
         fz = 0.0 if k < air else 300.0
-        contacts = {"right": _foot("right", 700.0, 4),
-                    "left": _foot("left", fz, points if fz else 0)}
+        contacts = {
+            "right": _foot("right", 700.0, 4),
+            "left": _foot("left", fz, points if fz else 0),
+        }
         hit = g.check(Tick(k * 1e-3, state, state.as_vector(), contacts, "right", 0, True))
         if hit is not None:
             fired.append((k, hit))
     # the same comparisons in the same floats (t = k * 1e-3): 0.088 - 0.058 < 0.03 in binary
     k0 = next(k for k in range(air, 10**4) if k * 1e-3 - 0.0 >= 0.05)
-    expect = k0 if points >= 3 else next(k for k in range(k0, 10**4)
-                                         if k * 1e-3 - k0 * 1e-3 >= 0.03)
+    expect = (
+        k0 if points >= 3 else next(k for k in range(k0, 10**4) if k * 1e-3 - k0 * 1e-3 >= 0.03)
+    )
     if air == 0 or expect >= air + wait:
         assert fired == []
         return

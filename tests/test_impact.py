@@ -44,8 +44,9 @@ def test_impact_stops_new_sole_and_conserves_admissible_momentum(q, dq):
     M = np.triu(M) + np.triu(M, 1).T
     pin.computeJointJacobians(FLOAT.model, FLOAT.data, qp)
     pin.updateFramePlacements(FLOAT.model, FLOAT.data)
-    J = pin.getFrameJacobian(FLOAT.model, FLOAT.data, FLOAT.sole_frame["left"],
-                             pin.LOCAL_WORLD_ALIGNED)
+    J = pin.getFrameJacobian(
+        FLOAT.model, FLOAT.data, FLOAT.sole_frame["left"], pin.LOCAL_WORLD_ALIGNED
+    )
     _, _, vt = np.linalg.svd(J)
     null = vt[6:].T
     scale = 1.0 + np.abs(M @ v_minus).max()

@@ -28,14 +28,18 @@ def _law(**kw) -> Wang2012Controller:
 
 
 @settings(max_examples=20, deadline=None)
-@given(twist=st.lists(st.floats(-2.0, 2.0), min_size=6, max_size=6),
-       side=st.sampled_from(["right", "left"]), s=st.floats(0.05, 0.95))
+@given(
+    twist=st.lists(st.floats(-2.0, 2.0), min_size=6, max_size=6),
+    side=st.sampled_from(["right", "left"]),
+    s=st.floats(0.05, 0.95),
+)
 def test_projected_rates_are_the_flat_foot_impact_map(twist, side, s):
     """The projection is eq. (7) for the stance sole: the joint rates core.impact.impact_map
     gives (KKT on the floating model, an independent construction) for the same state."""
     q, dq = (np.asarray(x, float) for x in GAIT.state_at_s(s)[:2])
-    state = CHAIN.to_state(StanceCoordinates("right", q, dq, pin.SE3.Identity(),
-                                             np.asarray(twist, float)))
+    state = CHAIN.to_state(
+        StanceCoordinates("right", q, dq, pin.SE3.Identity(), np.asarray(twist, float))
+    )
     if side == "left":  # the same motion seen as a left stance: its mirror image
         state = mirror_state(state)
     law = _law(velocity="projected")
@@ -70,16 +74,23 @@ def test_velocity_choice_is_validated():
 #: a 50 N lateral push on the trunk for 0.1 s at 0.3 s on pinocchio, run through the first
 #: landing (0.76 s, where the paper's law asks 857 N m) and 90 ms on (limits enforced: the
 #: robot's 150 N m, the `PlantSettings.torque_limit` default)
-PUSHED = dict(backend="pinocchio", steps=None, duration=0.85,
-              pushes=({"body": "torso", "force": [0.0, 50.0, 0.0], "start": 0.3,
-                       "duration": 0.1},))
+PUSHED = dict(
+    backend="pinocchio",
+    steps=None,
+    duration=0.85,
+    pushes=({"body": "torso", "force": [0.0, 50.0, 0.0], "start": 0.3, "duration": 0.1},),
+)
 
 
 @pytest.fixture(scope="module")
 def pushed_runs():
-    return {name: run(RunSpec(**PUSHED, params=law))
-            for name, law in (("paper", {}),
-                              ("robust", {**ROBUST_LAW, "joint_noise": 1e-3, "noise_seed": 3}))}
+    return {
+        name: run(RunSpec(**PUSHED, params=law))
+        for name, law in (
+            ("paper", {}),
+            ("robust", {**ROBUST_LAW, "joint_noise": 1e-3, "noise_seed": 3}),
+        )
+    }
 
 
 def test_a_landing_after_a_push_asks_torques_within_the_limits(pushed_runs):

@@ -33,14 +33,16 @@ def _skew(r: np.ndarray) -> np.ndarray:
     return np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
 
 
-def _problem(rng: np.random.Generator, k: int, nv: int, redundant: bool, mu: float,
-             soft: bool) -> tuple[ContactProblem, np.ndarray, np.ndarray]:
+def _problem(
+    rng: np.random.Generator, k: int, nv: int, redundant: bool, mu: float, soft: bool
+) -> tuple[ContactProblem, np.ndarray, np.ndarray]:
     """A physical contact problem: a floating base (first 6 velocities: linear, angular
     twist) with ``k`` points on the ground plane below it (normal +z), the rest articulated.
     ``redundant``: the points do not see the joints (a rigid sole: 4 coplanar corners make
     the normal rows rank 3). Returns the problem, J and M⁻¹."""
-    r = np.column_stack([rng.uniform(-0.15, 0.15, k), rng.uniform(-0.15, 0.15, k),
-                         np.full(k, -0.8)])
+    r = np.column_stack(
+        [rng.uniform(-0.15, 0.15, k), rng.uniform(-0.15, 0.15, k), np.full(k, -0.8)]
+    )
     J = np.zeros((3 * k, nv))
     for i in range(k):
         J[3 * i : 3 * i + 3, :3] = np.eye(3)
@@ -57,8 +59,9 @@ def _problem(rng: np.random.Generator, k: int, nv: int, redundant: bool, mu: flo
     # normal bias: touching (0), a gap closing within the step (> 0), or a penetration
     # correction (< 0), as the backend builds them
     kind = rng.integers(0, 3, k)
-    g[2::3] += np.where(kind == 1, rng.uniform(0, 0.2, k),
-                        np.where(kind == 2, -rng.uniform(0, 0.05, k), 0.0))
+    g[2::3] += np.where(
+        kind == 1, rng.uniform(0, 0.2, k), np.where(kind == 2, -rng.uniform(0, 0.05, k), 0.0)
+    )
     R = np.zeros(3 * k)
     if soft:
         R[:] = rng.uniform(0.5, 5.0) * np.trace(G) / (3 * k)
@@ -245,8 +248,14 @@ def _standing_problem():
     J = Jc.reshape(24, m.nv)
     G = J @ Minv @ J.T
     joints = [m.frames[fm.foot_frame[s]].parentJoint for s in ("right", "left")]
-    return (ContactProblem(0.5 * (G + G.T), J @ v_free, np.full(8, 0.7), np.zeros(24)),
-            J, Minv, v_free, m, [j for j in joints for _ in range(4)])
+    return (
+        ContactProblem(0.5 * (G + G.T), J @ v_free, np.full(8, 0.7), np.zeros(24)),
+        J,
+        Minv,
+        v_free,
+        m,
+        [j for j in joints for _ in range(4)],
+    )
 
 
 @pytest.mark.parametrize("kind", ["pgs", "admm"])

@@ -32,21 +32,25 @@ except ImportError:  # pragma: no cover - only without a C compiler at install t
 
 if lemke_kernel is None:
     if os.environ.get("STRIDELAB_ALLOW_NUMPY_LEMKE") == "1":
-        pytest.skip("compiled Lemke kernel not built (allowed by STRIDELAB_ALLOW_NUMPY_LEMKE)",
-                    allow_module_level=True)
+        pytest.skip(
+            "compiled Lemke kernel not built (allowed by STRIDELAB_ALLOW_NUMPY_LEMKE)",
+            allow_module_level=True,
+        )
 
 REL = 1e-12
 # without the kernel only test_kernel_is_built_and_in_use fails (the build is broken)
 needs_kernel = pytest.mark.skipif(
     lemke_kernel is None,
     reason="backends/pinocchio/lemke_kernel is not built: test_kernel_is_built_and_in_use "
-           "fails instead")
+    "fails instead",
+)
 
 
 def test_kernel_is_built_and_in_use():
     assert lemke_kernel is not None, (
         "stridelab.backends.pinocchio.lemke_kernel is not importable: the extension was not built "
-        "(pip install -e . compiles it; set STRIDELAB_ALLOW_NUMPY_LEMKE=1 to accept numpy)")
+        "(pip install -e . compiles it; set STRIDELAB_ALLOW_NUMPY_LEMKE=1 to accept numpy)"
+    )
     assert lcp.PIVOTING == "compiled"
     assert lcp._lemke_run is lcp._lemke_run_compiled
     assert lcp._try_basis is lemke_kernel.try_basis
@@ -58,7 +62,10 @@ def _numpy_path():
     """Run `lemke` on the numpy path (as when the kernel is not built)."""
     saved = lcp._lemke_run, lcp._try_basis, lcp._cold_start
     lcp._lemke_run, lcp._try_basis, lcp._cold_start = (
-        lcp._lemke_run_numpy, lcp._try_basis_numpy, lcp._cold_start_numpy)
+        lcp._lemke_run_numpy,
+        lcp._try_basis_numpy,
+        lcp._cold_start_numpy,
+    )
     try:
         yield
     finally:
@@ -99,8 +106,10 @@ def _compare_runs(A, c, pivot_tol=1e-12, tol=1e-9):
     cap = 50 * n + 100
     for cover in lcp._covers(n):
         out = []
-        for run, start in ((lcp._lemke_run_compiled, lemke_kernel.cold_start),
-                           (lcp._lemke_run_numpy, lcp._cold_start_numpy)):
+        for run, start in (
+            (lcp._lemke_run_compiled, lemke_kernel.cold_start),
+            (lcp._lemke_run_numpy, lcp._cold_start_numpy),
+        ):
             s = start(c, cover, pivot_tol)
             try:
                 out.append(("ok", run(A, c, *s, cap, tol, pivot_tol)))
@@ -195,8 +204,11 @@ def robot_problems():
     robot = RobotParams()
     stand = _robot_problem(robot, RobotState.standing(robot))
     glider = PinocchioPlant(robot, PlantSettings())
-    glider.reset(RobotState.standing(robot).replace(
-        base_lin_vel=np.array([0.3 * np.cos(0.5), 0.3 * np.sin(0.5), 0.0])))
+    glider.reset(
+        RobotState.standing(robot).replace(
+            base_lin_vel=np.array([0.3 * np.cos(0.5), 0.3 * np.sin(0.5), 0.0])
+        )
+    )
     slides = []
     for _ in range(7):
         glider.step(np.zeros(len(JOINT_NAMES)))
@@ -223,8 +235,9 @@ def test_kernel_matches_numpy_on_the_robot(robot_problems, edges):
             ref = solve_pyramid(p, D, basis_guess=prev)
         assert got.pivots == ref.pivots and got.warm == ref.warm
         np.testing.assert_array_equal(got.basis, ref.basis)
-        np.testing.assert_allclose(got.impulses, ref.impulses, rtol=0,
-                                   atol=REL * max(1.0, float(np.abs(ref.z).max())))
+        np.testing.assert_allclose(
+            got.impulses, ref.impulses, rtol=0, atol=REL * max(1.0, float(np.abs(ref.z).max()))
+        )
         np.testing.assert_array_equal(got.sliding, ref.sliding)
         prev = ref.basis
     # the sliding problems really slide, on long pivot paths

@@ -23,8 +23,15 @@ def _walk(observers=(), steps=2):
     heard = []
     ctrl.on_event = heard.append  # the controller's own hook, per instance
     with make_plant("pinocchio", ROBOT, PlantSettings(dt=5e-4)) as plant:
-        sim = simulate(plant, ctrl, initial_state(chain, GAIT, {"q2": 0.01}), "right", 3.0,
-                       max_steps=steps, observers=observers)
+        sim = simulate(
+            plant,
+            ctrl,
+            initial_state(chain, GAIT, {"q2": 0.01}),
+            "right",
+            3.0,
+            max_steps=steps,
+            observers=observers,
+        )
     return sim, heard, ctrl
 
 
@@ -32,8 +39,16 @@ def test_events_in_order_to_the_controller_and_the_observers():
     seen = []
     sim, heard, ctrl = _walk([seen.append])
     kinds = [e.kind for e in seen]
-    assert kinds == ["step_started", "section_crossed", "touchdown", "step_started",
-                     "section_crossed", "touchdown", "step_started", "end"]
+    assert kinds == [
+        "step_started",
+        "section_crossed",
+        "touchdown",
+        "step_started",
+        "section_crossed",
+        "touchdown",
+        "step_started",
+        "end",
+    ]
     assert [e.kind for e in heard] == kinds  # the controller hears the same stream
     assert [e.step for e in seen if e.kind == "touchdown"] == [1, 2]
     assert seen[3].stance == "left"  # the legs were exchanged before step 1 started

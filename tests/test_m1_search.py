@@ -67,16 +67,28 @@ def test_search_writes_as_it_goes_and_a_rerun_replays_it(tmp_path):
         search(x0, TINY, other)
 
 
-@pytest.mark.parametrize(("change", "field"), [
-    ({"popsize": 1}, "popsize"), ({"steps": 0}, "steps"), ({"steps": 10**9}, "steps"),
-    ({"steps": True}, "steps"), ({"generations": 0}, "generations"),
-    ({"sigma": float("inf")}, "sigma"), ({"sigma": 0.0}, "sigma"),
-    ({"rho_target": float("nan")}, "rho_target"), ({"rho_weight": -1.0}, "rho_weight"),
-    ({"gain_weight": float("inf")}, "gain_weight"), ({"rho_walk_max": 0.0}, "rho_walk_max"),
-    # cma seeds 0 from the clock: such a search could never be resumed
-    ({"seed": 0}, "seed"), ({"seed": -1}, "seed"), ({"seed": 2**32}, "seed"),
-    ({"perturb": {"q2": float("nan")}}, "perturb.q2"), ({"perturb": 5}, "perturb"),
-])
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"popsize": 1}, "popsize"),
+        ({"steps": 0}, "steps"),
+        ({"steps": 10**9}, "steps"),
+        ({"steps": True}, "steps"),
+        ({"generations": 0}, "generations"),
+        ({"sigma": float("inf")}, "sigma"),
+        ({"sigma": 0.0}, "sigma"),
+        ({"rho_target": float("nan")}, "rho_target"),
+        ({"rho_weight": -1.0}, "rho_weight"),
+        ({"gain_weight": float("inf")}, "gain_weight"),
+        ({"rho_walk_max": 0.0}, "rho_walk_max"),
+        # cma seeds 0 from the clock: such a search could never be resumed
+        ({"seed": 0}, "seed"),
+        ({"seed": -1}, "seed"),
+        ({"seed": 2**32}, "seed"),
+        ({"perturb": {"q2": float("nan")}}, "perturb.q2"),
+        ({"perturb": 5}, "perturb"),
+    ],
+)
 def test_settings_are_checked_where_they_are_made(change, field):
     with pytest.raises(InvalidParameter) as e:
         SearchSettings(**change)
@@ -129,9 +141,15 @@ def test_two_searches_on_one_out_score_each_candidate_once(tmp_path):
     import sys
 
     out = tmp_path / "s.jsonl"
-    procs = [subprocess.Popen([sys.executable, "-c", _SEARCHER, str(out)],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for _ in range(2)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _SEARCHER, str(out)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(2)
+    ]
     bests = []
     for pr in procs:
         so, se = pr.communicate(timeout=600)

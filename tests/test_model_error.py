@@ -23,8 +23,9 @@ def test_payload_moves_mass_and_centre_of_the_trunk():
     # parallel axis: the payload 0.1 m off in x adds to I_yy and I_zz, not to I_xx
     c = r.torso.com[0]
     assert r.torso.inertia[0] == pytest.approx(t0.inertia[0])
-    assert r.torso.inertia[1] == pytest.approx(t0.inertia[1] + t0.mass * c**2
-                                               + 3.0 * (0.1 - c) ** 2)
+    assert r.torso.inertia[1] == pytest.approx(
+        t0.inertia[1] + t0.mass * c**2 + 3.0 * (0.1 - c) ** 2
+    )
     # at the trunk's own centre nothing but the mass changes
     r2 = RobotParams.from_dict(me.payload_robot(3.0))
     assert r2.torso.com == t0.com and r2.torso.inertia == t0.inertia
@@ -45,8 +46,9 @@ def test_scaled_inertia_and_com_variants():
 
 
 def _walk(robot, law, steps, backend="pinocchio"):
-    return run(RunSpec(backend=backend, steps=steps, robot=robot, model=NOMINAL.to_dict(),
-                       params=law))
+    return run(
+        RunSpec(backend=backend, steps=steps, robot=robot, model=NOMINAL.to_dict(), params=law)
+    )
 
 
 def test_the_measured_mass_ratio_and_the_speed_hold_on_a_heavier_plant():
@@ -69,8 +71,7 @@ def test_the_measured_mass_ratio_and_the_speed_hold_on_a_heavier_plant():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("backend", ["pinocchio", "pybullet", "dart"])
-@pytest.mark.parametrize("case", ["mass +10 %", "mass −10 %",
-                                  "3 kg payload at the trunk's centre"])
+@pytest.mark.parametrize("case", ["mass +10 %", "mass −10 %", "3 kg payload at the trunk's centre"])
 def test_model_error_cases_walk_twenty_steps(backend, case):
     """Issue 20's model-error cases walk 20 steps on every engine with the robust law, at the
     gait's speed (0.60 m/s) to within 3 % (the engines' own nominal spread is 0.60-0.62),

@@ -54,7 +54,8 @@ def outside_packages(tmp_path, monkeypatch):
     """Two installed distributions outside stridelab: one good plugin, one that fails."""
     site = tmp_path / "site"
     (site / "goodplug").mkdir(parents=True)
-    (site / "goodplug" / "__init__.py").write_text(textwrap.dedent("""
+    (site / "goodplug" / "__init__.py").write_text(
+        textwrap.dedent("""
         import numpy as np
         from stridelab import hookimpl
         from stridelab.core.controller import Controller
@@ -67,7 +68,8 @@ def outside_packages(tmp_path, monkeypatch):
         @hookimpl
         def stridelab_register_controllers(register):
             register("zero", Zero)
-    """))
+    """)
+    )
     for dist, mod in (("goodplug", "goodplug"), ("badplug", "badplug_missing_module")):
         info = site / f"{dist}-1.0.dist-info"
         info.mkdir()

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-README_EXAMPLE = '''
+README_EXAMPLE = """
 import stridelab as sl
 
 def test_weight_is_carried(plant):
@@ -14,7 +14,7 @@ def test_weight_is_carried(plant):
     fz = sum(c.force[2] for c in plant.foot_contacts().values())
     weight = plant.robot.total_mass * 9.81
     assert abs(fz - weight) < 0.01 * weight
-'''
+"""
 
 
 def test_readme_example_runs_on_every_backend(pytester):
@@ -25,7 +25,7 @@ def test_readme_example_runs_on_every_backend(pytester):
 
 
 def test_backend_option_and_capability_marker(pytester):
-    pytester.makepyfile('''
+    pytester.makepyfile("""
 import pytest
 
 @pytest.mark.stridelab_requires("soft_contact")
@@ -35,7 +35,7 @@ def test_soft(plant):
 def test_any(plant_factory):
     p = plant_factory(dt=5e-4)
     assert p.dt == 5e-4
-''')
+""")
     r = pytester.runpytest_subprocess("-q", "--stridelab-backends=dart,pinocchio")
     # dart lacks soft_contact: skipped by capability, not by name
     r.assert_outcomes(passed=3, skipped=1)
@@ -77,8 +77,9 @@ def test_a_plugin_engine_gets_the_whole_suite(pytester):
     and every cross-engine property."""
     pytester.makeconftest(PLUGIN_ENGINE_CONFTEST)
     pytester.makepyfile(test_suite="from stridelab.testing.suite import *  # noqa\n")
-    r = pytester.runpytest_subprocess("-q", "-rs", "-p", "no:cacheprovider",
-                                      "--stridelab-backends=myengine")
+    r = pytester.runpytest_subprocess(
+        "-q", "-rs", "-p", "no:cacheprovider", "--stridelab-backends=myengine"
+    )
     outcomes = r.parseoutcomes()
     assert outcomes.get("failed", 0) == 0, r.stdout.str()[-3000:]
     from stridelab.testing.conformance import CHECKS

@@ -66,8 +66,10 @@ def test_a_record_file_refuses_a_foreign_file_and_leaves_it(tmp_path, name):
     assert p.read_text() == FOREIGN[name]
 
 
-@pytest.mark.parametrize("bad", ["5", "[1]", '{"v": 1}', '{"k": [1], "v": 1}', '{"k": 1}',
-                                 '{"k": 1, "v": true}', "not json"])
+@pytest.mark.parametrize(
+    "bad",
+    ["5", "[1]", '{"v": 1}', '{"k": [1], "v": 1}', '{"k": 1}', '{"k": 1, "v": true}', "not json"],
+)
 def test_records_after_the_right_header_are_checked(tmp_path, bad):
     """A record the key cannot be taken of, or without a declared field of its type, is one
     line naming the file and the line, not a KeyError/TypeError later."""
@@ -108,8 +110,9 @@ def test_an_unwritable_results_file_is_refused_before_computing(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")
     with pytest.raises(InvalidInput, match="cannot"):
-        run_sweep(square, [{"x": 1}], out=blocker / "r.jsonl", key="k", jobs=1,
-                  on_record=seen.append)
+        run_sweep(
+            square, [{"x": 1}], out=blocker / "r.jsonl", key="k", jobs=1, on_record=seen.append
+        )
     assert seen == []
 
 
@@ -128,8 +131,12 @@ _WRITER = textwrap.dedent("""
 
 
 def _run_pair(script: str, path, n: int) -> None:
-    procs = [subprocess.Popen([sys.executable, "-c", script, str(path), who, str(n)],
-                              stderr=subprocess.PIPE) for who in ("a", "b")]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", script, str(path), who, str(n)], stderr=subprocess.PIPE
+        )
+        for who in ("a", "b")
+    ]
     for pr in procs:
         _, err = pr.communicate(timeout=120)
         assert pr.returncode == 0, err.decode()[-2000:]
@@ -174,8 +181,14 @@ def test_two_sweeps_on_one_results_file_keep_every_record_whole(tmp_path):
     assert all(r["result"]["y"] == r["point"]["x"] ** 2 for r in recs)
     # a rerun finds every point done
     new = []
-    run_sweep(square, [{"x": i, "pad": "y" * (i * 997 % 100_000)} for i in range(n)],
-              out=p, key="shared", jobs=1, on_record=new.append)
+    run_sweep(
+        square,
+        [{"x": i, "pad": "y" * (i * 997 % 100_000)} for i in range(n)],
+        out=p,
+        key="shared",
+        jobs=1,
+        on_record=new.append,
+    )
     assert new == []
 
 
@@ -207,8 +220,9 @@ def test_a_full_disk_is_one_line_and_the_cut_record_is_dropped_next_time(tmp_pat
     a full disk) mid-record: one `InvalidInput` line; the records before it are kept and the
     cut one is dropped by the next writer."""
     p = tmp_path / "r.jsonl"
-    r = subprocess.run([sys.executable, "-c", _FULL_DISK, str(p)], capture_output=True,
-                       text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-c", _FULL_DISK, str(p)], capture_output=True, text=True, timeout=60
+    )
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("cannot write results file") and r.stdout.count("\n") == 1
     assert p.read_text().startswith('{"key": "a", "n": 1}\n') and p.stat().st_size == 100
@@ -231,20 +245,31 @@ def test_results_files_that_are_not_regular_files_are_refused(tmp_path, special)
 
 
 # ------------------------------------------------------------------ property: kills mid-write
-_json = st.recursive(st.none() | st.booleans() | st.integers() | st.text(max_size=8)
-                     | st.floats(allow_nan=False, allow_infinity=False),
-                     lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=4),
-                                                                         c, max_size=3),
-                     max_leaves=8)
-_sweep_records = st.lists(st.builds(
-    lambda p, r: {"key": "k", "point": p, "result": r},
-    _json, st.dictionaries(st.text(max_size=4), _json, max_size=3)), min_size=1, max_size=6)
+_json = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers()
+    | st.text(max_size=8)
+    | st.floats(allow_nan=False, allow_infinity=False),
+    lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=4), c, max_size=3),
+    max_leaves=8,
+)
+_sweep_records = st.lists(
+    st.builds(
+        lambda p, r: {"key": "k", "point": p, "result": r},
+        _json,
+        st.dictionaries(st.text(max_size=4), _json, max_size=3),
+    ),
+    min_size=1,
+    max_size=6,
+)
 
 
 @settings(max_examples=40, deadline=None)
 @given(recs=_sweep_records, cut=st.floats(0.0, 1.0), more=_sweep_records)
-def test_a_kill_anywhere_in_the_last_record_loses_only_that_record(tmp_path_factory, recs,
-                                                                   cut, more):
+def test_a_kill_anywhere_in_the_last_record_loses_only_that_record(
+    tmp_path_factory, recs, cut, more
+):
     """Records appended, then the next one's line cut at any byte (a kill mid-write): the
     file reads as the whole records, the cut one left out (kept if the cut left all of it
     but its newline); the next appends come after them, each on its own line."""
@@ -311,7 +336,7 @@ def test_refresh_reads_what_another_writer_appended(tmp_path):
         f.write('{"k": 2, "v"')  # another writer mid-line: not read yet
     assert mine.refresh() == 1 and stored == {1: {"k": 1, "v": 0.5}}
     with p.open("a") as f:
-        f.write(': 1.5}\n')
+        f.write(": 1.5}\n")
     assert mine.refresh() == 1 and sorted(stored) == [1, 2]
     with p.open("a") as f:
         f.write('{"k": 3}\n')  # no v
@@ -319,12 +344,15 @@ def test_refresh_reads_what_another_writer_appended(tmp_path):
         mine.refresh()
 
 
-@pytest.mark.parametrize("args", [
-    ["poincare", "--m1", "6=1"],
-    ["poincare", "--scan", "6=0:1:2", "--jobs", "1"],
-    ["robustness", "--backends", "pinocchio", "--samples", "1", "--steps", "1", "--jobs", "1"],
-    ["m1-search", "--steps", "1", "--popsize", "2", "--generations", "1"],
-])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["poincare", "--m1", "6=1"],
+        ["poincare", "--scan", "6=0:1:2", "--jobs", "1"],
+        ["robustness", "--backends", "pinocchio", "--samples", "1", "--steps", "1", "--jobs", "1"],
+        ["m1-search", "--steps", "1", "--popsize", "2", "--generations", "1"],
+    ],
+)
 @pytest.mark.parametrize("content", ['{"a": 1}\n', "[1, 2]\n", "5\n", 'name = "x"\n'])
 def test_cli_result_files_that_hold_no_records_are_one_line_exit_2(tmp_path, args, content):
     """The --out of every command that keeps records, given a file that holds other JSON or

@@ -29,8 +29,13 @@ def test_urdf_mass_and_inertia_equal_parameters():
     r = RobotParams()
     root = ET.fromstring(r.urdf())
     links = {ln.get("name"): ln for ln in root.findall("link")}
-    expect = {"torso": r.torso, "right_thigh": r.thigh, "left_shin": r.shin,
-              "left_foot": r.foot, "right_hip_roll_link": r.housing}
+    expect = {
+        "torso": r.torso,
+        "right_thigh": r.thigh,
+        "left_shin": r.shin,
+        "left_foot": r.foot,
+        "right_hip_roll_link": r.housing,
+    }
     for name, body in expect.items():
         inert = links[name].find("inertial")
         assert float(inert.find("mass").get("value")) == body.mass
@@ -139,10 +144,11 @@ HOSTILE_TOML = [
     ("thigh = 3.2\n", "thigh"),
     ("[thigh]\nmass = 3.2\ncom = [0, 0]\ninertia = [0.04, 0.04, 0.004]\n", "thigh.com"),
     ("[thigh]\nmass = 3.2\ncom = [0, 0, -0.17]\n", "thigh"),
-    ("[thigh]\nmass = false\ncom = [0, 0, -0.17]\ninertia = [0.04, 0.04, 0.004]\n",
-     "thigh.mass"),
-    ("[thigh]\nmass = 3.2\ncom = [0, 0, -0.17]\ninertia = [0.04, 0.04, 0.004]\ncolor = 1\n",
-     "thigh.color"),
+    ("[thigh]\nmass = false\ncom = [0, 0, -0.17]\ninertia = [0.04, 0.04, 0.004]\n", "thigh.mass"),
+    (
+        "[thigh]\nmass = 3.2\ncom = [0, 0, -0.17]\ninertia = [0.04, 0.04, 0.004]\ncolor = 1\n",
+        "thigh.color",
+    ),
     ('name = "a<b"\n', "name"),
     ('name = "x\\" foo=\\"y"\n', "name"),
     ("name = 7\n", "name"),
@@ -175,8 +181,7 @@ def test_a_partial_limits_table_keeps_the_other_defaults():
 
 
 def test_default_robot_round_trips_through_its_dict():
-    assert RobotParams.from_dict(json.loads(json.dumps(RobotParams().to_dict()))) == \
-        RobotParams()
+    assert RobotParams.from_dict(json.loads(json.dumps(RobotParams().to_dict()))) == RobotParams()
 
 
 # Property tests: any TOML-able table either loads or is refused with InvalidParameter, and
@@ -184,13 +189,21 @@ def test_default_robot_round_trips_through_its_dict():
 # the robot's mass.
 _DEFAULT = json.loads(json.dumps(RobotParams().to_dict()))
 _KEYS = sorted(set(_DEFAULT) | {"mass", "com", "inertia", "effort", "velocity", "knee"})
-_toml_scalar = st.one_of(st.booleans(), st.integers(-(2**63), 2**63 - 1), st.floats(),
-                         st.text(max_size=12), st.sampled_from([0.0, 1.0, -1.0, 1e-3, 0.5]))
+_toml_scalar = st.one_of(
+    st.booleans(),
+    st.integers(-(2**63), 2**63 - 1),
+    st.floats(),
+    st.text(max_size=12),
+    st.sampled_from([0.0, 1.0, -1.0, 1e-3, 0.5]),
+)
 _toml_value = st.recursive(
     _toml_scalar,
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(
-        st.sampled_from(_KEYS) | st.text(max_size=6), inner, max_size=4),
-    max_leaves=12)
+    lambda inner: (
+        st.lists(inner, max_size=4)
+        | st.dictionaries(st.sampled_from(_KEYS) | st.text(max_size=6), inner, max_size=4)
+    ),
+    max_leaves=12,
+)
 
 
 def _leaves(d, path=()):
@@ -212,8 +225,9 @@ def robot_tables(draw):
     """The default robot's table with a few of its entries replaced (by any TOML value, or a
     number near the old one), removed, or joined by a new key; or any table at all."""
     if draw(st.integers(0, 4)) == 0:
-        return draw(st.dictionaries(st.sampled_from(_KEYS) | st.text(max_size=6),
-                                    _toml_value, max_size=5))
+        return draw(
+            st.dictionaries(st.sampled_from(_KEYS) | st.text(max_size=6), _toml_value, max_size=5)
+        )
     d = copy.deepcopy(_DEFAULT)
     for _ in range(draw(st.integers(1, 3))):
         path = draw(st.sampled_from(_PATHS))
@@ -275,19 +289,30 @@ def valid_robot_tables(draw):
     """Tables that are valid by construction: lengths in (0, 10] m, a sole no thicker than
     the ankle height, inertias of real bodies (sums of second moments), ordered limits."""
     pos = st.floats(1e-3, 10.0)
-    d: dict = {f: draw(pos) for f in ("thigh_length", "shin_length", "hip_width",
-                                       "foot_length", "foot_width")}
+    d: dict = {
+        f: draw(pos)
+        for f in ("thigh_length", "shin_length", "hip_width", "foot_length", "foot_width")
+    }
     d["ankle_height"] = draw(pos)
     d["sole_thickness"] = d["ankle_height"] * draw(st.floats(1e-3, 1.0))
     d["ankle_to_sole_x"] = draw(st.floats(-10.0, 10.0))
     for b in ("torso", "thigh", "shin", "foot", "housing"):
         a, bb, c = (draw(st.floats(1e-6, 3e3)) for _ in range(3))  # second moments, kg m²
-        d[b] = {"mass": draw(st.floats(1e-3, 1e4)),
-                "com": [draw(st.floats(-10.0, 10.0)) for _ in range(3)],
-                "inertia": [bb + c, a + c, a + bb]}
+        d[b] = {
+            "mass": draw(st.floats(1e-3, 1e4)),
+            "com": [draw(st.floats(-10.0, 10.0)) for _ in range(3)],
+            "inertia": [bb + c, a + c, a + bb],
+        }
     lim: dict = {}
-    for jn in ("hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll",
-               "ankle_yaw"):
+    for jn in (
+        "hip_yaw",
+        "hip_roll",
+        "hip_pitch",
+        "knee",
+        "ankle_pitch",
+        "ankle_roll",
+        "ankle_yaw",
+    ):
         lo = draw(st.floats(-6.0, 6.0))
         lim[jn] = [lo, min(lo + draw(st.floats(1e-3, 6.0)), 2 * np.pi)]
     lim["effort"], lim["velocity"] = draw(st.floats(1e-3, 1e6)), draw(st.floats(1e-3, 1e4))

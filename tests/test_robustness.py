@@ -11,8 +11,9 @@ from stridelab.core.robot import RobotParams
 
 
 def test_samples_are_seeded_and_the_same_on_every_engine():
-    s = rb.RobustnessSettings(("pinocchio", "dart"), samples=3, seed=4, scale=2.0,
-                              friction=(0.5, 0.9), mass_error=0.1)
+    s = rb.RobustnessSettings(
+        ("pinocchio", "dart"), samples=3, seed=4, scale=2.0, friction=(0.5, 0.9), mass_error=0.1
+    )
     a, b = rb.samples(s), rb.samples(s)
     assert a == b
     pin, dart = a[:3], a[3:]
@@ -68,7 +69,8 @@ def test_the_case_table_poses_every_case_on_every_engine_and_law():
     # the plant differs from the model in the model-error cases; the model stays nominal
     heavy = next(p for p in pts if p["label"] == "mass +10 %")
     assert RobotParams.from_dict(heavy["spec"]["robot"]).total_mass == pytest.approx(
-        1.1 * RobotParams().total_mass)
+        1.1 * RobotParams().total_mass
+    )
     assert RobotParams.from_dict(heavy["spec"]["model"]) == RobotParams()
     nominal = next(p for p in pts if p["label"] == "the gait's own start")
     assert nominal["spec"]["robot"] is None and nominal["spec"]["model"] is None
@@ -77,8 +79,11 @@ def test_the_case_table_poses_every_case_on_every_engine_and_law():
 
 
 def test_a_table_point_runs_and_the_table_is_written():
-    pt = next(p for p in rb.table_points(("pinocchio",), ("robust",), steps=1)
-              if p["label"] == "mass +10 %")
+    pt = next(
+        p
+        for p in rb.table_points(("pinocchio",), ("robust",), steps=1)
+        if p["label"] == "mass +10 %"
+    )
     res = rb.run_table_point(pt)
     assert res["walked"] and res["steps_completed"] == 1
     assert res["saturated_ticks"] == 0 and res["max_torque"] < RobotParams().limits.effort
@@ -91,9 +96,11 @@ def test_the_table_command_refuses_bad_input_in_one_line():
     from click.testing import CliRunner
 
     cmd = rb.commands[0]
-    for args, msg in ((["--laws", "fast"], "unknown law 'fast'; valid: paper, robust"),
-                      (["--backends", "nope"], "unknown backend 'nope'; valid: "),
-                      (["--steps", "0"], "--steps must be >= 1")):
+    for args, msg in (
+        (["--laws", "fast"], "unknown law 'fast'; valid: paper, robust"),
+        (["--backends", "nope"], "unknown backend 'nope'; valid: "),
+        (["--steps", "0"], "--steps must be >= 1"),
+    ):
         r = CliRunner().invoke(cmd, args)
         assert isinstance(r.exception, InvalidInput), (args, r.output)
         assert msg in str(r.exception) and "\n" not in str(r.exception)

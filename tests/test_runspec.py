@@ -26,16 +26,23 @@ SPECS = st.builds(
     controller=st.sampled_from(["wang2012", "computed-torque"]),
     steps=st.integers(1, 40),
     duration=st.none() | st.floats(0.1, 100.0),
-    perturb=st.dictionaries(st.sampled_from(["q1", "q2", "q14", "dq5", "dtheta"]),
-                            st.floats(-0.05, 0.05), max_size=3),
+    perturb=st.dictionaries(
+        st.sampled_from(["q1", "q2", "q14", "dq5", "dtheta"]), st.floats(-0.05, 0.05), max_size=3
+    ),
     friction=st.none() | st.floats(0.1, 1.5),
     dt=st.none() | st.sampled_from([2.5e-4, 5e-4, 1e-3]),
     options=st.just({}),
-    pushes=st.lists(st.builds(Push, body=st.sampled_from(["torso", "left_shin"]),
-                              force=st.tuples(*[st.floats(-100, 100)] * 3),
-                              torque=st.tuples(*[st.floats(-10, 10)] * 3),
-                              start=st.floats(0, 5), duration=st.floats(0.01, 1)),
-                    max_size=2).map(tuple),
+    pushes=st.lists(
+        st.builds(
+            Push,
+            body=st.sampled_from(["torso", "left_shin"]),
+            force=st.tuples(*[st.floats(-100, 100)] * 3),
+            torque=st.tuples(*[st.floats(-10, 10)] * 3),
+            start=st.floats(0, 5),
+            duration=st.floats(0.01, 1),
+        ),
+        max_size=2,
+    ).map(tuple),
 )
 
 
@@ -49,21 +56,26 @@ def test_a_spec_round_trips_through_json_and_toml(spec, tmp_path_factory):
     assert RunSpec.load(p) == spec
 
 
-@pytest.mark.parametrize("kw,msg", [
-    ({"backend": "nope"}, "unknown backend 'nope'; valid:"),
-    ({"controller": "nope"}, "unknown controller 'nope'; valid:"),
-    ({"steps": 0}, "steps must be an integer >= 1"),
-    ({"steps": None}, "a run needs steps or a duration"),
-    ({"duration": float("inf")}, "duration must be finite"),
-    ({"dt": -1e-3}, "dt must be > 0"),
-    ({"friction": float("nan")}, "friction must be finite"),
-    ({"perturb": {"q9": 0.1}}, "unknown perturbation 'q9'"),
-    ({"perturb": {"q2": float("inf")}}, "must be finite"),
-    ({"pushes": ({"body": "head", "start": 0, "duration": 1},)}, "unknown body 'head'"),
-    ({"pushes": ({"body": "torso", "force": [1, 2], "start": 0, "duration": 1},)},
-     "push force needs 3 numbers"),
-    ({"pushes": ({"body": "torso", "start": 0},)}, "a push needs duration"),
-])
+@pytest.mark.parametrize(
+    "kw,msg",
+    [
+        ({"backend": "nope"}, "unknown backend 'nope'; valid:"),
+        ({"controller": "nope"}, "unknown controller 'nope'; valid:"),
+        ({"steps": 0}, "steps must be an integer >= 1"),
+        ({"steps": None}, "a run needs steps or a duration"),
+        ({"duration": float("inf")}, "duration must be finite"),
+        ({"dt": -1e-3}, "dt must be > 0"),
+        ({"friction": float("nan")}, "friction must be finite"),
+        ({"perturb": {"q9": 0.1}}, "unknown perturbation 'q9'"),
+        ({"perturb": {"q2": float("inf")}}, "must be finite"),
+        ({"pushes": ({"body": "head", "start": 0, "duration": 1},)}, "unknown body 'head'"),
+        (
+            {"pushes": ({"body": "torso", "force": [1, 2], "start": 0, "duration": 1},)},
+            "push force needs 3 numbers",
+        ),
+        ({"pushes": ({"body": "torso", "start": 0},)}, "a push needs duration"),
+    ],
+)
 def test_bad_specs_are_one_clear_error(kw, msg):
     with pytest.raises((InvalidInput, UnknownName), match=msg):
         RunSpec(**kw)
@@ -86,8 +98,7 @@ def test_any_paper_coordinate_can_be_perturbed():
 
     g = ReferenceGait.load()
     s0 = chain.coordinates(initial_state(chain, g), "right")
-    s1 = chain.coordinates(initial_state(chain, g, parse_perturbation("q1=0.02,dq14=0.1")),
-                           "right")
+    s1 = chain.coordinates(initial_state(chain, g, parse_perturbation("q1=0.02,dq14=0.1")), "right")
     assert s1.q[0] - s0.q[0] == pytest.approx(0.02, abs=1e-12)
     assert s1.dq[13] - s0.dq[13] == pytest.approx(0.1, abs=1e-12)
     with pytest.raises(InvalidInput, match="unknown perturbation 'q10'"):
@@ -122,9 +133,13 @@ def test_a_push_reaches_the_plant():
     about its impulse over the robot's mass (4 N s / 27.8 kg = 0.14 m/s; the stance foot's
     friction and the law take part of it: the change must be at least half of that)."""
     quiet = run(RunSpec(backend="pybullet", steps=1))
-    pushed = run(RunSpec(backend="pybullet", steps=1,
-                         pushes=({"body": "torso", "force": [0, 40, 0], "start": 0.2,
-                                  "duration": 0.1},)))
+    pushed = run(
+        RunSpec(
+            backend="pybullet",
+            steps=1,
+            pushes=({"body": "torso", "force": [0, 40, 0], "start": 0.2, "duration": 0.1},),
+        )
+    )
     ta, tb = quiet.sim.trajectory, pushed.sim.trajectory
     i = int(np.searchsorted(ta.time, 0.3))
     dv = tb.states[i, 8] - ta.states[i, 8]  # base linear velocity y

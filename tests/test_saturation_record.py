@@ -42,8 +42,9 @@ def test_a_low_limit_is_recorded_tick_by_tick_and_summarised(backend, tmp_path):
     assert np.all(np.abs(tr.applied_torques) <= 8.0)
     s = res.summary()["saturation"]
     assert s["ticks"] == int(expected.any(axis=1).sum())
-    assert s["per_joint"] == {JOINT_NAMES[j]: int(expected[:, j].sum())
-                              for j in range(14) if expected[:, j].any()}
+    assert s["per_joint"] == {
+        JOINT_NAMES[j]: int(expected[:, j].sum()) for j in range(14) if expected[:, j].any()
+    }
     assert s["max_torque_over_limit"] == pytest.approx(np.abs(tr.torques).max() / 8.0)
     back = Trajectory.load(tr.save(tmp_path / "run.npz"))
     assert np.array_equal(back.saturated, tr.saturated)
@@ -62,8 +63,9 @@ def test_the_robots_limit_by_default_and_none_lifts_it():
 
 def test_a_file_written_before_the_limits_loads_with_no_saturation(tmp_path):
     plant = sl.make_plant("pinocchio", ROBOT, sl.PlantSettings(dt=1e-3))
-    tr = simulate(plant, sl.make_controller("stand", ROBOT), sl.RobotState.standing(ROBOT),
-                  "right", 0.005).trajectory
+    tr = simulate(
+        plant, sl.make_controller("stand", ROBOT), sl.RobotState.standing(ROBOT), "right", 0.005
+    ).trajectory
     path = tr.save(tmp_path / "old.npz")
     with np.load(path) as z:
         arrays = {k: z[k] for k in z.files if k != "saturated"}

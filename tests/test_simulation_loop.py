@@ -39,8 +39,7 @@ def test_controller_finished_ends_the_run_as_done_not_a_fall():
     assert "done" in END_REASONS
     for attr in (False, True):
         ctrl = _Method(_stand(robot), 20, attr=attr)
-        res = simulate(_plant(robot), ctrl, sl.RobotState.standing(robot), "right",
-                       duration=0.2)
+        res = simulate(_plant(robot), ctrl, sl.RobotState.standing(robot), "right", duration=0.2)
         assert res.reason == "done" and res.detail == "target reached"
         assert not res.fell
         # the torques of the 20th tick are not applied: 19 ticks recorded
@@ -50,8 +49,9 @@ def test_controller_finished_ends_the_run_as_done_not_a_fall():
 
 def test_no_finished_runs_the_duration():
     robot = sl.RobotParams()
-    res = simulate(_plant(robot), _stand(robot), sl.RobotState.standing(robot), "right",
-                   duration=0.02)
+    res = simulate(
+        _plant(robot), _stand(robot), sl.RobotState.standing(robot), "right", duration=0.02
+    )
     assert res.reason == "duration" and len(res.trajectory) == 20
     assert 0 < res.wall_time < 60 and res.realtime_factor > 0
 
@@ -59,11 +59,25 @@ def test_no_finished_runs_the_duration():
 def test_profile_sums_the_phases_of_every_tick():
     robot = sl.RobotParams()
     prof = {}
-    res = simulate(_plant(robot), _stand(robot), sl.RobotState.standing(robot), "right",
-                   duration=0.02, profile=prof)
+    res = simulate(
+        _plant(robot),
+        _stand(robot),
+        sl.RobotState.standing(robot),
+        "right",
+        duration=0.02,
+        profile=prof,
+    )
     assert prof["ticks"] == len(res.trajectory) == 20
-    assert set(prof) >= {"state", "contacts", "checks", "body", "controller", "diagnostics",
-                         "record", "step"}
+    assert set(prof) >= {
+        "state",
+        "contacts",
+        "checks",
+        "body",
+        "controller",
+        "diagnostics",
+        "record",
+        "step",
+    }
     assert all(v >= 0 for v in prof.values())
 
 

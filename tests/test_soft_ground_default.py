@@ -27,7 +27,8 @@ def test_default_and_old_grounds():
     assert (old.stiffness, old.damping) == (GroundModel.stiffness, GroundModel.damping)
     # the damping ratio c / (2 sqrt(n k m)) is the old ground's, to the rounding of c (0.1 %)
     assert g.damping / np.sqrt(g.stiffness) == pytest.approx(
-        old.damping / np.sqrt(old.stiffness), rel=1e-3)
+        old.damping / np.sqrt(old.stiffness), rel=1e-3
+    )
 
 
 def _one_leg_tilt(ground: GroundModel, roll_rate: float = 0.05, duration: float = 2.5):
@@ -36,12 +37,17 @@ def _one_leg_tilt(ground: GroundModel, roll_rate: float = 0.05, duration: float 
     q = one_leg_posture(ROBOT)
     st0 = FloatingModel(ROBOT).standing_state(q)
     sink = ROBOT.total_mass * 9.81 / (4 * ground.stiffness)
-    st0 = sl.RobotState(st0.base_pos - [0, 0, sink], st0.base_quat, st0.base_lin_vel,
-                        np.array([roll_rate, 0.0, 0.0]), st0.q, st0.dq)
+    st0 = sl.RobotState(
+        st0.base_pos - [0, 0, sink],
+        st0.base_quat,
+        st0.base_lin_vel,
+        np.array([roll_rate, 0.0, 0.0]),
+        st0.q,
+        st0.dq,
+    )
     plant = sl.make_plant("pinocchio", ROBOT, sl.PlantSettings(dt=5e-4, ground=ground))
     with plant:
-        res = simulate(plant, StandController(ROBOT, posture=q), st0, "right",
-                       duration=duration)
+        res = simulate(plant, StandController(ROBOT, posture=q), st0, "right", duration=duration)
     z = res.trajectory.sole_corners[:, 0, :, 2]
     return res, float(np.ptp(z, axis=1).max())
 

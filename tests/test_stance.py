@@ -84,8 +84,12 @@ def test_torques_agree_with_floating_model(s, side, ddq):
     tau = CHAIN.paper_torques_to_canonical(tau_p, side)
     # floating model in the mirrored world for left stance: mirror everything consistently
     sf = mirror_state(s0) if side == "left" else s0
-    tf = tau if side == "right" else np.concatenate([tau[7:], tau[:7]]) * np.array(
-        [-1 if j in (0, 1, 5, 6) else 1 for j in range(7)] * 2)
+    tf = (
+        tau
+        if side == "right"
+        else np.concatenate([tau[7:], tau[:7]])
+        * np.array([-1 if j in (0, 1, 5, 6) else 1 for j in range(7)] * 2)
+    )
     # joint accelerations in canonical order; base acceleration from the chain's kinematics
     qp = CHAIN.pin_configuration(c.q, c.sole_pose)
     vp = CHAIN.pin_velocity(c.dq)
@@ -121,8 +125,14 @@ def test_mirror_is_an_involution_and_keeps_height():
     rng = np.random.default_rng(3)
     for _ in range(10):
         quat = rng.normal(size=4)
-        s = RobotState(rng.normal(size=3), quat / np.linalg.norm(quat), rng.normal(size=3),
-                       rng.normal(size=3), rng.uniform(LO, HI), rng.normal(size=14))
+        s = RobotState(
+            rng.normal(size=3),
+            quat / np.linalg.norm(quat),
+            rng.normal(size=3),
+            rng.normal(size=3),
+            rng.uniform(LO, HI),
+            rng.normal(size=14),
+        )
         assert mirror_state(mirror_state(s)).allclose(s, atol=0)
         m = mirror_state(s)
         # the mirror image's right sole is the original left sole reflected

@@ -64,10 +64,12 @@ def test_steering_correction_meets_eq45_and_is_c2_at_theta_s(b, s):
     h = 1e-6
     if th - h > ts:
         p, dp, ddp = c(th)
-        np.testing.assert_allclose(dp, (c(th + h)[0] - c(th - h)[0]) / (2 * h),
-                                   atol=1e-8 * (1 + abs(b)))
-        np.testing.assert_allclose(ddp, (c(th + h)[1] - c(th - h)[1]) / (2 * h),
-                                   atol=1e-6 * (1 + abs(b)))
+        np.testing.assert_allclose(
+            dp, (c(th + h)[0] - c(th - h)[0]) / (2 * h), atol=1e-8 * (1 + abs(b))
+        )
+        np.testing.assert_allclose(
+            ddp, (c(th + h)[1] - c(th - h)[1]) / (2 * h), atol=1e-6 * (1 + abs(b))
+        )
 
 
 def test_zero_beta_leaves_the_rows_bit_for_bit():
@@ -141,8 +143,9 @@ def test_left_stance_is_the_mirror_image_of_right_stance(shipped):
     K = shipped.gain(5.0)
     out = {}
     for side, state in (("right", s), ("left", mirror_state(s))):
-        ctrl = SteeringController(ROBOT, gain=K, reference=GAIT, m1="default",
-                                  x_star=shipped.x_star)
+        ctrl = SteeringController(
+            ROBOT, gain=K, reference=GAIT, m1="default", x_star=shipped.x_star
+        )
         ctrl.reset(state, side)
         tau = ctrl.torques(state, {}, 0.0)
         out[side] = (tau, ctrl.sections[-1])
@@ -289,8 +292,12 @@ def test_heading_invariance_on_the_engine():
 
     def rotated(s: RobotState) -> RobotState:
         quat = pin.Quaternion(R @ pin.Quaternion(*s.base_quat[[3, 0, 1, 2]]).matrix())
-        return s.replace(base_pos=R @ s.base_pos, base_quat=quat.coeffs(),
-                         base_lin_vel=R @ s.base_lin_vel, base_ang_vel=R @ s.base_ang_vel)
+        return s.replace(
+            base_pos=R @ s.base_pos,
+            base_quat=quat.coeffs(),
+            base_lin_vel=R @ s.base_lin_vel,
+            base_ang_vel=R @ s.base_ang_vel,
+        )
 
     from stridelab.core.plant import PlantSettings
     from stridelab.core.registry import make_controller, make_plant
@@ -324,25 +331,30 @@ def test_without_steering_the_heading_drifts_and_with_it_returns(shipped):
     assert m["steps_completed"] == 6, m["detail"]
     assert abs(m["heading_deg"][0]) > 1.0  # the perturbation turned it
     assert abs(m["final_heading_deg"]) < 1.0
-    plain = walk("pinocchio", "wang2012-steer", 6, controller_params={"gain": np.zeros((10, 4))},
-                 **kw)
+    plain = walk(
+        "pinocchio", "wang2012-steer", 6, controller_params={"gain": np.zeros((10, 4))}, **kw
+    )
     h = [s["walking_heading"] for s in plain.controller.sections]
     assert abs(np.degrees(h[-1])) > 1.0
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task,steps,check", [
-    (DirectionTask(180.0), 60, "turn"),
-    (DoorTask(-0.5, 0.8), 40, "door"),
-    (GoalTask(6.0, 1.0), 30, "goal"),
-    (GoalTask(6.0, -1.0), 30, "goal"),
-])
+@pytest.mark.parametrize(
+    "task,steps,check",
+    [
+        (DirectionTask(180.0), 60, "turn"),
+        (DoorTask(-0.5, 0.8), 40, "door"),
+        (GoalTask(6.0, 1.0), 30, "goal"),
+        (GoalTask(6.0, -1.0), 30, "goal"),
+    ],
+)
 def test_steering_tasks_on_pinocchio(shipped, task, steps, check):
     """The paper's tasks from its perturbation on the Pinocchio engine, with the issue's
     targets: turn round to within 2° of 180° and keep walking; the door within 5 cm of y_d
     with |q0 − 0| < 1°; the goals within 0.2 m."""
-    r = steer(task, "pinocchio", steps, design_=shipped,
-              perturb={"q2": 0.01, "dq2": 0.01, "dtheta": 0.01})
+    r = steer(
+        task, "pinocchio", steps, design_=shipped, perturb={"q2": 0.01, "dq2": 0.01, "dtheta": 0.01}
+    )
     m = r.metrics
     assert m["reason"] in ("steps", "done"), m["detail"]
     if check == "turn":
@@ -359,13 +371,16 @@ def test_steering_tasks_on_pinocchio(shipped, task, steps, check):
 # ---------------------------------------------------------------------------- CLI
 
 
-@pytest.mark.parametrize("args,msg", [
-    (["--task", "spin"], "unknown task 'spin'; valid: direction, door, goal, path"),
-    (["--task", "path", "--waypoints", "1,2;3"], "--waypoints needs"),
-    (["--r", "0"], "--r must be a positive number"),
-    (["--qsat", "-1"], "--qsat must be a positive"),
-    (["--heading", "north"], "north"),
-])
+@pytest.mark.parametrize(
+    "args,msg",
+    [
+        (["--task", "spin"], "unknown task 'spin'; valid: direction, door, goal, path"),
+        (["--task", "path", "--waypoints", "1,2;3"], "--waypoints needs"),
+        (["--r", "0"], "--r must be a positive number"),
+        (["--qsat", "-1"], "--qsat must be a positive"),
+        (["--heading", "north"], "north"),
+    ],
+)
 def test_steer_bad_input_is_one_line_and_exit_2(args, msg):
     res = CliRunner().invoke(main, ["steer", *args])
     assert res.exit_code == 2, res.output

@@ -39,8 +39,11 @@ def test_torques_capped(t):
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.sampled_from(["right", "left"]).flatmap(
-    lambda side: sls.standing_postures(ROBOT, margin=0.02, stance=side)))
+@given(
+    st.sampled_from(["right", "left"]).flatmap(
+        lambda side: sls.standing_postures(ROBOT, margin=0.02, stance=side)
+    )
+)
 def test_standing_postures_put_com_over_target_with_flat_stance_sole(p):
     s = p.state
     corners = FM.sole_corners(s, p.stance)

@@ -26,8 +26,9 @@ def _imports(path: Path):
             for a in node.names:
                 yield node.lineno, a.name.split(".")
         elif isinstance(node, ast.ImportFrom):
-            base = (pkg[:len(pkg) - node.level + 1] if node.level else []) + (
-                node.module.split(".") if node.module else [])
+            base = (pkg[: len(pkg) - node.level + 1] if node.level else []) + (
+                node.module.split(".") if node.module else []
+            )
             yield node.lineno, base
             for a in node.names:  # `from pkg import _private` imports a module too
                 yield node.lineno, [*base, a.name]
@@ -46,13 +47,17 @@ def test_no_module_imports_a_private_module_of_another_package():
                 if part.startswith("_") and not part.startswith("__"):
                     owner = name[:i]  # the package the private module belongs to
                     # a private *module* (not a private name in a module) seen from outside
-                    target = ROOT.joinpath(*name[1:i + 1])
-                    is_module = target.with_suffix(".py").exists() or target.is_dir() or any(
-                        target.parent.glob(target.name + ".*.so")) or target.with_suffix(
-                        ".pyx").exists()
-                    if is_module and here[:len(owner)] != owner:
-                        bad.append(f"{path.relative_to(ROOT)}:{line} imports "
-                                   f"{'.'.join(name[:i + 1])}")
+                    target = ROOT.joinpath(*name[1 : i + 1])
+                    is_module = (
+                        target.with_suffix(".py").exists()
+                        or target.is_dir()
+                        or any(target.parent.glob(target.name + ".*.so"))
+                        or target.with_suffix(".pyx").exists()
+                    )
+                    if is_module and here[: len(owner)] != owner:
+                        bad.append(
+                            f"{path.relative_to(ROOT)}:{line} imports {'.'.join(name[: i + 1])}"
+                        )
                     break
     bad = sorted(set(bad))
     assert not bad, "private modules imported from outside their package:\n" + "\n".join(bad)

@@ -105,9 +105,15 @@ print(json.dumps({"computed": [r["point"]["x"] for r in mine],
 
 
 def _sharers(path, n: int, count: int = 2) -> list[subprocess.Popen]:
-    return [subprocess.Popen([sys.executable, "-c", _SHARER, str(path), str(n)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            for _ in range(count)]
+    return [
+        subprocess.Popen(
+            [sys.executable, "-c", _SHARER, str(path), str(n)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(count)
+    ]
 
 
 def test_two_processes_on_one_results_file_share_the_points(tmp_path):

@@ -156,17 +156,20 @@ def test_corrupted_and_truncated_files_on_the_cli(tmp_path, walk_file):
     _one_line_exit_2(_cli("view", str(bad), "--no-browser"), "not a stridelab trajectory")
     cut = tmp_path / "cut.npz"
     cut.write_bytes(walk_file.read_bytes()[:5000])  # a download cut short
-    _one_line_exit_2(_cli("view", str(cut), "--export", str(tmp_path / "x.html")),
-                     "not a stridelab trajectory")
+    _one_line_exit_2(
+        _cli("view", str(cut), "--export", str(tmp_path / "x.html")), "not a stridelab trajectory"
+    )
     other = tmp_path / "other.npz"
     np.savez(other, a=np.zeros(3))
     _one_line_exit_2(_cli("view", str(other), "--no-browser"), "not a stridelab trajectory")
-    _one_line_exit_2(_cli("view", str(walk_file), "--export", str(tmp_path / "x.png")),
-                     "must end in .html")
+    _one_line_exit_2(
+        _cli("view", str(walk_file), "--export", str(tmp_path / "x.png")), "must end in .html"
+    )
     _one_line_exit_2(_cli("view", "--no-browser"), "at least one run file")
     (tmp_path / "afile").write_text("")
-    _one_line_exit_2(_cli("view", str(walk_file), "--export", str(tmp_path / "afile" / "x.html")),
-                     "cannot write")
+    _one_line_exit_2(
+        _cli("view", str(walk_file), "--export", str(tmp_path / "afile" / "x.html")), "cannot write"
+    )
 
 
 def test_port_in_use(walk_file):
@@ -174,8 +177,10 @@ def test_port_in_use(walk_file):
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        _one_line_exit_2(_cli("view", str(walk_file), "--port", str(port), "--no-browser"),
-                         f"port {port} on 127.0.0.1 is not free")
+        _one_line_exit_2(
+            _cli("view", str(walk_file), "--port", str(port), "--no-browser"),
+            f"port {port} on 127.0.0.1 is not free",
+        )
 
 
 # ---------------------------------------------------------------------------------- browser
@@ -198,8 +203,11 @@ def test_served_viewer_draws_the_robot_and_its_slider_moves_it(walk_file, tmp_pa
     out, err = tmp_path / "stdout", tmp_path / "stderr"
     # the server's output goes to files: a pipe nobody drains can fill and block it
     with open(out, "w") as fo, open(err, "w") as fe:
-        proc = subprocess.Popen([STRIDELAB, "view", str(walk_file), "--port", str(port),
-                                 "--no-browser", "--paused"], stdout=fo, stderr=fe)
+        proc = subprocess.Popen(
+            [STRIDELAB, "view", str(walk_file), "--port", str(port), "--no-browser", "--paused"],
+            stdout=fo,
+            stderr=fe,
+        )
     try:
         url = f"http://127.0.0.1:{port}"
         end = time.monotonic() + 120
@@ -236,7 +244,7 @@ def test_served_viewer_draws_the_robot_and_its_slider_moves_it(walk_file, tmp_pa
 
 
 @pytest.mark.slow  # 24 s, most of it the browser drawing in software: the default suite
-@needs_browser     # keeps the served viewer's browser test
+@needs_browser  # keeps the served viewer's browser test
 def test_exported_file_opens_without_a_server(walk_file, pybullet_file, tmp_path):
     two = pybullet_file
     out = tmp_path / "run.html"
@@ -269,12 +277,29 @@ def test_exported_file_opens_without_a_server(walk_file, pybullet_file, tmp_path
 
 # ---------------------------------------------------------------------------------- fuzz
 _FILES = st.sampled_from(["missing", "corrupt", "valid"])
-_VIEW_OPTS = st.lists(st.sampled_from([
-    ("--port", "-1"), ("--port", "70000"), ("--port", "abc"), ("--port", "1"),
-    ("--fps", "0"), ("--fps", "nan"), ("--fps", "1e9"), ("--fps", "-3"), ("--fps", "x"),
-    ("--host", "999.1.1.1"), ("--overlay",), ("--no-follow",), ("--paused",),
-    ("--export", "x.png"), ("--export", "x.html"), ("--export", "nodir/x.html"),
-]), max_size=4)
+_VIEW_OPTS = st.lists(
+    st.sampled_from(
+        [
+            ("--port", "-1"),
+            ("--port", "70000"),
+            ("--port", "abc"),
+            ("--port", "1"),
+            ("--fps", "0"),
+            ("--fps", "nan"),
+            ("--fps", "1e9"),
+            ("--fps", "-3"),
+            ("--fps", "x"),
+            ("--host", "999.1.1.1"),
+            ("--overlay",),
+            ("--no-follow",),
+            ("--paused",),
+            ("--export", "x.png"),
+            ("--export", "x.html"),
+            ("--export", "nodir/x.html"),
+        ]
+    ),
+    max_size=4,
+)
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)
@@ -290,8 +315,11 @@ def test_view_bad_input_contract(walk_file, tmp_path_factory, which, opts):
     f = {"missing": d / "none.npz", "corrupt": d / "bad.npz", "valid": walk_file}[which]
     if which == "corrupt":
         f.write_bytes(b"PK\x03\x04 truncated")
-    args = [x.replace("x.", f"{d}/x.") if x.endswith((".png", ".html")) else x
-            for kv in opts for x in kv]
+    args = [
+        x.replace("x.", f"{d}/x.") if x.endswith((".png", ".html")) else x
+        for kv in opts
+        for x in kv
+    ]
     if which == "valid" and "--export" not in args:
         args += ["--port", "-1"]  # rejected by click before anything is served
     r = CliRunner().invoke(main, ["view", str(f), *args])

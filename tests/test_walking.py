@@ -122,11 +122,17 @@ def _synthetic_trajectory(chain, gait, thetas, steps):
         c = StanceCoordinates("right", q, dq, pin.SE3.Identity(), np.zeros(6))
         states.append(chain.to_state(c).as_vector())
     n = len(thetas)
-    return Trajectory(time=np.arange(n) * 1e-3, states=np.array(states),
-                      torques=np.zeros((n, 14)), wrenches=np.zeros((n, 2, 6)),
-                      in_contact=np.ones((n, 2), bool), zmp=np.zeros((n, 3)),
-                      sole_corners=np.zeros((n, 2, 4, 3)), stance=np.zeros(n, np.int8),
-                      step_index=np.array(steps, np.int32))
+    return Trajectory(
+        time=np.arange(n) * 1e-3,
+        states=np.array(states),
+        torques=np.zeros((n, 14)),
+        wrenches=np.zeros((n, 2, 6)),
+        in_contact=np.ones((n, 2), bool),
+        zmp=np.zeros((n, 3)),
+        sole_corners=np.zeros((n, 2, 4, 3)),
+        stance=np.zeros(n, np.int8),
+        step_index=np.array(steps, np.int32),
+    )
 
 
 def test_poincare_crossing_interpolates_between_ticks(chain, gait):
@@ -157,9 +163,20 @@ def short_walk():
 
 def test_walk_metrics_fields(short_walk):
     m = short_walk.metrics
-    for k in ("steps_completed", "fell", "reason", "fall_time", "max_zmp_error",
-              "max_stance_corner_height", "q2_error_at_sections", "sections", "mean_speed",
-              "realtime_factor", "theta_section", "section_fixed_point"):
+    for k in (
+        "steps_completed",
+        "fell",
+        "reason",
+        "fall_time",
+        "max_zmp_error",
+        "max_stance_corner_height",
+        "q2_error_at_sections",
+        "sections",
+        "mean_speed",
+        "realtime_factor",
+        "theta_section",
+        "section_fixed_point",
+    ):
         assert k in m, k
     assert len(m["section_fixed_point"]) == 3
 
@@ -168,8 +185,13 @@ def test_plot_walk_writes_the_papers_figures(short_walk, tmp_path):
     from stridelab.analysis.plots import plot_walk
 
     paths = plot_walk(short_walk.sim.trajectory, tmp_path, ROBOT)
-    assert [p.name for p in paths] == ["zmp.png", "foot_heights.png", "q2_error.png",
-                                       "ground_force.png", "stick_figure.png"]
+    assert [p.name for p in paths] == [
+        "zmp.png",
+        "foot_heights.png",
+        "q2_error.png",
+        "ground_force.png",
+        "stick_figure.png",
+    ]
     for p in paths:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", p  # a PNG file was written
 
@@ -226,15 +248,22 @@ def long_walk(request):
     """20 steps with the default M1 and gains from the gait's start on each engine, at the
     engine's walk defaults (`Plant.walk_defaults`: dt, initial sink, options, each with its
     measured reason)."""
-    return request.param, walk(request.param, "wang2012", steps=20, m1=STABLE_M1,
-                               controller_params=LAW[request.param])
+    return request.param, walk(
+        request.param, "wang2012", steps=20, m1=STABLE_M1, controller_params=LAW[request.param]
+    )
 
 
 @pytest.fixture(scope="module", params=["pinocchio", "pybullet", "dart"])
 def perturbed_walk(request):
     """The same from the paper's perturbation (§6.2: 0.01 rad on q2, 0.01 rad/s on q̇2, θ̇)."""
-    return request.param, walk(request.param, "wang2012", steps=20, m1=STABLE_M1,
-                               perturb=PAPER, controller_params=LAW[request.param])
+    return request.param, walk(
+        request.param,
+        "wang2012",
+        steps=20,
+        m1=STABLE_M1,
+        perturb=PAPER,
+        controller_params=LAW[request.param],
+    )
 
 
 @pytest.mark.slow
@@ -309,8 +338,10 @@ def test_walk_uses_the_backend_walk_defaults_unless_told():
     dt, sink, opts = walk_settings("pybullet")
     assert (dt, sink) == (PyBulletPlant.walk_defaults["dt"], PyBulletPlant.walk_defaults["sink"])
     assert opts == PyBulletPlant.walk_defaults["options"]
-    assert walk_settings("dart")[:2] == (DartPlant.walk_defaults["dt"],
-                                         DartPlant.walk_defaults["sink"])
+    assert walk_settings("dart")[:2] == (
+        DartPlant.walk_defaults["dt"],
+        DartPlant.walk_defaults["sink"],
+    )
     # given values win; options merge over the defaults
     dt, sink, opts = walk_settings("pybullet", dt=1e-3, sink=0.0, options={"contact_slop": 0.0})
     assert (dt, sink) == (1e-3, 0.0)

@@ -73,8 +73,9 @@ def _unit_construction(ctrl, q, dq):
     jid = ctrl._ankle
 
     def frame13(qq, vv, aa):
-        pin.forwardKinematics(m, d, ch.pin_configuration(qq), ch.pin_velocity(vv),
-                              np.concatenate([np.zeros(6), aa]))
+        pin.forwardKinematics(
+            m, d, ch.pin_configuration(qq), ch.pin_velocity(vv), np.concatenate([np.zeros(6), aa])
+        )
         R = d.oMi[jid].rotation.copy()  # the data is reused for the desired frame
         return R, R @ d.v[jid].angular, R @ d.a[jid].angular
 
@@ -89,8 +90,12 @@ def _unit_construction(ctrl, q, dq):
         Rd, wd, dwd = frame13(qd, dqd, ddqd)
         xi = 0.5 * sum(np.cross(R[:, k], Rd[:, k]) for k in range(3))[:2]
         dxi, ddxi = (wd - w)[:2], (dwd - dw)[:2]
-        ankle = (ddxi - (ddxi_c * dth**2 + dxi_c * ddth)
-                 + g.K1 / g.eps * (dxi - dxi_c * dth) + g.K2 / g.eps**2 * (xi - xi_c))
+        ankle = (
+            ddxi
+            - (ddxi_c * dth**2 + dxi_c * ddth)
+            + g.K1 / g.eps * (dxi - dxi_c * dth)
+            + g.K2 / g.eps**2 * (xi - xi_c)
+        )
         S = ctrl.S_u
         y = S @ (q - qd) - uc
         dy = S @ (dq - dqd) - duc * dth
@@ -117,8 +122,10 @@ def _correct(ctrl, q, seed: int) -> None:
 #: (STRIDELAB_ALLOW_NUMPY_LEMKE=1); then the compiled variants are skipped, everywhere else a
 #: missing kernel fails `test_compiled_row_kernel_is_built_and_in_use`
 NO_KERNEL_ALLOWED = W2012._kernel is None and _ALLOW_NUMPY
-NO_KERNEL_REASON = ("controllers/_wang2012_kernel is not built and STRIDELAB_ALLOW_NUMPY_LEMKE=1 "
-                    "accepts the numpy assembly")
+NO_KERNEL_REASON = (
+    "controllers/_wang2012_kernel is not built and STRIDELAB_ALLOW_NUMPY_LEMKE=1 "
+    "accepts the numpy assembly"
+)
 needs_row_kernel = pytest.mark.skipif(NO_KERNEL_ALLOWED, reason=NO_KERNEL_REASON)
 
 
@@ -126,7 +133,8 @@ needs_row_kernel = pytest.mark.skipif(NO_KERNEL_ALLOWED, reason=NO_KERNEL_REASON
 def test_compiled_row_kernel_is_built_and_in_use(monkeypatch):
     assert W2012._kernel is not None, (
         "stridelab.controllers._wang2012_kernel is not importable: the extension was not built "
-        "(pip install -e . compiles it; set STRIDELAB_ALLOW_NUMPY_LEMKE=1 to accept numpy)")
+        "(pip install -e . compiles it; set STRIDELAB_ALLOW_NUMPY_LEMKE=1 to accept numpy)"
+    )
     calls = []
     real = W2012._kernel.assemble
     monkeypatch.setattr(W2012._kernel, "assemble", lambda *a: calls.append(1) or real(*a))
@@ -135,8 +143,10 @@ def test_compiled_row_kernel_is_built_and_in_use(monkeypatch):
     assert calls == [1]  # rows() assembles with the kernel by default
 
 
-ASSEMBLIES = [pytest.param(False, id="numpy"),
-              pytest.param(True, id="compiled", marks=needs_row_kernel)]
+ASSEMBLIES = [
+    pytest.param(False, id="numpy"),
+    pytest.param(True, id="compiled", marks=needs_row_kernel),
+]
 
 
 @pytest.mark.parametrize("compiled", ASSEMBLIES)

@@ -52,8 +52,14 @@ def _stop(server) -> None:
             t.join(timeout=5.0)
 
 
-def export_html(paths: Sequence[str | Path], out: str | Path, *, fps: float = DEFAULT_FPS,
-                layout: str = "side", follow: bool = True) -> dict:
+def export_html(
+    paths: Sequence[str | Path],
+    out: str | Path,
+    *,
+    fps: float = DEFAULT_FPS,
+    layout: str = "side",
+    follow: bool = True,
+) -> dict:
     """Write one self-contained HTML file replaying the runs (viser's client with the scene
     recording embedded: it opens from disk, with no server). Returns what was written."""
     if not (np.isfinite(fps) and 1.0 <= fps <= 120.0):
@@ -97,18 +103,29 @@ def check_port_free(host: str, port: int) -> None:
             s.bind((host, port))
         except OSError as e:
             if e.errno == errno.EADDRINUSE:
-                raise InvalidInput(f"port {port} on {host} is not free (in use); choose "
-                                   "another with --port") from None
-            raise InvalidInput(f"cannot serve on {host}:{port} ({e.strerror or e}); choose "
-                               "another --host or --port") from None
+                raise InvalidInput(
+                    f"port {port} on {host} is not free (in use); choose another with --port"
+                ) from None
+            raise InvalidInput(
+                f"cannot serve on {host}:{port} ({e.strerror or e}); choose "
+                "another --host or --port"
+            ) from None
 
 
 class LiveViewer:
     """A viser server replaying the runs, with play/pause, speed and a time slider."""
 
-    def __init__(self, paths: Sequence[str | Path], host: str = "127.0.0.1", port: int = 8080,
-                 *, layout: str = "side", follow: bool = True, paused: bool = False,
-                 fps: float = DEFAULT_FPS) -> None:
+    def __init__(
+        self,
+        paths: Sequence[str | Path],
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        *,
+        layout: str = "side",
+        follow: bool = True,
+        paused: bool = False,
+        fps: float = DEFAULT_FPS,
+    ) -> None:
         runs = _runs(paths)
         check_port_free(host, port)
         self.server = _new_server(host, port)
@@ -119,17 +136,22 @@ class LiveViewer:
         self.scene = RobotScene(self.server, runs, layout=layout, follow=follow)
         gui = self.server.gui
         gui.configure_theme(control_width="medium")
-        lines = [f"<span style='color:rgb{RUN_COLORS[k % len(RUN_COLORS)]}'>■</span> "
-                 f"{r.name}: {r.label}" for k, r in enumerate(runs)]
+        lines = [
+            f"<span style='color:rgb{RUN_COLORS[k % len(RUN_COLORS)]}'>■</span> {r.name}: {r.label}"
+            for k, r in enumerate(runs)
+        ]
         gui.add_markdown("**Runs**  \n" + "  \n".join(lines))
         self.play = gui.add_checkbox("Play", initial_value=not paused)
         self.speed = gui.add_slider("Speed", min=0.1, max=4.0, step=0.1, initial_value=1.0)
         step = max(1e-3, round(1.0 / fps, 3))
-        self.slider = gui.add_slider("Time (s)", min=0.0, max=max(step, self.scene.duration),
-                                     step=step, initial_value=0.0)
-        gui.add_markdown("ZMP: red · ZMP_d: black · support polygon: teal · arrows: ground "
-                         "force (1 m per kN) · outlines: footprints at impacts · line: feet "
-                         "midpoints")
+        self.slider = gui.add_slider(
+            "Time (s)", min=0.0, max=max(step, self.scene.duration), step=step, initial_value=0.0
+        )
+        gui.add_markdown(
+            "ZMP: red · ZMP_d: black · support polygon: teal · arrows: ground "
+            "force (1 m per kN) · outlines: footprints at impacts · line: feet "
+            "midpoints"
+        )
         self._t = 0.0
         self._lock = threading.Lock()
         self._stop_event = threading.Event()
@@ -168,9 +190,17 @@ class LiveViewer:
         _stop(self.server)
 
 
-def serve(paths: Sequence[str | Path], host: str = "127.0.0.1", port: int = 8080, *,
-          open_browser: bool = True, layout: str = "side", follow: bool = True,
-          paused: bool = False, on_ready: Callable[[str], None] | None = None) -> None:
+def serve(
+    paths: Sequence[str | Path],
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    *,
+    open_browser: bool = True,
+    layout: str = "side",
+    follow: bool = True,
+    paused: bool = False,
+    on_ready: Callable[[str], None] | None = None,
+) -> None:
     """Serve the viewer until interrupted."""
     viewer = LiveViewer(paths, host, port, layout=layout, follow=follow, paused=paused)
     try:

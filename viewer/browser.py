@@ -20,8 +20,13 @@ import numpy as np
 from .scene import RUN_COLORS
 
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
-CHROMIUM_ARGS = ("--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox",
-                 "--disable-gpu-sandbox", "--disable-dev-shm-usage")
+CHROMIUM_ARGS = (
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--no-sandbox",
+    "--disable-gpu-sandbox",
+    "--disable-dev-shm-usage",
+)
 VIEWPORT = {"width": 960, "height": 640}
 #: a screenshot of a live WebGL page waits for a frame: SwiftShader on a machine whose cores
 #: are shared by several jobs took over 30 s (Playwright's default) for one (measured under a
@@ -48,8 +53,10 @@ def unavailable_reason() -> str | None:
     except ImportError:
         return "Playwright for Python is not installed (pip install playwright)"
     if chromium_path() is None:
-        return ("no Chromium on PATH (apt-get install -y chromium, or set STRIDELAB_CHROMIUM "
-                "to its executable)")
+        return (
+            "no Chromium on PATH (apt-get install -y chromium, or set STRIDELAB_CHROMIUM "
+            "to its executable)"
+        )
     return None
 
 
@@ -59,8 +66,9 @@ def browser_page() -> Iterator:
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=chromium_path(), headless=True,
-                               args=list(CHROMIUM_ARGS))
+        b = pw.chromium.launch(
+            executable_path=chromium_path(), headless=True, args=list(CHROMIUM_ARGS)
+        )
         try:
             page = b.new_page(viewport=VIEWPORT)
             page.set_default_timeout(TIMEOUT_MS)
@@ -105,8 +113,12 @@ def _hsv(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     mx, mn = x.max(axis=-1), x.min(axis=-1)
     d = np.where(mx > mn, mx - mn, 1.0)
     r, g, b = x[..., 0], x[..., 1], x[..., 2]
-    h = np.where(mx == r, (g - b) / d % 6.0, np.where(mx == g, (b - r) / d + 2.0,
-                                                      (r - g) / d + 4.0)) * 60.0
+    h = (
+        np.where(
+            mx == r, (g - b) / d % 6.0, np.where(mx == g, (b - r) / d + 2.0, (r - g) / d + 4.0)
+        )
+        * 60.0
+    )
     s = np.where(mx > 0, (mx - mn) / np.where(mx > 0, mx, 1.0), 0.0)
     return h, s, mx
 
@@ -123,14 +135,17 @@ def robot_mask(img: np.ndarray, rgb: tuple[int, int, int] = RUN_COLORS[0]) -> np
     return (dh < 12.0) & (s > 0.25) & (v > 0.3)
 
 
-def robot_pixel_count(img: np.ndarray, box: tuple[float, float, float, float] | None = None,
-                      rgb: tuple[int, int, int] = RUN_COLORS[0]) -> int:
+def robot_pixel_count(
+    img: np.ndarray,
+    box: tuple[float, float, float, float] | None = None,
+    rgb: tuple[int, int, int] = RUN_COLORS[0],
+) -> int:
     """Robot-coloured pixels in ``box`` = (x0, y0, x1, y1) as fractions of the image."""
     m = robot_mask(img, rgb)
     if box is not None:
         h, w = m.shape
         x0, y0, x1, y1 = box
-        m = m[int(y0 * h):int(y1 * h), int(x0 * w):int(x1 * w)]
+        m = m[int(y0 * h) : int(y1 * h), int(x0 * w) : int(x1 * w)]
     return int(m.sum())
 
 
@@ -140,8 +155,9 @@ def changed_fraction(a: np.ndarray, b: np.ndarray, threshold: int = 30) -> float
     return float((d > threshold).mean())
 
 
-def settled(page, still: float = 0.005, timeout_s: float = 60.0,
-            interval_s: float = 0.5) -> np.ndarray | None:
+def settled(
+    page, still: float = 0.005, timeout_s: float = 60.0, interval_s: float = 0.5
+) -> np.ndarray | None:
     """Wait until two screenshots ``interval_s`` apart differ in less than ``still`` of their
     pixels (software WebGL draws a queued frame or two after a pause or a slider move); the
     last screenshot, or None when the picture never settles within ``timeout_s``."""

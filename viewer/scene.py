@@ -53,8 +53,9 @@ def load_run(path: str | Path) -> Trajectory:
     except InvalidInput:
         raise
     except Exception as e:  # noqa: BLE001 - a zip that numpy cannot read, a bad header...
-        raise InvalidInput(f"not a stridelab trajectory file: {p}: "
-                           f"{type(e).__name__}: {e}") from None
+        raise InvalidInput(
+            f"not a stridelab trajectory file: {p}: {type(e).__name__}: {e}"
+        ) from None
     if len(tr) == 0:
         raise InvalidInput(f"run file has no ticks: {p}")
     if tr.states.ndim != 2 or tr.states.shape[1] != 41 or tr.sole_corners.shape[1:] != (2, 4, 3):
@@ -72,9 +73,20 @@ def load_run(path: str | Path) -> Trajectory:
 def _head(tr: Trajectory, n: int) -> Trajectory:
     from dataclasses import replace
 
-    arrays = {k: getattr(tr, k)[:n] for k in ("time", "states", "torques", "wrenches",
-                                               "in_contact", "zmp", "sole_corners", "stance",
-                                               "step_index")}
+    arrays = {
+        k: getattr(tr, k)[:n]
+        for k in (
+            "time",
+            "states",
+            "torques",
+            "wrenches",
+            "in_contact",
+            "zmp",
+            "sole_corners",
+            "stance",
+            "step_index",
+        )
+    }
     return replace(tr, **arrays, extras={k: v[:n] for k, v in tr.extras.items()})
 
 
@@ -129,10 +141,14 @@ class RunData:
         m = tr.meta
         steps = sum(e.get("kind") == "touchdown" for e in tr.events)
         reason = m.get("reason")
-        end = f"{steps} steps" if reason in (None, "steps", "duration", "done") else \
-            f"{reason} at {float(self.time[-1]):.2f} s"
-        self.label = " · ".join(str(x) for x in (m.get("backend"), m.get("controller"), end)
-                                if x) or name
+        end = (
+            f"{steps} steps"
+            if reason in (None, "steps", "duration", "done")
+            else f"{reason} at {float(self.time[-1]):.2f} s"
+        )
+        self.label = (
+            " · ".join(str(x) for x in (m.get("backend"), m.get("controller"), end) if x) or name
+        )
         self.footprints = self._footprints()
         self.midpoints = self._midpoints()
 
@@ -194,8 +210,15 @@ class RunData:
             c = tr.sole_corners[i, k].mean(axis=0)
             cop = c + np.array([-mom[1] / f[2], mom[0] / f[2], 0.0])  # on the sole plane
             arrows.append([cop, cop + f * FORCE_SCALE])
-        return Frame(pos.copy(), np.array([w, x, y, z]), q.copy(), polygon, zmp, zmp_d,
-                     np.array(arrows).reshape(-1, 2, 3))
+        return Frame(
+            pos.copy(),
+            np.array([w, x, y, z]),
+            q.copy(),
+            polygon,
+            zmp,
+            zmp_d,
+            np.array(arrows).reshape(-1, 2, 3),
+        )
 
 
 def _segments_of_loop(loop: np.ndarray) -> np.ndarray:
@@ -205,8 +228,14 @@ def _segments_of_loop(loop: np.ndarray) -> np.ndarray:
 class RobotScene:
     """The runs drawn on a viser server; `show(t)` puts every run at time ``t``."""
 
-    def __init__(self, server, runs: list[RunData], layout: str = "side",
-                 follow: bool = True, camera: bool = True) -> None:
+    def __init__(
+        self,
+        server,
+        runs: list[RunData],
+        layout: str = "side",
+        follow: bool = True,
+        camera: bool = True,
+    ) -> None:
         from viser.extras import ViserUrdf
 
         if layout not in ("side", "overlay"):
@@ -219,15 +248,23 @@ class RobotScene:
         sc.set_up_direction("+z")
         # no shadows: a plain scene that software WebGL (headless browsers) draws fast
         sc.add_light_hemisphere("/light_sky", intensity=0.7)
-        sc.add_light_directional("/light_sun", intensity=1.2, cast_shadow=False,
-                                 position=(3.0, 4.0, 6.0))
+        sc.add_light_directional(
+            "/light_sun", intensity=1.2, cast_shadow=False, position=(3.0, 4.0, 6.0)
+        )
         self.world = sc.add_frame("/world", show_axes=False)
         x0, x1 = self._x_range()
         length = max(10.0, x1 - x0 + 10.0)
         width = 8.0 + SIDE_GAP * (len(runs) - 1 if layout == "side" else 0)
-        sc.add_grid("/world/ground", width=length, height=width, cell_size=0.1,
-                    section_size=1.0, plane_color=(235, 235, 228), plane_opacity=1.0,
-                    position=((x0 + x1) / 2, self._offset(len(runs) - 1)[1] / 2, 0.0))
+        sc.add_grid(
+            "/world/ground",
+            width=length,
+            height=width,
+            cell_size=0.1,
+            section_size=1.0,
+            plane_color=(235, 235, 228),
+            plane_opacity=1.0,
+            position=((x0 + x1) / 2, self._offset(len(runs) - 1)[1] / 2, 0.0),
+        )
         self._robots = []
         self._bases = []
         for k, run in enumerate(runs):
@@ -238,8 +275,12 @@ class RobotScene:
             base = sc.add_frame(f"{root}/base", show_axes=False)
             ghost = layout == "overlay" and k > 0
             color = tuple(c / 255 for c in rgb) + ((GHOST_ALPHA,) if ghost else ())
-            robot = ViserUrdf(server, _urdf_file(run.robot), root_node_name=f"{root}/base/robot",
-                              mesh_color_override=color)
+            robot = ViserUrdf(
+                server,
+                _urdf_file(run.robot),
+                root_node_name=f"{root}/base/robot",
+                mesh_color_override=color,
+            )
             names = robot.get_actuated_joint_names()
             missing = sorted(set(JOINT_NAMES) - set(names))
             if missing:
@@ -247,14 +288,21 @@ class RobotScene:
             self._robots.append((robot, [JOINT_NAMES.index(n) for n in names]))
             self._bases.append(base)
             if len(run.footprints):
-                segs = np.concatenate([_segments_of_loop(fp + [0, 0, 5e-4])
-                                       for fp in run.footprints])
+                segs = np.concatenate(
+                    [_segments_of_loop(fp + [0, 0, 5e-4]) for fp in run.footprints]
+                )
                 sc.add_line_segments(f"{root}/footprints", segs, rgb, thickness=0.01)
             if len(run.midpoints) > 1:
-                sc.add_spline_catmull_rom(f"{root}/midpoints", run.midpoints + [0, 0, 1e-3],
-                                          color=rgb, thickness=0.006)
-                sc.add_point_cloud(f"{root}/midpoint_dots", run.midpoints + [0, 0, 1e-3],
-                                   colors=rgb, point_size=0.025, point_shape="circle")
+                sc.add_spline_catmull_rom(
+                    f"{root}/midpoints", run.midpoints + [0, 0, 1e-3], color=rgb, thickness=0.006
+                )
+                sc.add_point_cloud(
+                    f"{root}/midpoint_dots",
+                    run.midpoints + [0, 0, 1e-3],
+                    colors=rgb,
+                    point_size=0.025,
+                    point_shape="circle",
+                )
             sc.add_label(f"{root}/base/label", run.label, position=(0.0, 0.0, 0.45 + 0.1 * k))
         self.show(0.0)
         if camera:  # (an export sets it once its recording has started)
@@ -305,22 +353,40 @@ class RobotScene:
                 rgb = RUN_COLORS[k % len(RUN_COLORS)]
                 root = f"/world/run{k}"
                 if len(f.polygon) >= 2:
-                    sc.add_line_segments(f"{root}/support", _segments_of_loop(f.polygon),
-                                         POLY_COLOR, thickness=0.008)
+                    sc.add_line_segments(
+                        f"{root}/support", _segments_of_loop(f.polygon), POLY_COLOR, thickness=0.008
+                    )
                 else:
-                    sc.add_line_segments(f"{root}/support", np.zeros((1, 2, 3)), POLY_COLOR,
-                                         thickness=0.0, visible=False)
+                    sc.add_line_segments(
+                        f"{root}/support",
+                        np.zeros((1, 2, 3)),
+                        POLY_COLOR,
+                        thickness=0.0,
+                        visible=False,
+                    )
                 for name, p, col in (("zmp", f.zmp, ZMP_COLOR), ("zmp_d", f.zmp_d, ZMP_D_COLOR)):
                     visible = p is not None
                     pos = (p + [0, 0, 2e-3]) if visible else np.zeros(3)
-                    sc.add_icosphere(f"{root}/{name}", radius=0.02 if name == "zmp" else 0.013,
-                                     color=col, position=pos, visible=visible)
+                    sc.add_icosphere(
+                        f"{root}/{name}",
+                        radius=0.02 if name == "zmp" else 0.013,
+                        color=col,
+                        position=pos,
+                        visible=visible,
+                    )
                 if len(f.forces):
-                    sc.add_arrows(f"{root}/forces", f.forces, rgb, shaft_radius=0.008,
-                                  head_radius=0.02, head_length=0.04)
+                    sc.add_arrows(
+                        f"{root}/forces",
+                        f.forces,
+                        rgb,
+                        shaft_radius=0.008,
+                        head_radius=0.02,
+                        head_length=0.04,
+                    )
                 else:
-                    sc.add_arrows(f"{root}/forces", np.zeros((1, 2, 3)) + [0, 0, -1], rgb,
-                                  visible=False)
+                    sc.add_arrows(
+                        f"{root}/forces", np.zeros((1, 2, 3)) + [0, 0, -1], rgb, visible=False
+                    )
 
 
 _URDF_CACHE: dict[str, Path] = {}

@@ -44,16 +44,18 @@ def evaluate(gait: ReferenceGait, n: int = DENSE) -> dict:
     swing_tilt = np.empty((n, 2))
     for k in range(n):
         G[k], W[k] = ch.rnea(Q[k], dQ[k], ddQ[k])
-        st = ch.to_state(StanceCoordinates("right", Q[k], dQ[k], pin.SE3.Identity(),
-                                           np.zeros(6)))
+        st = ch.to_state(StanceCoordinates("right", Q[k], dQ[k], pin.SE3.Identity(), np.zeros(6)))
         corners[k] = fm.sole_corners(st, "left")
         Rw = fm.data.oMf[fm.sole_frame["left"]].rotation  # sole_corners ran the kinematics
         swing_tilt[k] = (np.arctan2(Rw[2, 1], Rw[2, 2]), np.arcsin(np.clip(-Rw[2, 0], -1, 1)))
         if stance_corners is None:
             stance_corners = fm.sole_corners(st, "right")
         R = st.rotation
-        tilt[k] = (np.arctan2(R[2, 1], R[2, 2]), np.arcsin(np.clip(-R[2, 0], -1, 1)),
-                   np.arctan2(R[1, 0], R[0, 0]))
+        tilt[k] = (
+            np.arctan2(R[2, 1], R[2, 2]),
+            np.arcsin(np.clip(-R[2, 0], -1, 1)),
+            np.arctan2(R[1, 0], R[0, 0]),
+        )
     fz = W[:, 2]
     a, b = r.foot_length / 2, r.foot_width / 2
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -68,11 +70,15 @@ def evaluate(gait: ReferenceGait, n: int = DENSE) -> dict:
     imp = gait.impact
     q_i, dq_i = gait.initial_state()
     q_f, dq_f = gait.final_state()
-    period = max(float(np.abs(q_i - E_MATRIX @ q_f).max()),
-                 float(np.abs(dq_i - imp.post[1]).max()), float(np.abs(q_i - imp.post[0]).max()))
+    period = max(
+        float(np.abs(q_i - E_MATRIX @ q_f).max()),
+        float(np.abs(dq_i - imp.post[1]).max()),
+        float(np.abs(q_i - imp.post[0]).max()),
+    )
     Ms = ch.swing_sole_pose(q_f)
-    land = np.concatenate([Ms.translation - [p.step_length, p.step_width, 0.0],
-                           pin.log3(Ms.rotation)])
+    land = np.concatenate(
+        [Ms.translation - [p.step_length, p.step_width, 0.0], pin.log3(Ms.rotation)]
+    )
     th_rate = gait.direction * (dQ @ THETA_WEIGHTS)
     lo, hi = r.joint_limits()
     lo, hi = lo[PAPER_FROM_CANONICAL], hi[PAPER_FROM_CANONICAL]
@@ -85,8 +91,9 @@ def evaluate(gait: ReferenceGait, n: int = DENSE) -> dict:
     cop_margin = float(min(a - abs(imp.cop[0]), b - abs(imp.cop[1])))
     # energy lost in the impact (kinetic energy of the floating robot before and after)
     pre = ch.to_state(StanceCoordinates("right", q_f, dq_f, pin.SE3.Identity(), np.zeros(6)))
-    post = ch.to_state(StanceCoordinates("left", imp.post[0], imp.post[1],
-                                         pin.SE3.Identity(), np.zeros(6)))
+    post = ch.to_state(
+        StanceCoordinates("left", imp.post[0], imp.post[1], pin.SE3.Identity(), np.zeros(6))
+    )
 
     def kinetic(stt):
         x = stt.generalized_velocity()
@@ -163,8 +170,7 @@ def evaluate(gait: ReferenceGait, n: int = DENSE) -> dict:
         "joint_speed_limit": m["joint_speed_peak"] <= r.limits.velocity,
         "theta_monotonic": m["theta_monotonic"] and m["theta_rate_min"] >= p.theta_rate_min - tol,
         # gait files designed before the bound existed carry no phase_slope_max: unbounded
-        "phase_slope": m["phase_slope_max"]
-        <= gait.params.get("phase_slope_max", np.inf) + 1e-6,
+        "phase_slope": m["phase_slope_max"] <= gait.params.get("phase_slope_max", np.inf) + 1e-6,
         "torso_upright": m["torso_tilt_max"] <= p.torso_tilt_max + tol
         and m["torso_yaw_max"] <= p.torso_yaw_max + tol,
         "knee_bent": m["knee_min"] >= p.knee_min - tol,

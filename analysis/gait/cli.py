@@ -23,8 +23,9 @@ def _parse_params(items: tuple[str, ...]) -> dict:
     out: dict = {}
     for it in items:
         if "=" not in it:
-            raise InvalidInput(f"--param needs KEY=VALUE, got {it!r}; "
-                               f"keys: {', '.join(sorted(known))}")
+            raise InvalidInput(
+                f"--param needs KEY=VALUE, got {it!r}; keys: {', '.join(sorted(known))}"
+            )
         k, v = it.split("=", 1)
         if k not in known:
             raise InvalidInput(f"unknown gait parameter {k!r}; valid: {', '.join(sorted(known))}")
@@ -40,12 +41,22 @@ def _parse_params(items: tuple[str, ...]) -> dict:
 @click.option("--speed", type=float, default=None, help="m/s (default 0.6; 0.25..1.0)")
 @click.option("--step-width", type=float, default=None, help="m (default 0.19; 0.12..0.3)")
 @click.option("--param", "extra", multiple=True, help="any other design parameter KEY=VALUE")
-@click.option("--out", type=click.Path(dir_okay=False), default="reference_gait.json",
-              show_default=True, help="write the gait here")
+@click.option(
+    "--out",
+    type=click.Path(dir_okay=False),
+    default="reference_gait.json",
+    show_default=True,
+    help="write the gait here",
+)
 @click.option("--starts", type=int, default=4, show_default=True, help="starting points")
 @click.option("--seed", type=int, default=0, show_default=True, help="seed of starts 1..N-1")
-@click.option("--jobs", type=int, default=1, show_default=True,
-              help="processes (starts run in parallel; same result)")
+@click.option(
+    "--jobs",
+    type=int,
+    default=1,
+    show_default=True,
+    help="processes (starts run in parallel; same result)",
+)
 @click.option("--json", "as_json", is_flag=True, help="print the metrics as one JSON object")
 def design(step_length, speed, step_width, extra, out, starts, seed, jobs, as_json) -> None:
     """Design the reference gait from scratch (SLSQP, several starts) and write it.
@@ -67,21 +78,35 @@ def design(step_length, speed, step_width, extra, out, starts, seed, jobs, as_js
     params = GaitParams(**kw)
     maxiter = 400
     console = Console(stderr=True)
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                  TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console,
-                  transient=False) as prog:
-        tasks = [prog.add_task(f"start {i}", total=maxiter, info="waiting")
-                 for i in range(starts)] if 1 <= starts <= 32 else []
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=False,
+    ) as prog:
+        tasks = (
+            [prog.add_task(f"start {i}", total=maxiter, info="waiting") for i in range(starts)]
+            if 1 <= starts <= 32
+            else []
+        )
 
         def cb(ev: str, i: int, it: int, cost: float, viol: float) -> None:
             if not tasks:
                 return
             if ev == "iter":
-                prog.update(tasks[i], completed=it,
-                            info=f"it {it:3d}  cost {cost:9.2f}  violation {viol:.1e}")
+                prog.update(
+                    tasks[i],
+                    completed=it,
+                    info=f"it {it:3d}  cost {cost:9.2f}  violation {viol:.1e}",
+                )
             elif ev == "done":
-                prog.update(tasks[i], completed=maxiter,
-                            info=f"done: {it} it, cost {cost:.2f}, violation {viol:.1e}")
+                prog.update(
+                    tasks[i],
+                    completed=maxiter,
+                    info=f"done: {it} it, cost {cost:.2f}, violation {viol:.1e}",
+                )
             elif ev == "refine":
                 prog.console.print(f"re-solving start {i} with twice the samples")
 
@@ -91,10 +116,12 @@ def design(step_length, speed, step_width, extra, out, starts, seed, jobs, as_js
     if as_json:
         click.echo(json.dumps(_summary(g, path)))
     else:
-        click.echo(f"wrote {path}: cost {m['cost']:.2f} N²m·s/m, ZMP margin "
-                   f"{m['zmp_margin'] * 100:.2f} cm, friction ratio {m['friction_ratio']:.3f}, "
-                   f"clearance {m['swing_clearance'] * 100:.2f} cm, "
-                   f"{g.design['wall_time']:.1f} s")
+        click.echo(
+            f"wrote {path}: cost {m['cost']:.2f} N²m·s/m, ZMP margin "
+            f"{m['zmp_margin'] * 100:.2f} cm, friction ratio {m['friction_ratio']:.3f}, "
+            f"clearance {m['swing_clearance'] * 100:.2f} cm, "
+            f"{g.design['wall_time']:.1f} s"
+        )
 
 
 def _load(file: str | None):
@@ -110,25 +137,52 @@ def _summary(g, path=None) -> dict:
     out = {"file": str(path) if path is not None else None}
     out.update(m)
     out["theta_increasing"] = bool(m["theta_monotonic"] and g.direction > 0)
-    out["design"] = {k: g.design.get(k) for k in ("solver", "starts", "seed", "chosen_start",
-                                                  "start_costs", "wall_time")}
+    out["design"] = {
+        k: g.design.get(k)
+        for k in ("solver", "starts", "seed", "chosen_start", "start_costs", "wall_time")
+    }
     return out
 
 
 _SHOW = (
-    ("step_length", "m"), ("step_width", "m"), ("duration", "s"), ("speed", "m/s"),
-    ("cost", "N² m s / m"), ("zmp_margin", "m"), ("friction_ratio", ""),
-    ("stance_friction_ratio", ""), ("impulse_friction_ratio", ""), ("swing_clearance", "m"),
-    ("swing_min_height", "m"), ("swing_apex", "m"), ("feet_gap_min", "m"),
-    ("periodicity_residual", ""), ("released", ""), ("release_speed_min", "m/s"),
-    ("theta_i", "rad"), ("theta_f", "rad"), ("theta_direction", ""), ("theta_monotonic", ""),
-    ("theta_increasing", ""), ("theta_rate_min", "rad/s"),
-    ("phase_slope_max", "rad/rad"), ("impulse_normal", "N s"),
-    ("impulse_cop_margin", "m"), ("impact_energy_ratio", ""), ("impact_energy_loss", "J"),
-    ("torque_peak", "N m"), ("torque_peak_joint", ""),
-    ("torque_rms", "N m"), ("joint_speed_peak", "rad/s"), ("joint_limit_margin", "rad"),
-    ("torso_tilt_max", "rad"), ("torso_yaw_max", "rad"), ("knee_min", "rad"),
-    ("normal_force_min", "N"), ("stance_yaw_moment_max", "N m"), ("feasible", ""),
+    ("step_length", "m"),
+    ("step_width", "m"),
+    ("duration", "s"),
+    ("speed", "m/s"),
+    ("cost", "N² m s / m"),
+    ("zmp_margin", "m"),
+    ("friction_ratio", ""),
+    ("stance_friction_ratio", ""),
+    ("impulse_friction_ratio", ""),
+    ("swing_clearance", "m"),
+    ("swing_min_height", "m"),
+    ("swing_apex", "m"),
+    ("feet_gap_min", "m"),
+    ("periodicity_residual", ""),
+    ("released", ""),
+    ("release_speed_min", "m/s"),
+    ("theta_i", "rad"),
+    ("theta_f", "rad"),
+    ("theta_direction", ""),
+    ("theta_monotonic", ""),
+    ("theta_increasing", ""),
+    ("theta_rate_min", "rad/s"),
+    ("phase_slope_max", "rad/rad"),
+    ("impulse_normal", "N s"),
+    ("impulse_cop_margin", "m"),
+    ("impact_energy_ratio", ""),
+    ("impact_energy_loss", "J"),
+    ("torque_peak", "N m"),
+    ("torque_peak_joint", ""),
+    ("torque_rms", "N m"),
+    ("joint_speed_peak", "rad/s"),
+    ("joint_limit_margin", "rad"),
+    ("torso_tilt_max", "rad"),
+    ("torso_yaw_max", "rad"),
+    ("knee_min", "rad"),
+    ("normal_force_min", "N"),
+    ("stance_yaw_moment_max", "N m"),
+    ("feasible", ""),
 )
 
 

@@ -45,40 +45,65 @@ class StartOutcome:
     result: SolveResult
 
 
-def _run_start(params: dict, robot: dict, index: int, seed: int, starts: int,
-               progress: Progress | None, maxiter: int) -> StartOutcome:
+def _run_start(
+    params: dict,
+    robot: dict,
+    index: int,
+    seed: int,
+    starts: int,
+    progress: Progress | None,
+    maxiter: int,
+) -> StartOutcome:
     p = GaitParams.from_dict(params)
     problem = GaitProblem(p, RobotParams.from_dict(robot), cost_scale=COST_SCALE)
     shape = shapes(starts, seed)[index]
     x0 = starting_point(problem.chain, p, shape)
     cb = None
     if progress is not None:
+
         def cb(it: int, cost: float, viol: float) -> None:
             progress("iter", index, it, cost, viol)
+
     r = solve(problem, x0, maxiter=maxiter, progress=cb)
     return StartOutcome(index, shape.__dict__, r)
-
-
 
 
 def start_point(point: dict) -> StartOutcome:
     """One start of the design as a sweep point (`analysis.sweep`): ``params``, ``robot``
     (dicts), ``index``, ``seed``, ``starts``, ``maxiter``. Its iterations are not reported
     while it runs (workers are other processes); the sweep reports each start as it ends."""
-    return _run_start(point["params"], point["robot"], point["index"], point["seed"],
-                      point["starts"], None, point["maxiter"])
+    return _run_start(
+        point["params"],
+        point["robot"],
+        point["index"],
+        point["seed"],
+        point["starts"],
+        None,
+        point["maxiter"],
+    )
 
 
-def gait_from_x(problem: GaitProblem, x: np.ndarray, design: dict | None = None
-                ) -> ReferenceGait:
+def gait_from_x(problem: GaitProblem, x: np.ndarray, design: dict | None = None) -> ReferenceGait:
     """The `ReferenceGait` of the variables ``x`` of ``problem`` (metrics not yet filled)."""
-    return ReferenceGait(problem.coefficients(x), problem.T, problem.params.to_dict(),
-                         robot=problem.robot.to_dict(), variables=x, design=design)
+    return ReferenceGait(
+        problem.coefficients(x),
+        problem.T,
+        problem.params.to_dict(),
+        robot=problem.robot.to_dict(),
+        variables=x,
+        design=design,
+    )
 
 
-def design(params: GaitParams | None = None, robot: RobotParams | None = None, starts: int = 4,
-           seed: int = 0, jobs: int = 1, maxiter: int = 400,
-           progress: Progress | None = None) -> ReferenceGait:
+def design(
+    params: GaitParams | None = None,
+    robot: RobotParams | None = None,
+    starts: int = 4,
+    seed: int = 0,
+    jobs: int = 1,
+    maxiter: int = 400,
+    progress: Progress | None = None,
+) -> ReferenceGait:
     """Design the gait; see the module docstring. Raises `SolverFailure` when no start
     meets every constraint on the dense re-check."""
     p = GaitParams() if params is None else params
@@ -131,11 +156,15 @@ def design(params: GaitParams | None = None, robot: RobotParams | None = None, s
             f"gait design found no gait meeting every constraint from {starts} starts "
             f"(best: cost {worst.cost:.1f}, violation {worst.violation:.2e}, "
             f"{worst.message}); try other --step-length/--speed or more --starts",
-            params=pd, costs=[o.result.cost for o in outcomes])
+            params=pd,
+            costs=[o.result.cost for o in outcomes],
+        )
     s_grid = np.linspace(0.0, 1.0, 201)
     q_best = gait.state_at_s(s_grid)[0]
-    spread = [float(np.abs(gait_from_x(problem, o.result.x).state_at_s(s_grid)[0]
-                           - q_best).max()) for o in sorted(outcomes, key=lambda o: o.index)]
+    spread = [
+        float(np.abs(gait_from_x(problem, o.result.x).state_at_s(s_grid)[0] - q_best).max())
+        for o in sorted(outcomes, key=lambda o: o.index)
+    ]
     gait.design = {
         "solver": "scipy SLSQP, forward-difference Jacobians, best feasible iterate",
         "starts": starts,
@@ -145,11 +174,9 @@ def design(params: GaitParams | None = None, robot: RobotParams | None = None, s
         "variables": int(problem.bounds[0].size),
         "constraints": int(problem.evaluate(chosen.result.x).ineq.size + 6),
         "start_costs": [o.result.cost for o in sorted(outcomes, key=lambda o: o.index)],
-        "start_objectives": [o.result.objective for o in sorted(outcomes,
-                                                                key=lambda o: o.index)],
+        "start_objectives": [o.result.objective for o in sorted(outcomes, key=lambda o: o.index)],
         "start_feasible": [o.result.feasible for o in sorted(outcomes, key=lambda o: o.index)],
-        "start_iterations": [o.result.iterations for o in sorted(outcomes,
-                                                                 key=lambda o: o.index)],
+        "start_iterations": [o.result.iterations for o in sorted(outcomes, key=lambda o: o.index)],
         "start_seconds": [o.result.seconds for o in sorted(outcomes, key=lambda o: o.index)],
         "start_max_dq_to_chosen": spread,
         "sampled_cost": chosen.result.cost,
@@ -169,8 +196,12 @@ def _versions() -> dict:
     import pinocchio
     import scipy
 
-    return {"python": platform.python_version(), "numpy": np.__version__,
-            "scipy": scipy.__version__, "pinocchio": pinocchio.__version__}
+    return {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "pinocchio": pinocchio.__version__,
+    }
 
 
 def _parallel(pd, rd, seed, starts, jobs, maxiter, progress) -> list[StartOutcome]:
@@ -184,14 +215,26 @@ def _parallel(pd, rd, seed, starts, jobs, maxiter, progress) -> list[StartOutcom
         if progress is not None:
             progress("done", o.index, o.result.iterations, o.result.cost, o.result.violation)
 
-    recs = run_sweep(start_point, [{"params": pd, "robot": rd, "index": i, "seed": seed,
-                                    "starts": starts, "maxiter": maxiter}
-                                   for i in range(starts)],
-                     jobs=min(jobs, starts), on_record=keep, label="gait design")
+    recs = run_sweep(
+        start_point,
+        [
+            {
+                "params": pd,
+                "robot": rd,
+                "index": i,
+                "seed": seed,
+                "starts": starts,
+                "maxiter": maxiter,
+            }
+            for i in range(starts)
+        ],
+        jobs=min(jobs, starts),
+        on_record=keep,
+        label="gait design",
+    )
     bad = [r for r in recs if "error" in r]
     if bad:
-        raise SolverFailure(f"gait design: {len(bad)} of {starts} starts failed: "
-                            f"{bad[0]['error']}")
+        raise SolverFailure(f"gait design: {len(bad)} of {starts} starts failed: {bad[0]['error']}")
     return sorted((r["result"] for r in recs), key=lambda o: o.index)
 
 
@@ -203,6 +246,9 @@ def compare(a: ReferenceGait, b: ReferenceGait, n: int = 401) -> dict:
     qa, dqa, _ = a.state_at_s(s)
     qb, dqb, _ = b.state_at_s(s)
     ca, cb = a.metrics.get("cost", np.nan), b.metrics.get("cost", np.nan)
-    return {"max_q": float(np.abs(qa - qb).max()), "max_dq": float(np.abs(dqa - dqb).max()),
-            "duration_rel": abs(a.duration - b.duration) / b.duration,
-            "cost_rel": abs(ca - cb) / abs(cb) if cb else float("nan")}
+    return {
+        "max_q": float(np.abs(qa - qb).max()),
+        "max_dq": float(np.abs(dqa - dqb).max()),
+        "duration_rel": abs(a.duration - b.duration) / b.duration,
+        "cost_rel": abs(ca - cb) / abs(cb) if cb else float("nan"),
+    }

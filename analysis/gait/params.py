@@ -100,12 +100,13 @@ class GaitParams:
             if not (ok and lo <= v <= hi):
                 u = f" {unit}" if unit else ""
                 raise InvalidInput(
-                    f"gait parameter {name}={v!r} out of range: valid {lo:g}..{hi:g}{u} "
-                    f"({meaning})"
+                    f"gait parameter {name}={v!r} out of range: valid {lo:g}..{hi:g}{u} ({meaning})"
                 )
         if self.samples % 2:
-            raise InvalidInput(f"gait parameter samples={self.samples} must be even "
-                               "(Simpson's rule on the samples)")
+            raise InvalidInput(
+                f"gait parameter samples={self.samples} must be even "
+                "(Simpson's rule on the samples)"
+            )
 
     @property
     def duration(self) -> float:

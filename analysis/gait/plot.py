@@ -14,14 +14,30 @@ from .._figures import pyplot, save
 
 #: the paper's coordinates, named (right stance)
 Q_NAMES = (
-    "q1 stance ankle yaw", "q2 stance ankle roll", "q3 stance ankle pitch", "q4 stance knee",
-    "q5 stance hip pitch", "q6 stance hip roll", "q7 stance hip yaw", "q8 swing hip yaw",
-    "q9 swing hip roll", "q10 swing hip pitch", "q11 swing knee", "q12 swing ankle pitch",
-    "q13 swing ankle roll", "q14 swing ankle yaw",
+    "q1 stance ankle yaw",
+    "q2 stance ankle roll",
+    "q3 stance ankle pitch",
+    "q4 stance knee",
+    "q5 stance hip pitch",
+    "q6 stance hip roll",
+    "q7 stance hip yaw",
+    "q8 swing hip yaw",
+    "q9 swing hip roll",
+    "q10 swing hip pitch",
+    "q11 swing knee",
+    "q12 swing ankle pitch",
+    "q13 swing ankle roll",
+    "q14 swing ankle yaw",
 )
 
-_STICK = ("stance_right_ankle_pitch", "stance_right_knee", "stance_right_hip_pitch",
-          "swing_left_hip_pitch", "swing_left_knee", "swing_left_ankle_pitch")
+_STICK = (
+    "stance_right_ankle_pitch",
+    "stance_right_knee",
+    "stance_right_hip_pitch",
+    "swing_left_hip_pitch",
+    "swing_left_knee",
+    "swing_left_ankle_pitch",
+)
 
 
 def plot_all(gait: ReferenceGait, out_dir: str | Path) -> list[Path]:
@@ -30,9 +46,13 @@ def plot_all(gait: ReferenceGait, out_dir: str | Path) -> list[Path]:
     if d.exists() and not d.is_dir():
         raise InvalidInput(f"plot directory {d} exists and is not a directory")
     d.mkdir(parents=True, exist_ok=True)
-    return [joint_paths(gait, d / "joint_paths.png"), zmp(gait, d / "zmp.png"),
-            stick_figure(gait, d / "stick_figure.png"), torques(gait, d / "torques.png"),
-            swing_foot(gait, d / "swing_foot.png")]
+    return [
+        joint_paths(gait, d / "joint_paths.png"),
+        zmp(gait, d / "zmp.png"),
+        stick_figure(gait, d / "stick_figure.png"),
+        torques(gait, d / "torques.png"),
+        swing_foot(gait, d / "swing_foot.png"),
+    ]
 
 
 def joint_paths(gait: ReferenceGait, path: Path) -> Path:
@@ -54,8 +74,10 @@ def joint_paths(gait: ReferenceGait, path: Path) -> Path:
         ax.set_xlabel("θ (rad)")
     for ax in axs[:, 0]:
         ax.set_ylabel("rad")
-    fig.suptitle(f"h_d(θ), θ from {gait.theta_i:.3f} to {gait.theta_f:.3f} rad "
-                 "(dashed: quadratic continuation past θ_f)")
+    fig.suptitle(
+        f"h_d(θ), θ from {gait.theta_i:.3f} to {gait.theta_f:.3f} rad "
+        "(dashed: quadratic continuation past θ_f)"
+    )
     return save(fig, path, 100)
 
 
@@ -68,8 +90,12 @@ def zmp(gait: ReferenceGait, path: Path) -> Path:
     z = gait.zmp(th)
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot([-a, a, a, -a, -a], [-b, -b, b, b, -b], "k", label="sole")
-    ax.plot([-a + m, a - m, a - m, -a + m, -a + m], [-b + m, -b + m, b - m, b - m, -b + m],
-            "k:", label=f"margin {m * 100:.0f} cm")
+    ax.plot(
+        [-a + m, a - m, a - m, -a + m, -a + m],
+        [-b + m, -b + m, b - m, b - m, -b + m],
+        "k:",
+        label=f"margin {m * 100:.0f} cm",
+    )
     sc = ax.scatter(z[:, 0], z[:, 1], c=np.linspace(0, 1, len(th)), s=4, cmap="viridis")
     ax.plot(*z[0], "go", label="start")
     ax.plot(*z[-1], "rs", label="end")
@@ -120,8 +146,9 @@ def stick_figure(gait: ReferenceGait, path: Path) -> Path:
         ax.grid(alpha=0.3)
     ax1.set_title("side view (solid: stance leg, dashed: swing leg; torso drawn upright)")
     ax2.set_title("front view")
-    fig.suptitle(f"one step: {gait.step_length:.2f} m in {gait.duration:.2f} s, "
-                 "s = 0 (purple) to 1 (yellow)")
+    fig.suptitle(
+        f"one step: {gait.step_length:.2f} m in {gait.duration:.2f} s, s = 0 (purple) to 1 (yellow)"
+    )
     return save(fig, path, 100)
 
 

@@ -44,9 +44,18 @@ N_VAR = 5 * N_Q  # q_f, q̇_f T and three via-points: 70
 YAW = np.array([0, 6, 7, 13])
 
 #: design margins beyond the acceptance thresholds (absorb what happens between samples)
-TIGHTEN = {"zmp": 0.002, "friction": 0.03, "clearance": 0.002, "limits": 0.01,
-           "torque": 0.02, "tilt": 0.005, "knee": 0.01, "gap": 0.002,
-           "height": 0.002, "slope": 0.1}
+TIGHTEN = {
+    "zmp": 0.002,
+    "friction": 0.03,
+    "clearance": 0.002,
+    "limits": 0.01,
+    "torque": 0.02,
+    "tilt": 0.005,
+    "knee": 0.01,
+    "gap": 0.002,
+    "height": 0.002,
+    "slope": 0.1,
+}
 
 #: the polynomial conditions: rows of A (power basis) for [q(0), q'(0), q(1), q'(1), vias]
 _COND_S = np.array([0.0, 0.0, 1.0, 1.0, *VIA_S])
@@ -91,8 +100,13 @@ class Evaluation:
 class GaitProblem:
     """The transcription of `GaitParams` into x -> (cost, eq, ineq)."""
 
-    def __init__(self, params: GaitParams, robot: RobotParams | None = None,
-                 chain: StanceChain | None = None, cost_scale: float = 1.0) -> None:
+    def __init__(
+        self,
+        params: GaitParams,
+        robot: RobotParams | None = None,
+        chain: StanceChain | None = None,
+        cost_scale: float = 1.0,
+    ) -> None:
         self.params = params
         self.robot = RobotParams() if robot is None else robot
         self.chain = StanceChain(self.robot) if chain is None else chain
@@ -125,8 +139,7 @@ class GaitProblem:
         self._zero6 = np.zeros(6)
         self._impact_cache: dict[bytes, ImpactMap] = {}
         self.direction = self._forward_theta_sign()
-        lo_x = np.concatenate([self.q_lo, np.full(N_Q, -10.0 * self.T),
-                               np.tile(self.q_lo, 3)])
+        lo_x = np.concatenate([self.q_lo, np.full(N_Q, -10.0 * self.T), np.tile(self.q_lo, 3)])
         hi_x = np.concatenate([self.q_hi, np.full(N_Q, 10.0 * self.T), np.tile(self.q_hi, 3)])
         self.bounds = (lo_x, hi_x)
 
@@ -148,7 +161,7 @@ class GaitProblem:
     @staticmethod
     def split(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         x = np.asarray(x, float)
-        return x[:N_Q], x[N_Q:2 * N_Q], x[2 * N_Q:].reshape(3, N_Q)
+        return x[:N_Q], x[N_Q : 2 * N_Q], x[2 * N_Q :].reshape(3, N_Q)
 
     def impact(self, q_f: np.ndarray) -> ImpactMap:
         key = np.asarray(q_f, float).tobytes()
@@ -200,8 +213,17 @@ class GaitProblem:
             Ms = d.oMf[sf]
             Ps[k] = Ms.translation
             Rs[k] = Ms.rotation
-        return {"Q": Q, "dQ": dQ, "ddQ": ddQ, "G": tau[:, 6:], "W": tau[:, :6], "Rt": Rt,
-                "Ps": Ps, "Rs": Rs, "impact": imp}
+        return {
+            "Q": Q,
+            "dQ": dQ,
+            "ddQ": ddQ,
+            "G": tau[:, 6:],
+            "W": tau[:, :6],
+            "Rt": Rt,
+            "Ps": Ps,
+            "Rs": Rs,
+            "impact": imp,
+        }
 
     def evaluate(self, x: np.ndarray) -> Evaluation:
         p = self.params
@@ -230,10 +252,15 @@ class GaitProblem:
         th_rate = self.direction * (dQ @ THETA_WEIGHTS)
         slope = p.phase_slope_max - TIGHTEN["slope"]
         ineq = [
-            (ax - zx) / ax, (ax + zx) / ax, (ay - zy) / ay, (ay + zy) / ay,
+            (ax - zx) / ax,
+            (ax + zx) / ax,
+            (ay - zy) / ay,
+            (ay + zy) / ay,
             (fz - p.normal_force_min) / self.weight,
             1.0 - (W[:, 0] ** 2 + W[:, 1] ** 2) / (fr * fzs) ** 2,
-            1.0 - (roll / tilt) ** 2, 1.0 - (pitch / tilt) ** 2, 1.0 - (yaw / yawm) ** 2,
+            1.0 - (roll / tilt) ** 2,
+            1.0 - (pitch / tilt) ** 2,
+            1.0 - (yaw / yawm) ** 2,
             ((cz[:, :, 2] - need[:, None]) / 0.02).ravel(),
             ((cz[:, :, 1] - side_min) / 0.05).ravel(),
             (1.0 - ((Q - self.q_mid) / self.q_half) ** 2).ravel(),
@@ -270,15 +297,22 @@ class GaitProblem:
         v_land = vs.linear + np.cross(vs.angular, rc)
         ineq += [
             (-vz_land - p.landing_speed) / 0.1,
-            1.0 - np.einsum("ij,ij->i", v_land, v_land) / p.landing_speed_max ** 2,
-            [lam[2] / (self.weight * 0.05), 1.0 - (lam[0] ** 2 + lam[1] ** 2) / (fr * lz) ** 2,
-             (bx - cx) / bx, (bx + cx) / bx, (by - cy) / by, (by + cy) / by],
+            1.0 - np.einsum("ij,ij->i", v_land, v_land) / p.landing_speed_max**2,
+            [
+                lam[2] / (self.weight * 0.05),
+                1.0 - (lam[0] ** 2 + lam[1] ** 2) / (fr * lz) ** 2,
+                (bx - cx) / bx,
+                (bx + cx) / bx,
+                (by - cy) / by,
+                (by + cy) / by,
+            ],
             (vz_rel - p.release_speed) / 0.1,
         ]
         ineq_v = np.concatenate(ineq)
         cost = float(self.simpson @ np.einsum("ij,ij->i", G, G)) * T / p.step_length
         ddQ = S["ddQ"]
-        reg = p.smoothing * float(self.simpson @ np.einsum("ij,ij->i", ddQ, ddQ)) * T \
-            / p.step_length
+        reg = (
+            p.smoothing * float(self.simpson @ np.einsum("ij,ij->i", ddQ, ddQ)) * T / p.step_length
+        )
         viol = max(float(np.abs(eq).max()), float(max(0.0, -ineq_v.min())))
         return Evaluation((cost + reg) / self.cost_scale, eq, ineq_v, cost, viol)

@@ -94,8 +94,13 @@ class CachedProgram:
         return J
 
 
-def solve(problem: GaitProblem, x0: np.ndarray, maxiter: int = 400, ftol: float = 1e-10,
-          progress: Callable[[int, float, float], None] | None = None) -> SolveResult:
+def solve(
+    problem: GaitProblem,
+    x0: np.ndarray,
+    maxiter: int = 400,
+    ftol: float = 1e-10,
+    progress: Callable[[int, float, float], None] | None = None,
+) -> SolveResult:
     """SLSQP from ``x0``; returns the best feasible iterate (or the last one if none was)."""
     scale = np.concatenate([np.full(14, 0.5), np.full(14, 1.0), np.full(42, 0.5)])
     prog = CachedProgram(problem, scale)
@@ -114,18 +119,35 @@ def solve(problem: GaitProblem, x0: np.ndarray, maxiter: int = 400, ftol: float 
 
     cons = [
         {"type": "eq", "fun": lambda z: prog.value(z).eq, "jac": lambda z: prog.jacobian(z)[1]},
-        {"type": "ineq", "fun": lambda z: prog.value(z).ineq,
-         "jac": lambda z: prog.jacobian(z)[2]},
+        {"type": "ineq", "fun": lambda z: prog.value(z).ineq, "jac": lambda z: prog.jacobian(z)[2]},
     ]
     t0 = time.perf_counter()
-    res = minimize(lambda z: prog.value(z).f, z0, jac=lambda z: prog.jacobian(z)[0],
-                   method="SLSQP", bounds=bounds, constraints=cons, callback=cb,
-                   options={"maxiter": maxiter, "ftol": ftol})
+    res = minimize(
+        lambda z: prog.value(z).f,
+        z0,
+        jac=lambda z: prog.jacobian(z)[0],
+        method="SLSQP",
+        bounds=bounds,
+        constraints=cons,
+        callback=cb,
+        options={"maxiter": maxiter, "ftol": ftol},
+    )
     secs = time.perf_counter() - t0
     if prog.best_x is not None:
         x, feas = prog.best_x, True
     else:
         x, feas = np.asarray(res.x) * scale, False
     ev = problem.evaluate(x)
-    return SolveResult(x, ev.cost, ev.f * problem.cost_scale, ev.violation, feas, int(res.nit),
-                       prog.n_eval, prog.n_jac, secs, str(res.message), hist)
+    return SolveResult(
+        x,
+        ev.cost,
+        ev.f * problem.cost_scale,
+        ev.violation,
+        feas,
+        int(res.nit),
+        prog.n_eval,
+        prog.n_jac,
+        secs,
+        str(res.message),
+        hist,
+    )

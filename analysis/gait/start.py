@@ -36,23 +36,33 @@ class StepShape:
 
     @classmethod
     def draw(cls, rng: np.random.Generator) -> StepShape:
-        return cls(z_end=rng.uniform(0.74, 0.79), z_rise=rng.uniform(0.0, 0.04),
-                   sway=rng.uniform(0.0, 0.06), apex=rng.uniform(0.035, 0.07),
-                   x_shift=rng.uniform(-0.04, 0.04))
+        return cls(
+            z_end=rng.uniform(0.74, 0.79),
+            z_rise=rng.uniform(0.0, 0.04),
+            sway=rng.uniform(0.0, 0.06),
+            apex=rng.uniform(0.035, 0.07),
+            x_shift=rng.uniform(-0.04, 0.04),
+        )
 
 
 def _targets(p: GaitParams, shape: StepShape, s: float) -> tuple[np.ndarray, np.ndarray]:
     L, w = p.step_length, p.step_width
     bump = 4.0 * s * (1.0 - s)
-    pelvis = np.array([-L / 2 + shape.x_shift + L * s, w / 2 - shape.sway * bump,
-                       shape.z_end + shape.z_rise * bump])
+    pelvis = np.array(
+        [
+            -L / 2 + shape.x_shift + L * s,
+            w / 2 - shape.sway * bump,
+            shape.z_end + shape.z_rise * bump,
+        ]
+    )
     smooth = s * s * (3.0 - 2.0 * s)
     swing = np.array([-L + 2.0 * L * smooth, w, shape.apex * bump])
     return pelvis, swing
 
 
-def inverse_kinematics(chain: StanceChain, pelvis: np.ndarray, swing: np.ndarray,
-                       q0: np.ndarray) -> np.ndarray:
+def inverse_kinematics(
+    chain: StanceChain, pelvis: np.ndarray, swing: np.ndarray, q0: np.ndarray
+) -> np.ndarray:
     """Joint angles putting the upright torso at ``pelvis`` and the flat swing sole at
     ``swing`` (stance sole at the identity), nearest to ``q0`` in the null space."""
     m, d = chain.model, chain.model.createData()
@@ -62,9 +72,15 @@ def inverse_kinematics(chain: StanceChain, pelvis: np.ndarray, swing: np.ndarray
     def res(q: np.ndarray) -> np.ndarray:
         pin.framesForwardKinematics(m, d, np.concatenate([base, q]))
         Mt, Ms = d.oMf[chain.torso_frame], d.oMf[chain.swing_sole_frame]
-        return np.concatenate([Mt.translation - pelvis, pin.log3(Mt.rotation),
-                               Ms.translation - swing, pin.log3(Ms.rotation),
-                               1e-3 * (q - ref)])
+        return np.concatenate(
+            [
+                Mt.translation - pelvis,
+                pin.log3(Mt.rotation),
+                Ms.translation - swing,
+                pin.log3(Ms.rotation),
+                1e-3 * (q - ref),
+            ]
+        )
 
     sol = least_squares(res, ref, method="lm", xtol=1e-12, ftol=1e-12)
     return sol.x

@@ -20,8 +20,9 @@ _LEG_RADIUS = 0.03
 
 def _torso_corners() -> np.ndarray:
     dx, dy, dz = _TORSO_BOX
-    return np.array([[sx * dx / 2, sy * dy / 2, z] for sx in (-1, 1) for sy in (-1, 1)
-                     for z in (0.0, dz)])
+    return np.array(
+        [[sx * dx / 2, sy * dy / 2, z] for sx in (-1, 1) for sy in (-1, 1) for z in (0.0, dz)]
+    )
 
 
 _CORNERS = _torso_corners()
@@ -44,9 +45,10 @@ class BodyCheck:
         reach = np.zeros(m.njoints)
         for jid in range(2, m.njoints):  # 1: the free flyer, at the base origin
             reach[jid] = reach[m.parents[jid]] + np.linalg.norm(m.jointPlacements[jid].translation)
-        self.ids = tuple((side, tuple(m.getJointId(f"{side}_{j}")
-                                      for j in ("hip_pitch", "knee", "ankle_pitch")))
-                         for side in SIDES)
+        self.ids = tuple(
+            (side, tuple(m.getJointId(f"{side}_{j}") for j in ("hip_pitch", "knee", "ankle_pitch")))
+            for side in SIDES
+        )
         self.reach = reach
         self.torso_reach = float(np.linalg.norm(_CORNERS, axis=1).max())
         self.q = np.empty(m.nq)
@@ -75,8 +77,10 @@ class BodyCheck:
                 q[7:] = self.qj
                 pin.forwardKinematics(self.model, self.data, q)
                 oMi = self.data.oMi
-            z = [oMi[j].translation[2] if n else np.inf
-                 for j, n in zip((hip, knee, ankle), near, strict=True)]
+            z = [
+                oMi[j].translation[2] if n else np.inf
+                for j, n in zip((hip, knee, ankle), near, strict=True)
+            ]
             if min(z[0], z[1]) < _LEG_RADIUS:
                 out.add(f"{side}_thigh")
             if min(z[1], z[2]) < _LEG_RADIUS:

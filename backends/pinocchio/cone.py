@@ -54,8 +54,15 @@ class PinConeSolver:
     """One of Pinocchio's cone solvers for up to ``n_points`` contact points on ``joints``
     (the joint each point is attached to; only used to build valid constraint models)."""
 
-    def __init__(self, model: pin.Model, kind: str, joints: list[int], mu: float,
-                 tol: float, max_iterations: int) -> None:
+    def __init__(
+        self,
+        model: pin.Model,
+        kind: str,
+        joints: list[int],
+        mu: float,
+        tol: float,
+        max_iterations: int,
+    ) -> None:
         if kind not in CONE_SOLVERS:
             raise InvalidInput(f"unknown cone solver {kind!r}; valid: {', '.join(CONE_SOLVERS)}")
         self.kind = kind
@@ -118,12 +125,22 @@ class PinConeSolver:
         solver.solve(delassus, np.ascontiguousarray(p.g), cms, cds, self._settings, result)
         lam = np.array(result.retrieveConstraintImpulses(), float).reshape(k, 3)
         if not np.all(np.isfinite(lam)):
-            raise SolverFailure(f"pinocchio {self.kind} returned non-finite impulses",
-                                G=p.G.copy(), g=p.g.copy(), R=p.R.copy(), mu=p.mu.copy())
+            raise SolverFailure(
+                f"pinocchio {self.kind} returned non-finite impulses",
+                G=p.G.copy(),
+                g=p.g.copy(),
+                R=p.R.copy(),
+                mu=p.mu.copy(),
+            )
         # impulses below the solver's tolerance are round-off of separating contacts
         scale = max(float(np.max(np.abs(lam[:, 2]), initial=0.0)), 1e-300)
         lam[lam[:, 2] <= self.tol * scale] = 0.0
         sliding = sliding_flags(p, lam)
-        return ConeSolution(lam, sliding, int(result.iterations), bool(result.converged),
-                            float(result.complementarity),
-                            float(max(result.primal_feasibility, result.dual_feasibility)))
+        return ConeSolution(
+            lam,
+            sliding,
+            int(result.iterations),
+            bool(result.converged),
+            float(result.complementarity),
+            float(max(result.primal_feasibility, result.dual_feasibility)),
+        )

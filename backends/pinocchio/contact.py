@@ -57,8 +57,9 @@ class SoleCorners:
         S = (_EPS.reshape(9, 3) @ r.T).T.reshape(N_CORNERS, 3, 3)
         Jrep = Jf[self._foot]
         J = Jrep[:, :3] + S @ Jrep[:, 3:]
-        centres = np.array([data.oMf[self.sole_frames[0]].translation,
-                            data.oMf[self.sole_frames[1]].translation])
+        centres = np.array(
+            [data.oMf[self.sole_frames[0]].translation, data.oMf[self.sole_frames[1]].translation]
+        )
         return P, J, centres
 
 
@@ -78,8 +79,9 @@ def all_corners_problem(fm: FloatingModel, state, dt: float = 1e-3, friction: fl
     _, Jc, _ = SoleCorners(fm).evaluate(d)
     J = Jc.reshape(3 * N_CORNERS, m.nv)
     G = J @ Minv @ J.T
-    return ContactProblem(0.5 * (G + G.T), J @ v_free, np.full(N_CORNERS, friction),
-                          np.zeros(3 * N_CORNERS))
+    return ContactProblem(
+        0.5 * (G + G.T), J @ v_free, np.full(N_CORNERS, friction), np.zeros(3 * N_CORNERS)
+    )
 
 
 # ---------------------------------------------------------------------- the lean rigid step
@@ -101,8 +103,9 @@ class RigidStepNumpy:
     exact solution, as with the least-squares solve it replaces).
     """
 
-    def __init__(self, nv: int, D: np.ndarray, mu: float, threshold: float,
-                 correction: float) -> None:
+    def __init__(
+        self, nv: int, D: np.ndarray, mu: float, threshold: float, correction: float
+    ) -> None:
         self.nv, self.D, self.m = nv, np.ascontiguousarray(D, float), D.shape[1]
         self.mu, self.threshold, self.correction = float(mu), float(threshold), float(correction)
         # set by the plant: corners in the foot frame (4, 3), sole centres in the foot frame
@@ -140,8 +143,12 @@ class RigidStepNumpy:
             Jn8[s] = Jf[2] + r[s, 1:2] * Jf[3] - r[s, 0:1] * Jf[4]
         self.P = P
         off = self.sole_offset
-        self.centres = np.array([off[f, 0] * R[:, 0] + off[f, 1] * R[:, 1] + off[f, 2] * R[:, 2]
-                                 + t for f, (R, t) in enumerate(((Rr, tr), (Rl, tl)))])
+        self.centres = np.array(
+            [
+                off[f, 0] * R[:, 0] + off[f, 1] * R[:, 1] + off[f, 2] * R[:, 2] + t
+                for f, (R, t) in enumerate(((Rr, tr), (Rl, tl)))
+            ]
+        )
         z = P[:, 2]
         vn = dgemv(1.0, Jn8, self.v_free)
         active = z + dt * np.minimum(vn, 0.0) <= self.threshold
@@ -229,8 +236,9 @@ class RigidStepNumpy:
             if fix.any() and np.max(np.abs(z_end[fix])) > 1e-10:
                 rows = 3 * np.flatnonzero(fix) + 2
                 y = psd_solve(self._G[rows[:, None], rows], -self.correction * z_end[fix] / dt)
-                v_pos = dgemv(1.0, np.asfortranarray(self._MinvJT[:, rows]), y, beta=1.0,
-                              y=v_new.copy())
+                v_pos = dgemv(
+                    1.0, np.asfortranarray(self._MinvJT[:, rows]), y, beta=1.0, y=v_new.copy()
+                )
         forces = np.zeros((N_CORNERS, 3))
         forces[self.idx] = imp / self._dt
         return forces, v_new, v_pos
@@ -252,7 +260,7 @@ def _pyramid(G, g, D, mu, k):
     A[k:K, :k] = bn.reshape(k * m, k)  # [i, a, j]
     H0 = Gr[:, 0, :, 0, None] * D[0] + Gr[:, 0, :, 1, None] * D[1]  # [i, j, l], s = 0
     H1 = Gr[:, 1, :, 0, None] * D[0] + Gr[:, 1, :, 1, None] * D[1]  # s = 1
-    bb = (D[0][None, :, None, None] * H0[:, None] + D[1][None, :, None, None] * H1[:, None])
+    bb = D[0][None, :, None, None] * H0[:, None] + D[1][None, :, None, None] * H1[:, None]
     A[k:K, k:K] = bb.reshape(k * m, k * m)  # [i, a, j, l]
     for i in range(k):
         A[k + m * i : k + m * (i + 1), K + i] = 1.0

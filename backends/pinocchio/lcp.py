@@ -152,8 +152,9 @@ def lemke(
     c = np.asarray(c, float)
     n = c.shape[0]
     if A.shape != (n, n) or not np.isfinite(A.sum() + c.sum()):
-        raise SolverFailure(f"LCP data not finite or mis-shaped: M {A.shape}, q {c.shape}",
-                            M=A.copy(), q=c.copy())
+        raise SolverFailure(
+            f"LCP data not finite or mis-shaped: M {A.shape}, q {c.shape}", M=A.copy(), q=c.copy()
+        )
     if n == 0 or c.min() >= 0.0:
         return LemkeResult(np.zeros(n), c.copy(), np.zeros(n, bool), 0, False)
     cap = 50 * n + 100 if max_pivots is None else max_pivots
@@ -174,8 +175,9 @@ def lemke(
                 total += e.pivots
     for cover in _covers(n):
         try:
-            z, w, basis, piv = _lemke_run(A, c, *_cold_start(c, cover, pivot_tol), cap, tol,
-                                          pivot_tol)
+            z, w, basis, piv = _lemke_run(
+                A, c, *_cold_start(c, cover, pivot_tol), cap, tol, pivot_tol
+            )
         except _RunFailed as e:
             errors.append(str(e))
             total += e.pivots
@@ -311,7 +313,8 @@ def _lemke_run_compiled(A, c, basic, Binv, x, d, r, cap, tol, pivot_tol):
     pivots, operation for operation (same BLAS calls, same tie and lexicographic rules);
     the terminal checks are `_finish`'s, compiled but for its rare tableau fallback."""
     status, got, pivots = _lemke_kernel.lemke_run(
-        np.asfortranarray(A), c, basic, Binv, x, d, r, cap, tol, pivot_tol, A, _finish)
+        np.asfortranarray(A), c, basic, Binv, x, d, r, cap, tol, pivot_tol, A, _finish
+    )
     if status == _lemke_kernel.SOLVED:
         return (*got, pivots)
     if status == _lemke_kernel.INFEASIBLE:
@@ -489,8 +492,9 @@ def solve_pyramid(
     imp = np.column_stack([lam_t, res.z[:k]])
     # γ is the sliding speed (in the pyramid's metric): positive exactly when sliding
     sliding = (imp[:, 2] > 0) & (res.z[k + k * m :] > 1e-7 * max(float(np.abs(c).max()), 1e-12))
-    return PyramidSolution(imp, sliding, _to_contact_layout(res.basis, k, m), res.pivots,
-                           res.warm, (A, c), res.z)
+    return PyramidSolution(
+        imp, sliding, _to_contact_layout(res.basis, k, m), res.pivots, res.warm, (A, c), res.z
+    )
 
 
 _LAYOUT: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}

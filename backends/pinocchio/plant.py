@@ -89,8 +89,7 @@ except ImportError:  # not built: the numpy step is used
 if _STEP_API != 3:  # not built, or a stale build
     _RigidStepCompiled = _foot_wrenches_compiled = None
 _RigidStep = RigidStepNumpy if _RigidStepCompiled is None else _RigidStepCompiled
-_foot_wrenches = (foot_wrenches_numpy if _foot_wrenches_compiled is None
-                  else _foot_wrenches_compiled)
+_foot_wrenches = foot_wrenches_numpy if _foot_wrenches_compiled is None else _foot_wrenches_compiled
 #: which implementation of the rigid-ground step runs: "compiled" or "numpy"
 RIGID_STEP = "numpy" if _RigidStepCompiled is None else "compiled"
 
@@ -129,37 +128,106 @@ class PinocchioPlant(Plant):
 
     name: ClassVar[str] = "pinocchio"
     capabilities: ClassVar[frozenset[str]] = frozenset(
-        {"rigid_contact", "soft_contact", "snapshot", "contact_points", "forward_dynamics",
-         "body_contacts", "kinematics", "external_wrench"}
+        {
+            "rigid_contact",
+            "soft_contact",
+            "snapshot",
+            "contact_points",
+            "forward_dynamics",
+            "body_contacts",
+            "kinematics",
+            "external_wrench",
+        }
     )
     option_specs: ClassVar[tuple[OptionSpec, ...]] = (
-        OptionSpec("contact_solver", "choice", "lemke", "contact solver: Lemke on the friction "
-                   "pyramid, or Pinocchio's PGS/ADMM on the exact cone",
-                   choices=("lemke", *CONE_SOLVERS)),
-        OptionSpec("friction_edges", "int", 4, "edges of the friction pyramid (Lemke only)",
-                   low=3),
-        OptionSpec("contact_threshold", "float", 5e-4, "predicted height (m) under which a "
-                   "corner enters the contact problem", low=0.0, high=0.1),
-        OptionSpec("penetration_correction", "float", 1.0, "fraction of the end-of-step height "
-                   "error removed by the position projection (rigid ground)", low=0.0, high=1.0),
-        OptionSpec("lcp_tolerance", "float", 1e-9, "relative feasibility tolerance of Lemke's "
-                   "answer", low=0.0, high=1e-3),
-        OptionSpec("lcp_max_pivots", "int", None, "pivot cap per Lemke run (None: 50 n + 100)",
-                   low=1, nullable=True),
-        OptionSpec("warm_start", "bool", True, "start from the previous step's basis (Lemke) "
-                   "or impulses (cone solvers)"),
-        OptionSpec("cone_tolerance", "float", 1e-10, "tolerance of the cone solvers",
-                   low=0.0, high=1e-3),
-        OptionSpec("cone_max_iterations", "int", None, "iteration cap of the cone solvers "
-                   "(None: max(solver_iterations, 1000))", low=1, nullable=True),
-        OptionSpec("soft_integration", "choice", "implicit", "soft-ground forces: implicit "
-                   "(backward Euler) or explicit", choices=("implicit", "explicit")),
-        OptionSpec("soft_tangential_stiffness", "float", None, "tangential spring of the soft "
-                   "ground per corner, N/m (None: the normal one)", low=0.0, nullable=True),
-        OptionSpec("soft_tangential_damping", "float", None, "tangential damper of the soft "
-                   "ground per corner, N s/m (None: the normal one)", low=0.0, nullable=True),
-        OptionSpec("gravity_direction", "any", None, "unit vector of gravity in world, None for "
-                   "(0, 0, -1): a non-zero 3-vector or None"),
+        OptionSpec(
+            "contact_solver",
+            "choice",
+            "lemke",
+            "contact solver: Lemke on the friction "
+            "pyramid, or Pinocchio's PGS/ADMM on the exact cone",
+            choices=("lemke", *CONE_SOLVERS),
+        ),
+        OptionSpec("friction_edges", "int", 4, "edges of the friction pyramid (Lemke only)", low=3),
+        OptionSpec(
+            "contact_threshold",
+            "float",
+            5e-4,
+            "predicted height (m) under which a corner enters the contact problem",
+            low=0.0,
+            high=0.1,
+        ),
+        OptionSpec(
+            "penetration_correction",
+            "float",
+            1.0,
+            "fraction of the end-of-step height "
+            "error removed by the position projection (rigid ground)",
+            low=0.0,
+            high=1.0,
+        ),
+        OptionSpec(
+            "lcp_tolerance",
+            "float",
+            1e-9,
+            "relative feasibility tolerance of Lemke's answer",
+            low=0.0,
+            high=1e-3,
+        ),
+        OptionSpec(
+            "lcp_max_pivots",
+            "int",
+            None,
+            "pivot cap per Lemke run (None: 50 n + 100)",
+            low=1,
+            nullable=True,
+        ),
+        OptionSpec(
+            "warm_start",
+            "bool",
+            True,
+            "start from the previous step's basis (Lemke) or impulses (cone solvers)",
+        ),
+        OptionSpec(
+            "cone_tolerance", "float", 1e-10, "tolerance of the cone solvers", low=0.0, high=1e-3
+        ),
+        OptionSpec(
+            "cone_max_iterations",
+            "int",
+            None,
+            "iteration cap of the cone solvers (None: max(solver_iterations, 1000))",
+            low=1,
+            nullable=True,
+        ),
+        OptionSpec(
+            "soft_integration",
+            "choice",
+            "implicit",
+            "soft-ground forces: implicit (backward Euler) or explicit",
+            choices=("implicit", "explicit"),
+        ),
+        OptionSpec(
+            "soft_tangential_stiffness",
+            "float",
+            None,
+            "tangential spring of the soft ground per corner, N/m (None: the normal one)",
+            low=0.0,
+            nullable=True,
+        ),
+        OptionSpec(
+            "soft_tangential_damping",
+            "float",
+            None,
+            "tangential damper of the soft ground per corner, N s/m (None: the normal one)",
+            low=0.0,
+            nullable=True,
+        ),
+        OptionSpec(
+            "gravity_direction",
+            "any",
+            None,
+            "unit vector of gravity in world, None for (0, 0, -1): a non-zero 3-vector or None",
+        ),
     )
     #: Walking the flat-foot laws (`analysis.walking.walk`), measured with `wang2012`,
     #: M1(1,1) = 2, 20 steps from 5 starts (the gait's, q2 ± 1e-3, θ̇ + 0.01, q̇2 + 0.01):
@@ -175,8 +243,11 @@ class PinocchioPlant(Plant):
         super().__init__(robot, settings, **options)
         o = self.options
         if settings.restitution != 0.0:
-            raise InvalidParameter("restitution", settings.restitution,
-                                   "the pinocchio backend models inelastic contact only (0)")
+            raise InvalidParameter(
+                "restitution",
+                settings.restitution,
+                "the pinocchio backend models inelastic contact only (0)",
+            )
         solver = o["contact_solver"]
         m_edges = o["friction_edges"]  # values checked against `option_specs` by the base
         self._fm = FloatingModel(robot)
@@ -187,8 +258,9 @@ class PinocchioPlant(Plant):
         else:
             gdir = np.asarray(gdir, float).reshape(-1)
             if gdir.shape != (3,) or not np.all(np.isfinite(gdir)) or np.linalg.norm(gdir) == 0:
-                raise InvalidParameter("gravity_direction", o["gravity_direction"],
-                                       "must be a non-zero 3-vector")
+                raise InvalidParameter(
+                    "gravity_direction", o["gravity_direction"], "must be a non-zero 3-vector"
+                )
             gdir = gdir / np.linalg.norm(gdir)
         self._model.gravity.linear = settings.gravity * gdir
         self._data = self._model.createData()
@@ -199,8 +271,12 @@ class PinocchioPlant(Plant):
         self._soft: SoftGround | None = None
         if settings.ground.kind == "soft":
             self._soft = SoftGround(
-                SoftParams.from_ground(settings.ground, o["soft_tangential_stiffness"],
-                                       o["soft_tangential_damping"], o["soft_integration"]),
+                SoftParams.from_ground(
+                    settings.ground,
+                    o["soft_tangential_stiffness"],
+                    o["soft_tangential_damping"],
+                    o["soft_integration"],
+                ),
                 N_CORNERS,
             )
         self._cone: PinConeSolver | None = None
@@ -209,24 +285,34 @@ class PinocchioPlant(Plant):
             if iters is None:
                 iters = max(settings.solver_iterations, 1000)
             joints = [self._model.frames[f].parentJoint for f in self._corners.foot_frames]
-            self._cone = PinConeSolver(self._model, solver, [j for j in joints
-                                                             for _ in range(N_PER_FOOT)],
-                                       self._mu, float(o["cone_tolerance"]), int(iters))
+            self._cone = PinConeSolver(
+                self._model,
+                solver,
+                [j for j in joints for _ in range(N_PER_FOOT)],
+                self._mu,
+                float(o["cone_tolerance"]),
+                int(iters),
+            )
         self._tau = np.zeros(self._model.nv)
         self._tau_idx = 6 + self._pin_index
         #: the lean step of the default configuration (rigid ground, Lemke), compiled when
         #: backends/step_kernel.pyx is built (`RIGID_STEP` says which)
         self._rigid = None
         if self._soft is None and self._cone is None:
-            self._rigid = _RigidStep(self._model.nv, self._D, self._mu,
-                                     float(o["contact_threshold"]),
-                                     float(o["penetration_correction"]))
+            self._rigid = _RigidStep(
+                self._model.nv,
+                self._D,
+                self._mu,
+                float(o["contact_threshold"]),
+                float(o["penetration_correction"]),
+            )
             rs = self._rigid
             rs.local = np.ascontiguousarray(self._corners.local, float)
             rs.tau_idx = np.ascontiguousarray(self._tau_idx, dtype=np.intp)
             off = np.empty((2, 3))
-            for i, (ff, sf) in enumerate(zip(self._corners.foot_frames,
-                                             self._corners.sole_frames, strict=True)):
+            for i, (ff, sf) in enumerate(
+                zip(self._corners.foot_frames, self._corners.sole_frames, strict=True)
+            ):
                 F, S = self._model.frames[ff], self._model.frames[sf]
                 assert F.parentJoint == S.parentJoint  # the sole centre is fixed on the foot
                 off[i] = (F.placement.inverse() * S.placement).translation
@@ -332,10 +418,19 @@ class PinocchioPlant(Plant):
         fr, fl = self._corners.foot_frames
         Mr, Ml = d.oMf[fr], d.oMf[fl]
         ext = self._pushed(m, d)
-        k = rs.prepare(d.M, d.nle if ext is None else d.nle - ext, tau_j, v, dt,
-                       pin.getFrameJacobian(m, d, fr, pin.LOCAL_WORLD_ALIGNED),
-                       pin.getFrameJacobian(m, d, fl, pin.LOCAL_WORLD_ALIGNED),
-                       Mr.rotation, Mr.translation, Ml.rotation, Ml.translation)
+        k = rs.prepare(
+            d.M,
+            d.nle if ext is None else d.nle - ext,
+            tau_j,
+            v,
+            dt,
+            pin.getFrameJacobian(m, d, fr, pin.LOCAL_WORLD_ALIGNED),
+            pin.getFrameJacobian(m, d, fl, pin.LOCAL_WORLD_ALIGNED),
+            Mr.rotation,
+            Mr.translation,
+            Ml.rotation,
+            Ml.translation,
+        )
         if k == -1:
             check_torques(tau_j)  # raises: not finite
         if k == -2:  # M not positive definite (the state is going non-finite): the general
@@ -431,9 +526,13 @@ class PinocchioPlant(Plant):
         warm = self.options["warm_start"]
         if self._cone is None:
             guess = self._basis[idx] if warm and self._had_contact[idx].any() else None
-            sol = solve_pyramid(prob, self._D, basis_guess=guess,
-                                tol=self.options["lcp_tolerance"],
-                                max_pivots=self.options["lcp_max_pivots"])
+            sol = solve_pyramid(
+                prob,
+                self._D,
+                basis_guess=guess,
+                tol=self.options["lcp_tolerance"],
+                max_pivots=self.options["lcp_max_pivots"],
+            )
             self._basis[:] = False
             self._basis[idx] = sol.basis
             self.last_solve = {"contacts": k, "pivots": sol.pivots, "warm": sol.warm}
@@ -442,8 +541,11 @@ class PinocchioPlant(Plant):
             sol = self._cone.solve(prob, idx, guess)
             self._prev_impulse[:] = 0.0
             self._prev_impulse[idx] = sol.impulses
-            self.last_solve = {"contacts": k, "iterations": sol.iterations,
-                               "converged": sol.converged}
+            self.last_solve = {
+                "contacts": k,
+                "iterations": sol.iterations,
+                "converged": sol.converged,
+            }
         self._had_contact[:] = False
         self._had_contact[idx] = True
         return sol.impulses, sol.sliding, Ja, MinvJT, G
@@ -462,8 +564,11 @@ class PinocchioPlant(Plant):
             P, forces, centres = self._report
             W, loaded = _foot_wrenches(P, forces, centres)
             for i, side in enumerate(SIDES):
-                pts = tuple(ContactPoint(P[j].copy(), _NORMAL, forces[j].copy())
-                            for j in range(N_PER_FOOT * i, N_PER_FOOT * (i + 1)) if loaded[j])
+                pts = tuple(
+                    ContactPoint(P[j].copy(), _NORMAL, forces[j].copy())
+                    for j in range(N_PER_FOOT * i, N_PER_FOOT * (i + 1))
+                    if loaded[j]
+                )
                 out[side] = FootContact(side, len(pts) > 0, W[i], centres[i].copy(), pts)
         self._contacts_cache = out
         return out
@@ -538,8 +643,11 @@ def _state_of(q: np.ndarray, v: np.ndarray, pin_index: np.ndarray) -> RobotState
     quat = q[3:7] / np.linalg.norm(q[3:7])
     R = pin.Quaternion(quat[3], quat[0], quat[1], quat[2]).toRotationMatrix()
     st = object.__new__(RobotState)
-    for name, a in zip(_STATE_FIELDS, (q[:3].copy(), quat, R @ v[:3], R @ v[3:6],
-                                       q[7:][pin_index], v[6:][pin_index]), strict=True):
+    for name, a in zip(
+        _STATE_FIELDS,
+        (q[:3].copy(), quat, R @ v[:3], R @ v[3:6], q[7:][pin_index], v[6:][pin_index]),
+        strict=True,
+    ):
         a.setflags(write=False)
         object.__setattr__(st, name, a)
     return st

@@ -6,8 +6,9 @@ import numpy as np
 import pinocchio as pin
 
 
-def generalized_push(model: pin.Model, data: pin.Data,
-                     wrenches: dict[str, np.ndarray]) -> np.ndarray:
+def generalized_push(
+    model: pin.Model, data: pin.Data, wrenches: dict[str, np.ndarray]
+) -> np.ndarray:
     """Σ Jᵀ w over the pushed links: ``wrenches`` maps a link (frame) name to [force through
     its centre of mass, torque], world axes. ``data`` must hold the joint placements and
     Jacobians of this configuration (``computeAllTerms`` computes both). The wrench is moved
