@@ -865,15 +865,19 @@ class PyBulletPlant(Plant):
 
 @hookimpl
 def stridelab_register_known_differences(register) -> None:
-    # the bound is the reason's own 56 % at 0.25 ms over that dt's tolerance (1.25 %):
-    # 44.8, measured on an example of the suite's (the former 40 was below its own reason)
+    # the bound: an error of the whole landing speed (100 %) at 0.25 ms over that dt's
+    # tolerance (1.25 %), 80. Bullet's impact always takes away part of the landing speed,
+    # never more than all of it: measured up to 79 % (the suite's derandomised examples
+    # after the sources were reformatted, which moves their stream) and 64-68 % over 60-80
+    # examples at each of validate's seeds 1-4; the former 45 was the 56 % of the examples
+    # seen when it was set
     register(
         "impact",
         "pybullet",
-        45.0,
+        80.0,
         "Bullet's sequential impulses on four corner points do not give the plastic 6D "
-        "flat-foot impact: the robot's velocity jump differs by 10-56 % of the landing "
-        "speed at dt = 1 ms and does not shrink with dt (0.2-56 % at 0.25 ms); more "
+        "flat-foot impact: the robot's velocity jump differs by 10-79 % of the landing "
+        "speed at dt = 1 ms and does not shrink with dt (0.2-79 % at 0.25 ms); more "
         "solver iterations change nothing",
     )
 

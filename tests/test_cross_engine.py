@@ -20,7 +20,7 @@ ROBOT = RobotParams()
 
 def test_the_builtin_engines_declare_their_known_differences():
     """Known differences come from the engines' plugins (the hook), with bound and reason."""
-    assert known_difference("impact", "pybullet")[0] == 45.0
+    assert known_difference("impact", "pybullet")[0] == 80.0
     assert known_difference("slide", "dart")[0] == 8.0
     assert known_difference("impact", "pinocchio") is None
 
