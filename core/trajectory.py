@@ -78,6 +78,14 @@ class Trajectory:
         lim = self.torque_limits
         return self.torques.copy() if lim is None else np.clip(self.torques, -lim, lim)
 
+    def take(self, index) -> Trajectory:
+        """The trajectory at the ticks ``index`` (an index array or a slice): every per-tick
+        array, ``saturated`` and the extras alike; events and meta are kept whole."""
+        from dataclasses import replace
+
+        arrays = {k: getattr(self, k)[index] for k in _ARRAYS}
+        return replace(self, **arrays, extras={k: v[index] for k, v in self.extras.items()})
+
     def saturation(self) -> dict[str, Any]:
         """How often the actuators saturated: ``ticks`` with any joint saturated, per joint
         (canonical names) the ticks it was, and the largest |commanded| / limit."""

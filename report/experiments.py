@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import hashlib
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -56,21 +55,7 @@ def _decimate(tr, every: int):
     idx = np.arange(0, len(tr), every)
     if idx[-1] != len(tr) - 1:
         idx = np.append(idx, len(tr) - 1)
-    arrays = {
-        k: getattr(tr, k)[idx]
-        for k in (
-            "time",
-            "states",
-            "torques",
-            "wrenches",
-            "in_contact",
-            "zmp",
-            "sole_corners",
-            "stance",
-            "step_index",
-        )
-    }
-    return replace(tr, **arrays, extras={k: v[idx] for k, v in tr.extras.items()})
+    return tr.take(idx)
 
 
 def _keep_run(tr, run_dir: str | None, rid: str) -> dict[str, Any]:

@@ -73,3 +73,17 @@ def test_a_file_written_before_the_limits_loads_with_no_saturation(tmp_path):
     np.savez(old, **arrays)
     back = Trajectory.load(old)
     assert back.saturated.shape == (len(tr), 14) and not back.saturated.any()
+
+
+def test_take_slices_every_per_tick_array_saturation_included():
+    """`Trajectory.take` (the viewer's head of a run, the report's decimation) keeps the
+    per-tick saturation aligned with the states it keeps."""
+    plant = sl.make_plant("pinocchio", ROBOT, sl.PlantSettings(dt=1e-3, torque_limit=8.0))
+    tr = simulate(plant, _Constant(ROBOT), sl.RobotState.standing(ROBOT), "right", 0.01).trajectory
+    idx = np.array([0, 3, 9])
+    part = tr.take(idx)
+    assert len(part) == 3 and part.saturated.shape == (3, 14)
+    assert np.array_equal(part.saturated, tr.saturated[idx])
+    assert np.array_equal(part.states, tr.states[idx])
+    head = tr.take(slice(0, 4))
+    assert len(head) == 4 and len(head.saturated) == 4 and head.events == tr.events

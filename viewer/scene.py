@@ -71,23 +71,7 @@ def load_run(path: str | Path) -> Trajectory:
 
 
 def _head(tr: Trajectory, n: int) -> Trajectory:
-    from dataclasses import replace
-
-    arrays = {
-        k: getattr(tr, k)[:n]
-        for k in (
-            "time",
-            "states",
-            "torques",
-            "wrenches",
-            "in_contact",
-            "zmp",
-            "sole_corners",
-            "stance",
-            "step_index",
-        )
-    }
-    return replace(tr, **arrays, extras={k: v[:n] for k, v in tr.extras.items()})
+    return tr.take(slice(0, n))
 
 
 def robot_of(tr: Trajectory) -> RobotParams:
