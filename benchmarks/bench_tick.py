@@ -277,7 +277,7 @@ def step_vs_corners():
             plant.restore(s)
             plant.step(tau)  # leaves the LCP of this step in rs
             piv += plant.last_solve.get("pivots", 0) > 0
-            guess = rs.guess(s["basis"], s["had_contact"])
+            guess = rs.guess(s.payload["basis"], s.payload["had_contact"])
             t0 = _cpu()
             if rs.solve_warm(guess, 1e-9) is None:
                 lemke(rs.A, rs.c, basis_guess=guess, tol=1e-9)

@@ -50,6 +50,34 @@ class RobotState:
 
     # -------------------------------------------------------------- constructors
     @classmethod
+    def trusted(
+        cls,
+        base_pos: np.ndarray,
+        base_quat: np.ndarray,
+        base_lin_vel: np.ndarray,
+        base_ang_vel: np.ndarray,
+        q: np.ndarray,
+        dq: np.ndarray,
+    ) -> RobotState:
+        """A state an engine built itself, without the checks of the public constructor
+        (about 19 µs of a tick): each argument must already be a float64 array of the right
+        length that nothing else holds (it is made read-only here, not copied), and the
+        quaternion of unit norm to the engine's own precision. Every public entry (a user's
+        state, a file, ``reset``) goes through ``RobotState(...)``, which checks."""
+        self = object.__new__(cls)
+        for name, a in (
+            ("base_pos", base_pos),
+            ("base_quat", base_quat),
+            ("base_lin_vel", base_lin_vel),
+            ("base_ang_vel", base_ang_vel),
+            ("q", q),
+            ("dq", dq),
+        ):
+            a.flags.writeable = False
+            object.__setattr__(self, name, a)
+        return self
+
+    @classmethod
     def standing(cls, robot, q: np.ndarray | None = None, base_pos=None) -> RobotState:
         """Upright torso at rest, joints at ``q`` (zero: straight legs, soles flat on z = 0)."""
         q = np.zeros(N_JOINTS) if q is None else np.asarray(q, float)
