@@ -62,7 +62,6 @@ import numpy as np
 from ..core.errors import InvalidInput, SimulationFailed, SolverFailure
 from ..core.hookspecs import hookimpl
 from ..core.plant import (
-    ContactPoint,
     FootContact,
     FootContacts,
     OptionSpec,
@@ -302,6 +301,7 @@ class DartPlant(Plant):
         self._body_ang, self._body_lin = self._probe_free_joint()
         self._sole = self.robot.sole_center_in_foot()
         self._owner = self._collision_shape_owners()
+        self._by_object: dict[Any, tuple[str, str | None] | None] = {}
         self._forces = np.zeros(self._skel.getNumDofs())
         self._fallbacks = 0
         self._failures = 0
@@ -432,12 +432,20 @@ class DartPlant(Plant):
             owners[shape] = owners[shape.getID()] = None
         return owners
 
-    @staticmethod
-    def _shape_owner(shape, owner):
+    def _object_owner(self, obj):
+        """The owner of a contact's collision object (as `_collision_shape_owners`), cached
+        by the object itself: dartpy hands back the same Python object for a collision
+        object that is alive (the world's skeletons and detector never change after the
+        build, so its objects live as long as the plant): after the first contact of a shape
+        this is one lookup."""
         try:
-            return owner[shape]
+            return self._by_object[obj]
         except KeyError:
-            return owner.get(shape.getID())
+            shape = obj.getShape()
+            owner = self._owner
+            found = owner[shape] if shape in owner else owner.get(shape.getID())
+            self._by_object[obj] = found
+            return found
 
     # ------------------------------------------------------------------ state
     def reset(self, state: RobotState) -> None:
@@ -478,17 +486,26 @@ class DartPlant(Plant):
         sk.clearExternalForces()
         self._world.setTime(time)
         self._solver.clearLastCollisionResult()
+        self._state: RobotState | None = None
+        self._after: tuple[np.ndarray, np.ndarray] | None = None
 
     def state(self) -> RobotState:
-        pos = self._skel.getPositions()
-        vel = self._skel.getVelocities()
+        if self._state is not None:
+            return self._state
+        pv = self._after
+        pos, vel = pv if pv is not None else (self._skel.getPositions(), self._skel.getVelocities())
         quat = _quat_from_rotvec(pos[0:3])
         w, v = vel[0:3], vel[3:6]
         if self._body_ang or self._body_lin:
             R = _matrix_from_quat(quat)
             w = R @ w if self._body_ang else w
             v = R @ v if self._body_lin else v
-        return RobotState(pos[3:6], quat, v, w, pos[self._dof], vel[self._dof])
+        # DART's own numbers (checked finite after each step): no validation again; pos and
+        # vel are fresh copies that only this state holds
+        self._state = RobotState.trusted(
+            pos[3:6], np.array(quat), v, w, pos[self._dof], vel[self._dof]
+        )
+        return self._state
 
     @property
     def time(self) -> float:
@@ -568,6 +585,7 @@ class DartPlant(Plant):
             self._skel.clearExternalForces()
         self._contacts = None
         self._gen_contact = None
+        self._state = self._after = None
         return out
 
     def _apply_pushes(self) -> bool:
@@ -585,12 +603,16 @@ class DartPlant(Plant):
         return bool(w)
 
     def _check_finite(self, out: str, before) -> None:
+        """Raise unless the step left a finite, bounded state; keep the positions and
+        velocities read for it, the ones `state` reports."""
         bad = bool(out) and _NON_FINITE in out
         if not bad:
-            pos = self._skel.getPositions()
-            total = float(pos.sum() + self._skel.getVelocities().sum())  # nan/inf propagate
+            pos, vel = self._skel.getPositions(), self._skel.getVelocities()
+            total = float(pos.sum() + vel.sum())  # nan/inf propagate
             far = max(abs(float(pos[3])), abs(float(pos[4])), abs(float(pos[5])))
             bad = not (math.isfinite(total) and far <= MAX_COORDINATE)
+            if not bad:
+                self._after = (pos, vel)
         if bad:
             t = before[3]
             self._set_dart_state(*before)
@@ -623,10 +645,10 @@ class DartPlant(Plant):
             return
         pts, nrm, frc, sign, foot = [], [], [], [], []
         bodies: set[str] = set()
-        owner = self._owner
+        owner = self._object_owner
         for c in self._world.getLastCollisionResult().getContacts():
-            o1 = self._shape_owner(c.collisionObject1.getShape(), owner)
-            o2 = self._shape_owner(c.collisionObject2.getShape(), owner)
+            o1 = owner(c.collisionObject1)
+            o2 = owner(c.collisionObject2)
             if (o1 is None) == (o2 is None):
                 continue  # not robot-ground (self-collision is off)
             # DART's force acts on the first object: negate it when the robot is the second
@@ -653,11 +675,17 @@ class DartPlant(Plant):
             M[:, 1] = D[:, 2] * F[:, 0] - D[:, 0] * F[:, 2]
             M[:, 2] = D[:, 0] * F[:, 1] - D[:, 1] * F[:, 0]
             W = np.concatenate([F, M], axis=1)
-            for sd, is_left in (("right", False), ("left", True)):
-                idx = [i for i, f in enumerate(foot) if f == is_left]
-                if idx:
-                    cps = tuple(ContactPoint(P[i], N[i], F[i]) for i in idx)
-                    contacts[sd] = FootContact(sd, True, W[idx].sum(axis=0), origins[sd], cps)
+            for sd, on in (("right", ~left), ("left", left)):
+                if on.any():
+                    contacts[sd] = FootContact(
+                        sd,
+                        True,
+                        W[on].sum(axis=0),
+                        origins[sd],
+                        positions=P[on],
+                        normals=N[on],
+                        forces=F[on],
+                    )
         for sd in SIDES:
             if sd not in contacts:
                 contacts[sd] = FootContact(sd, False, np.zeros(6), origins[sd])

@@ -115,9 +115,11 @@ the normal impulse and the two friction impulses over dt, at the points found by
 detection at the *start* of that step. PyBullet reports ``contactNormalOnB`` from the ground
 into the foot (+z on flat ground) when the robot is queried as body A; the friction directions
 are not swapped with it, so the sign of the friction part is recovered from Bullet's
-construction (dir1 × dir2 is the manifold's own normal). Each `ContactPoint` carries the point
-on the ground surface (z = 0), the normal and the force on the foot; points at which the foot
-neither pushes nor penetrates (Bullet keeps points up to 2 cm apart) are dropped. The net
+construction (dir1 × dir2 is the manifold's own normal). Each contact point (a row of the
+`FootContact` arrays) carries the point on the ground surface (z = 0), the normal and the force
+on the foot; points at which the foot neither pushes nor penetrates (Bullet keeps points up to
+2 cm apart) are dropped. One ``getContactPoints`` query per step serves the feet and
+`body_contacts`. The net
 wrench is the sum of `FootContact.from_points` (computed in plain floats: it is the hot path)
 about the sole centre at the foot's pose after the step, the pose `state` reports, obtained
 from the foot link's inertial pose (``getLinkStates``'s URDF link frame is rounded to single
@@ -168,7 +170,6 @@ import pybullet as pb
 from ..core.errors import InvalidInput, InvalidParameter, SimulationFailed
 from ..core.hookspecs import hookimpl
 from ..core.plant import (
-    ContactPoint,
     FootContact,
     FootContacts,
     OptionSpec,
@@ -381,6 +382,7 @@ class PyBulletPlant(Plant):
         self._steps = 0
         self._stepped = False
         self._contacts: FootContacts | None = None
+        self._touching: frozenset[str] | None = None
         try:
             cid = pb.connect(pb.DIRECT)
         except pb.error as e:
@@ -579,7 +581,9 @@ class PyBulletPlant(Plant):
                 f"pybullet: the state is not finite at t = {self.time:.6f} s (diverged)"
             )
         self._quat_ref = quat
-        return RobotState(pos, quat, vel, w, q, dq)
+        # the engine's own numbers, checked finite above: no validation again (19 µs)
+        arr = np.array
+        return RobotState.trusted(arr(pos), arr(quat), arr(vel), arr(w), arr(q), arr(dq))
 
     # ---------------------------------------------------------------- Plant interface
     def reset(self, state: RobotState) -> None:
@@ -610,6 +614,7 @@ class PyBulletPlant(Plant):
             self._steps = 0
             self._stepped = False
             self._contacts = None
+            self._touching = None
             self._quat_ref = tuple(quat.tolist())
             self._state = self._read_state(cid)
         except pb.error as e:
@@ -631,6 +636,7 @@ class PyBulletPlant(Plant):
             self._steps += 1
             self._stepped = True
             self._contacts = None
+            self._touching = None
             self._state = self._read_state(cid)
         except pb.error as e:
             raise self._fail("step", e) from e
@@ -663,6 +669,25 @@ class PyBulletPlant(Plant):
     def time(self) -> float:
         return self._steps * self.settings.dt
 
+    def _contact_points(self, cid: int) -> dict[int, list]:
+        """The robot-ground contact tuples of the last step by link index, in Bullet's
+        manifold order, from one ``getContactPoints`` query (what `foot_contacts` and
+        `body_contacts` share); points at which the link neither pushes nor penetrates
+        (Bullet keeps points up to 2 cm apart) are dropped. Caches the links touching."""
+        by_link: dict[int, list] = {}
+        if self._stepped:
+            try:
+                pts = pb.getContactPoints(self._body, self._ground, physicsClientId=cid)
+            except pb.error as e:
+                raise self._fail("reading contacts", e) from e
+            for c in pts:
+                if c[9] > 0.0 or c[8] < 0.0:
+                    by_link.setdefault(c[3], []).append(c)
+        self._touching = frozenset(
+            self._link_names[j] for j in by_link if j not in self._foot_links
+        )
+        return by_link
+
     def foot_contacts(self) -> FootContacts:
         cid = self._client("read foot contacts")
         if self._contacts is not None:
@@ -672,21 +697,14 @@ class PyBulletPlant(Plant):
             ls = pb.getLinkStates(
                 self._body, links, computeForwardKinematics=1, physicsClientId=cid
             )
-            raw = {
-                sd: (
-                    pb.getContactPoints(self._body, self._ground, link, physicsClientId=cid)
-                    if self._stepped
-                    else ()
-                )
-                for sd, link in zip(SIDES, links, strict=True)
-            }
         except pb.error as e:
             raise self._fail("reading foot contacts", e) from e
+        by_link = self._contact_points(cid)
         out: FootContacts = {}
-        for sd, st in zip(SIDES, ls, strict=True):
+        for sd, link, st in zip(SIDES, links, ls, strict=True):
             r = _qrot(st[1], self._sole_from_com[sd])
             origin = np.array([st[0][0] + r[0], st[0][1] + r[1], st[0][2] + r[2]])
-            out[sd] = self._foot_contact(sd, origin, raw[sd])
+            out[sd] = self._foot_contact(sd, origin, by_link.get(link, ()))
         self._contacts = out
         return out
 
@@ -711,17 +729,16 @@ class PyBulletPlant(Plant):
 
     @staticmethod
     def _foot_contact(side, origin: np.ndarray, raw) -> FootContact:
-        """PyBullet contact tuples of one foot (robot queried as body A) -> FootContact.
+        """PyBullet contact tuples of one foot (robot queried as body A, the points that
+        push or penetrate) -> FootContact, its points as arrays.
 
         The sums of `FootContact.from_points`, in plain floats: numpy's per-call overhead on
         3-vectors (np.cross alone costs ~50 us in numpy 2) would make this 1 ms."""
         ox, oy, oz = origin
         fx = fy = fz = mx = my = mz = 0.0
-        points = []
+        ps, ns, fs = [], [], []
         for c in raw:
-            fn, dist = c[9], c[8]
-            if not (fn > 0.0 or dist < 0.0):
-                continue
+            fn = c[9]
             p, n, d1, d2, f1, f2 = c[6], c[7], c[11], c[13], c[10], c[12]
             # Bullet builds (dir1, dir2) from the manifold's own normal, dir1 × dir2 =
             # n_manifold, and applies the friction impulses along +dir to the manifold's
@@ -746,23 +763,22 @@ class PyBulletPlant(Plant):
             mx += ry * f[2] - rz * f[1]
             my += rz * f[0] - rx * f[2]
             mz += rx * f[1] - ry * f[0]
-            points.append(ContactPoint(np.array(p, float), np.array(n, float), np.array(f)))
+            ps.append(p)
+            ns.append(n)
+            fs.append(f)
         wrench = np.array([fx, fy, fz, mx, my, mz])
-        return FootContact(side, bool(points), wrench, origin, tuple(points))
+        if not ps:
+            return FootContact(side, False, wrench, origin)
+        arr = np.array
+        return FootContact(
+            side, True, wrench, origin, positions=arr(ps), normals=arr(ns), forces=arr(fs)
+        )
 
     def body_contacts(self) -> frozenset[str]:
         cid = self._client("read body contacts")
-        if not self._stepped:
-            return frozenset()
-        try:
-            pts = pb.getContactPoints(self._body, self._ground, physicsClientId=cid)
-        except pb.error as e:
-            raise self._fail("reading body contacts", e) from e
-        return frozenset(
-            self._link_names[c[3]]
-            for c in pts
-            if c[3] not in self._foot_links and (c[9] > 0.0 or c[8] < 0.0)
-        )
+        if self._touching is None:
+            self._contact_points(cid)
+        return self._touching
 
     def _snapshot(self) -> PyBulletSnapshot:
         cid = self._client("take a snapshot")
@@ -785,6 +801,7 @@ class PyBulletPlant(Plant):
             self._steps = snapshot.steps
             self._stepped = snapshot.stepped
             self._contacts = None
+            self._touching = None
             self._quat_ref = snapshot.quat_ref
             self._state = self._read_state(cid)
         except pb.error as e:

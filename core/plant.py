@@ -177,16 +177,114 @@ class ContactPoint:
         return self.force - self.normal_force * self.normal
 
 
-@dataclass(frozen=True)
+_NO_POINTS = np.zeros((0, 3))
+_NO_POINTS.setflags(write=False)
+
+
 class FootContact:
     """What a robot's foot sensors would give: contact flag and the net ground wrench
-    [force, moment] on the foot at the sole centre ``origin``, world frame."""
+    [force, moment] on the foot at the sole centre ``origin``, world frame.
+
+    The per-point report (capability ``contact_points``) is held as arrays, how the engines
+    produce it: ``positions``, ``normals`` and ``forces`` (k x 3, world; k = `n_points`).
+    `points` builds one `ContactPoint` per row the first time it is read (the walking loop
+    only counts the points, so it never builds them). A contact constructed from ``points``
+    gives the arrays from them on first reading instead. Immutable."""
+
+    __slots__ = ("side", "in_contact", "wrench", "origin", "_points", "_arrays")
 
     side: Side
     in_contact: bool
     wrench: np.ndarray
     origin: np.ndarray
-    points: tuple[ContactPoint, ...] = ()
+
+    def __init__(
+        self,
+        side: Side,
+        in_contact: bool,
+        wrench: np.ndarray,
+        origin: np.ndarray,
+        points: tuple[ContactPoint, ...] = (),
+        *,
+        positions: np.ndarray | None = None,
+        normals: np.ndarray | None = None,
+        forces: np.ndarray | None = None,
+    ) -> None:
+        """``points`` or the three arrays ``positions``, ``normals``, ``forces`` (float,
+        k x 3, owned by the contact from now on), not both."""
+        arrays = None
+        if positions is not None:
+            if points:
+                raise ValueError("FootContact takes points or arrays, not both")
+            arrays = (positions, normals, forces)
+        elif not points:
+            arrays = (_NO_POINTS, _NO_POINTS, _NO_POINTS)
+        put = object.__setattr__
+        put(self, "side", side)
+        put(self, "in_contact", in_contact)
+        put(self, "wrench", wrench)
+        put(self, "origin", origin)
+        put(self, "_points", None if arrays is not None and len(arrays[0]) else tuple(points))
+        put(self, "_arrays", arrays)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"FootContact is immutable (cannot set {name!r})")
+
+    def __reduce__(self):
+        p, n, f = self._point_arrays()
+        kw = {"positions": p, "normals": n, "forces": f}
+        return (
+            functools.partial(FootContact, **kw),
+            (self.side, self.in_contact, self.wrench, self.origin),
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"FootContact(side={self.side!r}, in_contact={self.in_contact}, "
+            f"wrench={np.array2string(self.wrench, precision=4)}, "
+            f"origin={np.array2string(self.origin, precision=4)}, n_points={self.n_points})"
+        )
+
+    def _point_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        a = self._arrays
+        if a is None:
+            pts = self._points
+            a = tuple(
+                np.array([getattr(q, k) for q in pts], float)
+                for k in ("position", "normal", "force")
+            )
+            object.__setattr__(self, "_arrays", a)
+        return a
+
+    @property
+    def points(self) -> tuple[ContactPoint, ...]:
+        """One `ContactPoint` per contact point (built from the arrays on first reading)."""
+        pts = self._points
+        if pts is None:
+            P, N, F = self._arrays
+            pts = tuple(ContactPoint(P[i], N[i], F[i]) for i in range(len(P)))
+            object.__setattr__(self, "_points", pts)
+        return pts
+
+    @property
+    def n_points(self) -> int:
+        """How many contact points the engine reported on this foot."""
+        return len(self._arrays[0]) if self._arrays is not None else len(self._points)
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Contact point positions (k x 3, world)."""
+        return self._point_arrays()[0]
+
+    @property
+    def normals(self) -> np.ndarray:
+        """Unit ground normals at the points (k x 3, world)."""
+        return self._point_arrays()[1]
+
+    @property
+    def forces(self) -> np.ndarray:
+        """Forces of the ground on the foot at the points (k x 3, world, N)."""
+        return self._point_arrays()[2]
 
     @property
     def force(self) -> np.ndarray:
@@ -415,6 +513,7 @@ class Plant(abc.ABC):
         self._pushes: list[Push] = []
         limits = resolve_torque_limit(settings.torque_limit, robot)
         self._torque_limits = limits
+        self._torque_floor = -limits  # the clip's lower bound, negated once
         #: the scalar limit when every joint has the same one (the fast path of `step`),
         #: None when the joints differ, inf when there is none
         self._uniform_limit: float | None = (
@@ -480,7 +579,10 @@ class Plant(abc.ABC):
                 check_torques(t)  # raises: not finite
             limits = self._torque_limits
             sat = a > limits
-            applied = np.clip(t, -limits, limits) if sat.any() else t.copy()
+            # np.clip's result (t finite here), without its Python-level overhead
+            applied = (
+                np.minimum(np.maximum(t, self._torque_floor), limits) if sat.any() else t.copy()
+            )
         applied.setflags(write=False)
         sat.setflags(write=False)
         self._applied, self._saturated = applied, sat
