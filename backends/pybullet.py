@@ -382,7 +382,7 @@ class PyBulletPlant(Plant):
         self._steps = 0
         self._stepped = False
         self._contacts: FootContacts | None = None
-        self._touching: frozenset[str] | None = None
+        self._by_link: dict[int, list] | None = None
         try:
             cid = pb.connect(pb.DIRECT)
         except pb.error as e:
@@ -614,7 +614,7 @@ class PyBulletPlant(Plant):
             self._steps = 0
             self._stepped = False
             self._contacts = None
-            self._touching = None
+            self._by_link = None
             self._quat_ref = tuple(quat.tolist())
             self._state = self._read_state(cid)
         except pb.error as e:
@@ -636,7 +636,7 @@ class PyBulletPlant(Plant):
             self._steps += 1
             self._stepped = True
             self._contacts = None
-            self._touching = None
+            self._by_link = None
             self._state = self._read_state(cid)
         except pb.error as e:
             raise self._fail("step", e) from e
@@ -671,9 +671,11 @@ class PyBulletPlant(Plant):
 
     def _contact_points(self, cid: int) -> dict[int, list]:
         """The robot-ground contact tuples of the last step by link index, in Bullet's
-        manifold order, from one ``getContactPoints`` query (what `foot_contacts` and
-        `body_contacts` share); points at which the link neither pushes nor penetrates
-        (Bullet keeps points up to 2 cm apart) are dropped. Caches the links touching."""
+        manifold order, from one ``getContactPoints`` query per step (what `foot_contacts`
+        and `body_contacts` share, cached until the next step); points at which the link
+        neither pushes nor penetrates (Bullet keeps points up to 2 cm apart) are dropped."""
+        if self._by_link is not None:
+            return self._by_link
         by_link: dict[int, list] = {}
         if self._stepped:
             try:
@@ -683,9 +685,7 @@ class PyBulletPlant(Plant):
             for c in pts:
                 if c[9] > 0.0 or c[8] < 0.0:
                     by_link.setdefault(c[3], []).append(c)
-        self._touching = frozenset(
-            self._link_names[j] for j in by_link if j not in self._foot_links
-        )
+        self._by_link = by_link
         return by_link
 
     def foot_contacts(self) -> FootContacts:
@@ -776,9 +776,9 @@ class PyBulletPlant(Plant):
 
     def body_contacts(self) -> frozenset[str]:
         cid = self._client("read body contacts")
-        if self._touching is None:
-            self._contact_points(cid)
-        return self._touching
+        return frozenset(
+            self._link_names[j] for j in self._contact_points(cid) if j not in self._foot_links
+        )
 
     def _snapshot(self) -> PyBulletSnapshot:
         cid = self._client("take a snapshot")
@@ -801,7 +801,7 @@ class PyBulletPlant(Plant):
             self._steps = snapshot.steps
             self._stepped = snapshot.stepped
             self._contacts = None
-            self._touching = None
+            self._by_link = None
             self._quat_ref = snapshot.quat_ref
             self._state = self._read_state(cid)
         except pb.error as e:
