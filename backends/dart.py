@@ -641,9 +641,15 @@ class DartPlant(Plant):
         return m[:3, :3] @ self._sole + m[:3, 3]
 
     def _update_contacts(self) -> None:
+        """The contact report of the last step, per foot: the points as arrays and the
+        wrench about the sole centre, summed in plain floats point by point (numpy's
+        per-call overhead on a few 3-vectors costs more than the arithmetic; the sums are
+        numpy's row-by-row ones, in the same order)."""
         if self._contacts is not None:
             return
-        pts, nrm, frc, sign, foot = [], [], [], [], []
+        origins = {sd: self._sole_origin(sd) for sd in SIDES}
+        o = {sd: origins[sd].tolist() for sd in SIDES}
+        feet: dict[str, tuple[list, list, list, list]] = {}
         bodies: set[str] = set()
         owner = self._object_owner
         for c in self._world.getLastCollisionResult().getContacts():
@@ -656,38 +662,38 @@ class DartPlant(Plant):
             if side is None:
                 bodies.add(link)
                 continue
-            pts.append(c.point)
-            nrm.append(c.normal)
-            frc.append(c.force)
-            sign.append(1.0 if o1 is not None else -1.0)
-            foot.append(side == "left")
-        origins = {sd: self._sole_origin(sd) for sd in SIDES}
+            sg = 1.0 if o1 is not None else -1.0
+            px, py, pz = p = c.point.tolist()
+            nx, ny, nz = c.normal.tolist()
+            fx, fy, fz = c.force.tolist()
+            n = [sg * nx, sg * ny, sg * nz]
+            fx, fy, fz = sg * fx, sg * fy, sg * fz
+            ox, oy, oz = o[side]
+            dx, dy, dz = px - ox, py - oy, pz - oz
+            w = [fx, fy, fz, dy * fz - dz * fy, dz * fx - dx * fz, dx * fy - dy * fx]
+            ps, ns, fs, acc = feet.setdefault(side, ([], [], [], []))
+            ps.append(p)
+            ns.append(n)
+            fs.append(w[:3])
+            if acc:
+                acc[:] = [a + b for a, b in zip(acc, w, strict=True)]
+            else:
+                acc.extend(w)
         contacts: FootContacts = {}
-        if pts:
-            sg = np.array(sign)[:, None]
-            P = np.array(pts)
-            N = sg * np.array(nrm)
-            F = sg * np.array(frc)
-            left = np.array(foot)
-            D = P - np.where(left[:, None], origins["left"], origins["right"])
-            M = np.empty_like(F)
-            M[:, 0] = D[:, 1] * F[:, 2] - D[:, 2] * F[:, 1]
-            M[:, 1] = D[:, 2] * F[:, 0] - D[:, 0] * F[:, 2]
-            M[:, 2] = D[:, 0] * F[:, 1] - D[:, 1] * F[:, 0]
-            W = np.concatenate([F, M], axis=1)
-            for sd, on in (("right", ~left), ("left", left)):
-                if on.any():
-                    contacts[sd] = FootContact(
-                        sd,
-                        True,
-                        W[on].sum(axis=0),
-                        origins[sd],
-                        positions=P[on],
-                        normals=N[on],
-                        forces=F[on],
-                    )
+        arr = np.array
         for sd in SIDES:
-            if sd not in contacts:
+            if sd in feet:
+                ps, ns, fs, acc = feet[sd]
+                contacts[sd] = FootContact(
+                    sd,
+                    True,
+                    arr(acc),
+                    origins[sd],
+                    positions=arr(ps),
+                    normals=arr(ns),
+                    forces=arr(fs),
+                )
+            else:
                 contacts[sd] = FootContact(sd, False, np.zeros(6), origins[sd])
         self._contacts = contacts
         self._body_contacts = frozenset(bodies)

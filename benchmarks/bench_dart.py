@@ -64,11 +64,20 @@ def cases():
         p._contacts = None  # drop the per-step cache: time the full report of one step
         return p.foot_contacts()
 
+    def contacts_and_points():
+        return [c.points for c in contacts().values()]  # built on first reading
+
+    def state():
+        p._state = None  # state() builds one state per step and caches it
+        return p.state()
+
     yield "dart: foot_contacts() of one step (standing, 8 points)", contacts, 500
+    yield "dart: foot_contacts() + .points (standing, 8 points)", contacts_and_points, 500
 
     air = make_plant("dart")
     air.reset(RobotState.standing(robot, base_pos=(0.0, 0.0, 100.0)))
     yield "dart: step in the air (no contact)", _stepper(air, np.zeros(N_JOINTS)), 200
-    yield "dart: state()", p.state, 1000
+    yield "dart: state() (the one a step builds)", state, 1000
+    yield "dart: the stderr capture around a step, alone", lambda: p._stderr.run(int), 1000
     yield "dart: mass_matrix() + bias_forces()", lambda: (p.mass_matrix(), p.bias_forces()), 200
     yield "dart: snapshot() + restore()", lambda: p.restore(p.snapshot()), 500

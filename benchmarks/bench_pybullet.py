@@ -47,8 +47,17 @@ def cases():
         return fn
 
     def contacts():
-        rigid._contacts = None  # foot_contacts() caches its answer until the next step
+        # foot_contacts() caches its answer and the contact query until the next step
+        rigid._contacts = rigid._by_link = None
         rigid.foot_contacts()
+
+    def body_contacts():
+        rigid._by_link = None  # the query it shares with foot_contacts(), cached per step
+        rigid.body_contacts()
+
+    def contacts_and_points():
+        contacts()
+        return [c.points for c in rigid.foot_contacts().values()]  # built on first reading
 
     snap = rigid.snapshot()
 
@@ -64,7 +73,8 @@ def cases():
     yield "pybullet: step, standing robot, soft ground (incl. PD)", step(soft), 500
     yield "pybullet: step, robot in the air, zero torques", lambda: air.step(zero), 500
     yield "pybullet: foot_contacts(), standing robot", contacts, 500
-    yield "pybullet: body_contacts(), standing robot", rigid.body_contacts, 500
+    yield "pybullet: foot_contacts() + .points, standing robot", contacts_and_points, 500
+    yield "pybullet: body_contacts(), standing robot", body_contacts, 500
     yield "pybullet: reset(state)", lambda: air.reset(air.state()), 200
     yield "pybullet: restore(snapshot) + snapshot()", snapshot_restore, 100
     yield "pybullet: mass_matrix() (20x20, world coords)", rigid.mass_matrix, 200
