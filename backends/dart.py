@@ -125,8 +125,10 @@ class _StderrCapture:
 
     def run(self, fn) -> str:
         with _STDERR_LOCK:
-            with contextlib.suppress(AttributeError, OSError, ValueError):
+            try:
                 sys.stderr.flush()
+            except (AttributeError, OSError, ValueError):  # no stderr, or a closed one
+                pass
             saved = os.dup(2)
             try:
                 os.dup2(self._fd, 2)
@@ -608,8 +610,9 @@ class DartPlant(Plant):
         bad = bool(out) and _NON_FINITE in out
         if not bad:
             pos, vel = self._skel.getPositions(), self._skel.getVelocities()
-            total = float(pos.sum() + vel.sum())  # nan/inf propagate
-            far = max(abs(float(pos[3])), abs(float(pos[4])), abs(float(pos[5])))
+            p = pos.tolist()  # plain floats: two numpy reductions cost more than the sums
+            total = sum(p) + sum(vel.tolist())  # nan/inf propagate
+            far = max(abs(p[3]), abs(p[4]), abs(p[5]))
             bad = not (math.isfinite(total) and far <= MAX_COORDINATE)
             if not bad:
                 self._after = (pos, vel)
