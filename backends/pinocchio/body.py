@@ -45,14 +45,14 @@ class BodyCheck:
         reach = np.zeros(m.njoints)
         for jid in range(2, m.njoints):  # 1: the free flyer, at the base origin
             reach[jid] = reach[m.parents[jid]] + np.linalg.norm(m.jointPlacements[jid].translation)
-        self.ids = tuple(
-            (side, tuple(m.getJointId(f"{side}_{j}") for j in ("hip_pitch", "knee", "ankle_pitch")))
-            for side in SIDES
-        )
-        self.reach = reach
+        legs = []
+        for side in SIDES:
+            ids = tuple(m.getJointId(f"{side}_{j}") for j in ("hip_pitch", "knee", "ankle_pitch"))
+            legs.append((side, ids, tuple(float(reach[j]) for j in ids)))
+        #: per leg: side, (hip, knee, ankle) joint ids, and their reach
+        self.legs = tuple(legs)
         self.torso_reach = float(np.linalg.norm(_CORNERS, axis=1).max())
         self.q = np.empty(m.nq)
-        self.qj = np.empty(len(fm.pin_index))
 
     def __call__(self, state: RobotState) -> frozenset[str]:
         out = set()
@@ -62,25 +62,21 @@ class BodyCheck:
             R = state.rotation
             if np.min(_CORNERS @ R.T[:, 2] + p[2]) < 0.0:
                 out.add("torso")
-        low = pz - self.reach  # a lower bound of every joint centre's height
         far = _LEG_RADIUS + self.MARGIN
         oMi = None
-        for side, (hip, knee, ankle) in self.ids:
-            near = [low[j] < far for j in (hip, knee, ankle)]
+        for side, ids, reach in self.legs:
+            # pz − reach: a lower bound of each joint centre's height
+            near = [pz - r < far for r in reach]
             if not (near[0] or near[1] or near[2]):
                 continue
             if oMi is None:
                 q = self.q
                 q[:3] = p
                 q[3:7] = state.base_quat
-                self.qj[self.fm.pin_index] = state.q
-                q[7:] = self.qj
+                q[7:][self.fm.pin_index] = state.q
                 pin.forwardKinematics(self.model, self.data, q)
                 oMi = self.data.oMi
-            z = [
-                oMi[j].translation[2] if n else np.inf
-                for j, n in zip((hip, knee, ankle), near, strict=True)
-            ]
+            z = [oMi[j].translation[2] if n else np.inf for j, n in zip(ids, near, strict=True)]
             if min(z[0], z[1]) < _LEG_RADIUS:
                 out.add(f"{side}_thigh")
             if min(z[1], z[2]) < _LEG_RADIUS:

@@ -177,6 +177,18 @@ class RigidStepNumpy:
         self.A, self.c = _pyramid(G, g, self.D, self.mu, k)
         return k
 
+    def solve(self, basis8, had8, warm: bool, tol: float):
+        """`guess`, `solve_warm`, `finish` and `store` in one call: (forces, v⁺, the velocity
+        of the position update, whether the warm basis solved it), or None when the LCP
+        needs Lemke's pivoting (nothing is stored then)."""
+        got = self.solve_warm(self.guess(basis8, had8) if warm else None, tol)
+        if got is None:
+            return None
+        z, basis, warm_solved = got
+        out = self.finish(z)
+        self.store(basis8, had8, basis)
+        return (*out, warm_solved)
+
     def guess(self, basis8, had8):
         """The previous step's basis of the active corners in the LCP's [λ_n, β, γ] order,
         or None if none of them was in contact."""

@@ -80,14 +80,15 @@ from .lcp import (
 )
 from .push import generalized_push
 
-try:  # the compiled twins of RigidStepNumpy, foot_wrenches_numpy (step_kernel.pyx)
+try:  # the compiled twins of RigidStepNumpy, foot_wrenches_numpy, state_arrays_numpy
     from .step_kernel import API as _STEP_API
     from .step_kernel import RigidStep as _RigidStepCompiled
     from .step_kernel import foot_wrenches as _foot_wrenches_compiled
+    from .step_kernel import state_arrays as _state_arrays_compiled
 except ImportError:  # not built: the numpy step is used
-    _STEP_API, _RigidStepCompiled, _foot_wrenches_compiled = None, None, None
-if _STEP_API != 3:  # not built, or a stale build
-    _RigidStepCompiled = _foot_wrenches_compiled = None
+    _STEP_API = _RigidStepCompiled = _foot_wrenches_compiled = _state_arrays_compiled = None
+if _STEP_API != 4:  # not built, or a stale build
+    _RigidStepCompiled = _foot_wrenches_compiled = _state_arrays_compiled = None
 _RigidStep = RigidStepNumpy if _RigidStepCompiled is None else _RigidStepCompiled
 _foot_wrenches = foot_wrenches_numpy if _foot_wrenches_compiled is None else _foot_wrenches_compiled
 #: which implementation of the rigid-ground step runs: "compiled" or "numpy"
@@ -445,16 +446,16 @@ class PinocchioPlant(Plant):
             self.last_solve = {"contacts": 0}
         else:
             o = self.options
-            guess = rs.guess(self._basis, self._had_contact) if o["warm_start"] else None
-            tol = o["lcp_tolerance"]
-            got = rs.solve_warm(guess, tol)
-            if got is None:
+            warm_start, tol = o["warm_start"], o["lcp_tolerance"]
+            got = rs.solve(self._basis, self._had_contact, warm_start, tol)
+            if got is None:  # the warm basis does not solve it: Lemke pivots
+                guess = rs.guess(self._basis, self._had_contact) if warm_start else None
                 res = lemke(rs.A, rs.c, basis_guess=guess, tol=tol, max_pivots=o["lcp_max_pivots"])
-                z, basis, pivots, warm = res.z, res.basis, res.pivots, res.warm
+                forces, v_new, v_pos = rs.finish(res.z)
+                rs.store(self._basis, self._had_contact, res.basis)
+                pivots, warm = res.pivots, res.warm
             else:
-                (z, basis, warm), pivots = got, 0
-            forces, v_new, v_pos = rs.finish(z)
-            rs.store(self._basis, self._had_contact, basis)
+                (forces, v_new, v_pos, warm), pivots = got, 0
             self.last_solve = {"contacts": k, "pivots": pivots, "warm": warm}
         self._q = pin.integrate(m, q, v_pos * dt)
         self._finish(v_new, rs.P, forces, rs.centres)
@@ -473,7 +474,7 @@ class PinocchioPlant(Plant):
         self._steps += 1
         self._state_cache = None
         self._contacts_cache = None
-        self._report = (P, forces, centres)
+        self._report = _read_only(P, forces, centres)
 
     def _projection(self, idx, imp, z, Ja, MinvJT, G, v_new, dt):
         """Velocity for the position update that puts the loaded or penetrating corners on
@@ -560,16 +561,18 @@ class PinocchioPlant(Plant):
             for side in SIDES:
                 o = self._fm.data.oMf[self._fm.sole_frame[side]].translation.copy()
                 out[side] = FootContact(side, False, np.zeros(6), o, ())
-        else:
+        else:  # the report's arrays are read-only (`_finish`): the contacts hold rows of them
             P, forces, centres = self._report
             W, loaded = _foot_wrenches(P, forces, centres)
+            W.setflags(write=False)
+            on = loaded.tolist()
             for i, side in enumerate(SIDES):
                 pts = tuple(
-                    ContactPoint(P[j].copy(), _NORMAL, forces[j].copy())
+                    ContactPoint(P[j], _NORMAL, forces[j])
                     for j in range(N_PER_FOOT * i, N_PER_FOOT * (i + 1))
-                    if loaded[j]
+                    if on[j]
                 )
-                out[side] = FootContact(side, len(pts) > 0, W[i], centres[i].copy(), pts)
+                out[side] = FootContact(side, len(pts) > 0, W[i], centres[i], pts)
         self._contacts_cache = out
         return out
 
@@ -617,7 +620,7 @@ class PinocchioPlant(Plant):
         self._had_contact = s["had_contact"].copy()
         if self._soft is not None:
             self._soft.set_state(s["soft"])
-        self._report = None if s["report"] is None else tuple(a.copy() for a in s["report"])
+        self._report = None if s["report"] is None else _read_only(*(a.copy() for a in s["report"]))
         self._state_cache = s["state"]
         self._contacts_cache = None
 
@@ -632,25 +635,31 @@ class PinocchioPlant(Plant):
         """Nothing to release (the base class marks the plant closed)."""
 
 
-_STATE_FIELDS = ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "q", "dq")
+def _read_only(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``arrays``, made read-only (the step's report: corners, forces, centres, which the
+    foot contacts hand out by rows)."""
+    for a in arrays:
+        a.setflags(write=False)
+    return arrays
+
+
+def state_arrays_numpy(q: np.ndarray, v: np.ndarray, pin_index: np.ndarray) -> tuple:
+    """The six arrays of the `RobotState` of Pinocchio's (q, v), new and float64: base
+    position, unit quaternion, base linear and angular velocity (world), joint angles and
+    rates (canonical order); `FloatingModel.from_pinocchio`'s operations, so its numbers."""
+    quat = q[3:7] / np.linalg.norm(q[3:7])
+    R = pin.Quaternion(quat[3], quat[0], quat[1], quat[2]).toRotationMatrix()
+    return q[:3].copy(), quat, R @ v[:3], R @ v[3:6], q[7:][pin_index], v[6:][pin_index]
 
 
 def _state_of(q: np.ndarray, v: np.ndarray, pin_index: np.ndarray) -> RobotState:
-    """`FloatingModel.from_pinocchio` (the same operations, so the same numbers) without
-    `RobotState`'s validation: the plant's own state is finite-shaped by construction and
-    its quaternion is normalised here (the unvalidated fast path for states an engine
-    builds; the validation stays at every public entry)."""
-    quat = q[3:7] / np.linalg.norm(q[3:7])
-    R = pin.Quaternion(quat[3], quat[0], quat[1], quat[2]).toRotationMatrix()
-    st = object.__new__(RobotState)
-    for name, a in zip(
-        _STATE_FIELDS,
-        (q[:3].copy(), quat, R @ v[:3], R @ v[3:6], q[7:][pin_index], v[6:][pin_index]),
-        strict=True,
-    ):
-        a.setflags(write=False)
-        object.__setattr__(st, name, a)
-    return st
+    """The plant's own state without `RobotState`'s validation (`RobotState.trusted`): it is
+    finite-shaped by construction and its quaternion is normalised here (the validation
+    stays at every public entry)."""
+    return RobotState.trusted(*_state_arrays(q, v, pin_index))
+
+
+_state_arrays = state_arrays_numpy if _state_arrays_compiled is None else _state_arrays_compiled
 
 
 @hookimpl
