@@ -359,6 +359,19 @@ def test_foot_contacts_report_the_points():
                 w[3:] += np.cross(pt.position - fc.origin, pt.force)
             np.testing.assert_allclose(fc.wrench, w, atol=1e-12)
         assert p.foot_contacts() is c  # cached until the next step
+        # the contacts hold rows of the step's report: read-only, and not changed by the
+        # steps after
+        frozen = [(pt.position.copy(), pt.force.copy()) for pt in c["right"].points]
+        for pt in c["right"].points:
+            with pytest.raises(ValueError):
+                pt.force[0] = 1.0
+        with pytest.raises(ValueError):
+            c["right"].wrench[0] = 1.0
+        for _ in range(5):
+            p.step(pd(p) + 5.0)
+            p.foot_contacts()
+        for pt, (pos, f) in zip(c["right"].points, frozen, strict=True):
+            assert np.array_equal(pt.position, pos) and np.array_equal(pt.force, f)
 
 
 def test_body_contacts_and_foot_poses():
@@ -425,6 +438,8 @@ def _walk_states(monkeypatch, impl=None, general=False, steps=1):
 
     if impl is not None:
         monkeypatch.setattr(bp, "_RigidStep", impl)
+        if impl is not bp._RigidStepCompiled:  # the numpy twins throughout
+            monkeypatch.setattr(bp, "_state_arrays", bp.state_arrays_numpy)
     if general:
         orig = bp.PinocchioPlant.__init__
 
@@ -439,9 +454,9 @@ def _walk_states(monkeypatch, impl=None, general=False, steps=1):
 
 
 def test_rigid_step_compiled_and_numpy_give_the_same_trajectory(monkeypatch):
-    """The compiled step (backends/pinocchio/step_kernel.pyx) and its numpy twin make the same
-    BLAS/LAPACK calls and the same element-wise operations: one step of walking (~1500
-    ticks, impacts included) is the same to the last bit."""
+    """The compiled step and state read (backends/pinocchio/step_kernel.pyx) and their numpy
+    twins make the same BLAS/LAPACK calls and the same element-wise operations: one step of
+    walking (~1500 ticks, impacts included) is the same to the last bit."""
     import os
 
     import stridelab.backends.pinocchio.plant as bp
@@ -471,6 +486,25 @@ def test_rigid_step_agrees_with_the_general_step(monkeypatch):
     n = min(len(a), len(b))
     assert abs(len(a) - len(b)) <= 1
     assert np.max(np.abs(a[:n] - b[:n])) < 1e-8
+
+
+def test_state_arrays_compiled_numpy_and_from_pinocchio_agree_bit_for_bit():
+    """The plant's state read (compiled `state_arrays`, its numpy twin) is
+    `FloatingModel.from_pinocchio`'s state to the last bit, on random configurations
+    (quaternions of any norm, velocities over five decades)."""
+    import stridelab.backends.pinocchio.plant as bp
+
+    rng = np.random.default_rng(5)
+    impls = [bp.state_arrays_numpy]
+    if bp._state_arrays_compiled is not None:
+        impls.append(bp._state_arrays_compiled)
+    for _ in range(500):
+        q = rng.normal(size=FM.model.nq) * 10.0 ** rng.uniform(-1, 1)
+        v = rng.normal(size=FM.model.nv) * 10.0 ** rng.uniform(-2, 3)
+        ref = FM.from_pinocchio(q, v)
+        for f in impls:
+            got = RobotState.trusted(*f(q, v, FM.pin_index))
+            assert np.array_equal(got.as_vector(), ref.as_vector())
 
 
 def test_psd_solve_on_a_rank_deficient_delassus_block():

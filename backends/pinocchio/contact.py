@@ -95,8 +95,11 @@ class RigidStepNumpy:
     (``dpotrs``), the eight corners and their normal velocities from the two foot
     Jacobians, the active set, and for the active corners only: the stacked Jacobian J,
     W = U⁻ᵀ Jᵀ (``dtrsm``), the Delassus G = Wᵀ W (``dsyrk``), M⁻¹ Jᵀ = U⁻¹ W, the
-    free velocity with the gap terms and the pyramid LCP (A, c). `finish` maps Lemke's z to
-    impulses, v⁺ = v_free + M⁻¹ Jᵀ λ, and the position projection: the displacement
+    free velocity with the gap terms and the pyramid LCP (A, c). `solve` answers the LCP when
+    the previous step's basis (or z = 0) does, as `lcp.lemke` would without pivoting, then
+    finishes and stores the basis; otherwise the plant runs `lcp.lemke`, `finish` and
+    `store`. `finish` maps Lemke's z to impulses, v⁺ = v_free + M⁻¹ Jᵀ λ, and the
+    position projection: the displacement
     M⁻¹ J_nᵀ y with G_nn y = −β z_end / dt solved by a diagonally pivoted Cholesky that
     drops pivots below 1e-10 of the largest (four coplanar corners of a sole give a rank-3
     G_nn; the system is consistent, so J_nᵀ y, hence the displacement, is the one of any

@@ -1,13 +1,16 @@
 # cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True
 # cython: initializedcheck=False, nonecheck=False
-"""Compiled rigid-ground step of the Pinocchio backend around the LCP: `RigidStep` is
-`contact.RigidStepNumpy` (read its docstring for the method) without the
-Python/numpy call overhead, with the same numbers bit for bit:
+"""Compiled rigid-ground step of the Pinocchio backend around the LCP, and its state read:
+`RigidStep` is `contact.RigidStepNumpy` (read its docstring for the method) without the
+Python/numpy call overhead, `foot_wrenches` is `contact.foot_wrenches_numpy`, `state_arrays`
+is `plant.state_arrays_numpy`, with the same numbers bit for bit:
 
 * every dot product, factorisation and triangular solve calls the very BLAS / LAPACK routine
   that the numpy twin calls through scipy's wrappers (``dpotrf``, ``dpotrs``, ``dtrsm``,
-  ``dsyrk``, ``dgemv`` of scipy.linalg.cython_blas / cython_lapack, taken from their capsules
-  at import time), with the same arguments on arrays of the same shapes;
+  ``dsyrk``, ``dgemv``, ``ddot`` of scipy.linalg.cython_blas / cython_lapack, taken from
+  their capsules at import time), with the same arguments on arrays of the same shapes
+  (numpy's own ``@`` and ``np.linalg.norm`` of the state read go to the same OpenBLAS
+  kernels: tests/test_backend_pinocchio.py compares them on random states);
 * every other operation is one IEEE double operation per element in the numpy twin's order
   (built with ``-ffp-contract=off``, so that no product and sum is fused into an FMA).
 
