@@ -1,5 +1,7 @@
-"""Pinocchio backend: the contact LCP alone (8 sole corners), and full steps of the standing
-robot with each contact solver, on rigid and soft ground.
+"""Pinocchio backend: the contact LCP alone (8 sole corners), full steps of the standing
+robot with each contact solver, on rigid and soft ground, and the per-tick reads of the
+standing robot (foot contacts, state, body contacts), each on hot caches (the walking loop's
+figures are in bench_tick.py).
 
 Set-up (plant construction, 0.5 s of settling) happens here and is not timed. The robot is
 held by a joint PD (gains as in tests/test_backend_pinocchio.py: stable at dt = 1 ms on both
@@ -164,3 +166,14 @@ def cases():
         rigid.foot_contacts()
 
     yield ("pinocchio: foot_contacts()", contacts, 1000)
+
+    def state():
+        rigid._state_cache = None  # state() caches its answer until the next step
+        rigid.state()
+
+    yield ("pinocchio: state()", state, 1000)
+    yield (
+        "pinocchio: body_contacts() (standing: the ankles are near the ground)",
+        rigid.body_contacts,
+        1000,
+    )
