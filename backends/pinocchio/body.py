@@ -65,9 +65,7 @@ class BodyCheck:
         far = _LEG_RADIUS + self.MARGIN
         oMi = None
         for side, ids, reach in self.legs:
-            # pz − reach: a lower bound of each joint centre's height
-            near = [pz - r < far for r in reach]
-            if not (near[0] or near[1] or near[2]):
+            if pz - reach[2] >= far:  # the ankle's bound, the lowest of the leg's three
                 continue
             if oMi is None:
                 q = self.q
@@ -76,7 +74,11 @@ class BodyCheck:
                 q[7:][self.fm.pin_index] = state.q
                 pin.forwardKinematics(self.model, self.data, q)
                 oMi = self.data.oMi
-            z = [oMi[j].translation[2] if n else np.inf for j, n in zip(ids, near, strict=True)]
+            # pz − reach: a lower bound of each joint centre's height; read only the near ones
+            z = [
+                oMi[j].translation[2] if pz - r < far else np.inf
+                for j, r in zip(ids, reach, strict=True)
+            ]
             if min(z[0], z[1]) < _LEG_RADIUS:
                 out.add(f"{side}_thigh")
             if min(z[1], z[2]) < _LEG_RADIUS:
