@@ -16,19 +16,19 @@ plt = pyplot()
 
 
 def _sole_frame_points(tr: Trajectory, pts_world: np.ndarray) -> np.ndarray:
-    """World points (N, 3) into the stance sole frame at each tick (x forward, y left)."""
-    out = np.full((len(tr), 2), np.nan)
-    for i in range(len(tr)):
-        st = int(tr.stance[i])
-        c = tr.sole_corners[i, st]  # P1 front-left, P2 front-right, P3 rear-right, P4 rear-left
-        centre = c.mean(axis=0)
-        ex = c[0] - c[3]
-        ex /= np.linalg.norm(ex)
-        ey = c[0] - c[1]
-        ey /= np.linalg.norm(ey)
-        d = pts_world[i] - centre
-        out[i] = (d @ ex, d @ ey)
-    return out
+    """World points (N, 3) into the stance sole frame at each tick (x forward, y left); all
+    ticks at once, each number as the per-tick 3-vector operations give it (row norms,
+    stacked matrix products)."""
+    n = len(tr)
+    c = tr.sole_corners[np.arange(n), tr.stance.astype(np.intp)]  # (N, 4, 3): P1 front-left,
+    # P2 front-right, P3 rear-right, P4 rear-left
+    centre = c.mean(axis=1)
+    ex = c[:, 0] - c[:, 3]
+    ex /= np.linalg.norm(ex, axis=1, keepdims=True)
+    ey = c[:, 0] - c[:, 1]
+    ey /= np.linalg.norm(ey, axis=1, keepdims=True)
+    d = pts_world - centre
+    return (d[:, None, :] @ np.stack([ex, ey], axis=2))[:, 0, :]
 
 
 def plot_zmp(tr: Trajectory, path: Path, robot: RobotParams) -> Path:

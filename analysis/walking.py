@@ -12,9 +12,15 @@ import pinocchio as pin
 from ..core.errors import InvalidInput, SimulationFailed
 from ..core.plant import PlantSettings
 from ..core.registry import make_controller, make_ground, make_plant
-from ..core.robot import SIDES, RobotParams
+from ..core.robot import MIRROR_SIGN, N_JOINTS, SIDES, RobotParams
 from ..core.simulation import LoopSettings, SimulationResult, simulate
-from ..core.stance import THETA_WEIGHTS, StanceChain, StanceCoordinates, theta
+from ..core.stance import (
+    PAPER_FROM_CANONICAL,
+    THETA_WEIGHTS,
+    StanceChain,
+    StanceCoordinates,
+    theta,
+)
 from ..core.state import RobotState
 
 #: ``max_zmp_error_settled`` leaves out this long (s) after the start and each touchdown: the
@@ -374,24 +380,39 @@ def impact_headings(tr, model) -> dict[str, Any]:
 
 def poincare_crossings(tr, chain: StanceChain, th_star: float) -> list[dict[str, Any]]:
     """Per step, the reduced state x = [q2, q̇2, θ̇] where θ first crosses θ* upwards
-    (linear interpolation between the two ticks around the crossing)."""
+    (linear interpolation between the two ticks around the crossing). Only joint
+    coordinates are needed (`StanceChain.joint_coordinates`, no kinematics): θ of every
+    tick in both stance sides at once, then the interpolation at each step's first
+    crossing."""
+    if len(tr) < 2:
+        return []
+    # θ of every tick in right-stance coordinates and in left-stance ones (the mirror image)
+    joints = tr.states[:, 13 : 13 + N_JOINTS]
+    mirrored = np.concatenate([joints[:, 7:], joints[:, :7]], axis=1) * MIRROR_SIGN
+    th = (
+        np.stack([joints[:, PAPER_FROM_CANONICAL], mirrored[:, PAPER_FROM_CANONICAL]])
+        @ THETA_WEIGHTS
+    )
+    # the pair of ticks (i - 1, i) in the coordinates of tick i's stance side
+    side = np.asarray(tr.stance[1:], np.intp)
+    ta, tb = th[side, np.arange(len(tr) - 1)], th[side, np.arange(1, len(tr))]
+    step = np.asarray(tr.step_index, int)
+    cand = np.flatnonzero((step[1:] == step[:-1]) & (ta < th_star) & (th_star <= tb)) + 1
     out = []
     seen = set()
-    for i in range(1, len(tr)):
-        step = int(tr.step_index[i])
-        if step in seen or tr.step_index[i - 1] != step:
+    for i in cand:
+        i = int(i)
+        s = int(step[i])
+        if s in seen:
             continue
-        side = SIDES[int(tr.stance[i])]
-        ca = chain.coordinates(tr.state(i - 1), side)
-        cb = chain.coordinates(tr.state(i), side)
-        ta, tb = theta(ca.q), theta(cb.q)
-        if ta < th_star <= tb:
-            w = (th_star - ta) / (tb - ta)
-            q = (1 - w) * ca.q + w * cb.q
-            dq = (1 - w) * ca.dq + w * cb.dq
-            x = np.array([q[1], dq[1], float(THETA_WEIGHTS @ dq)])
-            out.append(
-                {"step": step, "time": float((1 - w) * tr.time[i - 1] + w * tr.time[i]), "x": x}
-            )
-            seen.add(step)
+        side_i = SIDES[int(tr.stance[i])]
+        qa, dqa = chain.joint_coordinates(tr.state(i - 1), side_i)
+        qb, dqb = chain.joint_coordinates(tr.state(i), side_i)
+        ta_i, tb_i = theta(qa), theta(qb)
+        w = (th_star - ta_i) / (tb_i - ta_i)
+        q = (1 - w) * qa + w * qb
+        dq = (1 - w) * dqa + w * dqb
+        x = np.array([q[1], dq[1], float(THETA_WEIGHTS @ dq)])
+        out.append({"step": s, "time": float((1 - w) * tr.time[i - 1] + w * tr.time[i]), "x": x})
+        seen.add(s)
     return out
