@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -53,17 +54,17 @@ def _parse_params(items: tuple[str, ...]) -> dict:
 @click.option(
     "--jobs",
     type=int,
-    default=1,
-    show_default=True,
-    help="processes (starts run in parallel; same result)",
+    default=None,
+    help="processes (starts run in parallel; same result) [default: every core, at most "
+    "one per start]",
 )
 @click.option("--json", "as_json", is_flag=True, help="print the metrics as one JSON object")
 def design(step_length, speed, step_width, extra, out, starts, seed, jobs, as_json) -> None:
     """Design the reference gait from scratch (SLSQP, several starts) and write it.
 
     Progress goes to stderr. The shipped gait is the defaults with 4 starts and seed 0:
-    `stridelab gait design --out controllers/data/reference_gait.json --jobs 2` from the
-    repository root regenerates it (about 2 minutes on 2 cores).
+    `stridelab gait design --out controllers/data/reference_gait.json` from the
+    repository root regenerates it (the starts on every core).
     """
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -76,6 +77,8 @@ def design(step_length, speed, step_width, extra, out, starts, seed, jobs, as_js
         if v is not None:
             kw[k] = v
     params = GaitParams(**kw)
+    if jobs is None:
+        jobs = max(1, min(os.cpu_count() or 1, starts))
     maxiter = 400
     console = Console(stderr=True)
     with Progress(

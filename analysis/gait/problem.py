@@ -185,10 +185,12 @@ class GaitProblem:
         return COND_INV @ self.conditions(x)[0]
 
     # ------------------------------------------------------------------ evaluation
-    def samples(self, x: np.ndarray) -> dict[str, np.ndarray]:
-        """Per-sample physics of the step at the design samples (all arrays, first axis k)."""
+    def samples(self, X: np.ndarray) -> dict[str, np.ndarray]:
+        """Per-sample physics of the step at the design samples for a batch of variables
+        ``X`` (b, 70): arrays with axes (iterate, sample, ...), and the impact maps."""
         T = self.T
-        B, imp = self.conditions(x)
+        conds = [self.conditions(x) for x in X]
+        B = np.array([c[0] for c in conds])
         Q = self.phi[0] @ B
         dQ = self.phi[1] @ B / T
         ddQ = self.phi[2] @ B / (T * T)
@@ -196,54 +198,62 @@ class GaitProblem:
         qp = self._q0.copy()
         vp = np.zeros(20)
         ap = np.zeros(20)
-        n = Q.shape[0]
-        tau = np.empty((n, 20))
-        Rt = np.empty((n, 3, 3))
-        Ps = np.empty((n, 3))
-        Rs = np.empty((n, 3, 3))
+        nb, n = Q.shape[:2]
+        tau = np.empty((nb, n, 20))
+        Rt = np.empty((nb, n, 3, 3))
+        Ps = np.empty((nb, n, 3))
+        Rs = np.empty((nb, n, 3, 3))
         tf, sf = self.chain.torso_frame, self.chain.swing_sole_frame
-        for k in range(n):
-            qp[7:] = Q[k]
-            vp[6:] = dQ[k]
-            ap[6:] = ddQ[k]
-            tau[k] = pin.rnea(m, d, qp, vp, ap)
-            pin.framesForwardKinematics(m, d, qp)
-            Mt = d.oMf[tf]
-            Rt[k] = Mt.rotation
-            Ms = d.oMf[sf]
-            Ps[k] = Ms.translation
-            Rs[k] = Ms.rotation
+        for b in range(nb):
+            for k in range(n):
+                qp[7:] = Q[b, k]
+                vp[6:] = dQ[b, k]
+                ap[6:] = ddQ[b, k]
+                tau[b, k] = pin.rnea(m, d, qp, vp, ap)
+                pin.framesForwardKinematics(m, d, qp)
+                Mt = d.oMf[tf]
+                Rt[b, k] = Mt.rotation
+                Ms = d.oMf[sf]
+                Ps[b, k] = Ms.translation
+                Rs[b, k] = Ms.rotation
         return {
             "Q": Q,
             "dQ": dQ,
             "ddQ": ddQ,
-            "G": tau[:, 6:],
-            "W": tau[:, :6],
+            "G": tau[..., 6:],
+            "W": tau[..., :6],
             "Rt": Rt,
             "Ps": Ps,
             "Rs": Rs,
-            "impact": imp,
+            "impact": [c[1] for c in conds],
         }
 
     def evaluate(self, x: np.ndarray) -> Evaluation:
+        """Cost, constraints and violation at the variables ``x`` (70)."""
+        return self.evaluate_many(np.asarray(x, float)[None])[0]
+
+    def evaluate_many(self, X: np.ndarray) -> list[Evaluation]:
+        """`evaluate` of each row of ``X`` (b, 70), the numpy work done for all rows at once
+        (what the forward-difference Jacobians need); each number is what `evaluate` of
+        that row alone gives."""
         p = self.params
         T = self.T
-        S = self.samples(x)
+        S = self.samples(X)
         Q, dQ, G, W, Rt, Ps, Rs = (S[k] for k in ("Q", "dQ", "G", "W", "Rt", "Ps", "Rs"))
-        imp: ImpactMap = S["impact"]
+        nb = Q.shape[0]
         ax, ay = self.half_sole - p.zmp_margin - TIGHTEN["zmp"]
         fr = (p.friction_use * p.mu) * (1.0 - TIGHTEN["friction"])
-        fz = W[:, 2]
+        fz = W[..., 2]
         fzs = np.maximum(fz, 1.0)
-        zx, zy = -W[:, 4] / fzs, W[:, 3] / fzs
-        roll = np.arctan2(Rt[:, 2, 1], Rt[:, 2, 2])
-        pitch = np.arcsin(np.clip(-Rt[:, 2, 0], -1.0, 1.0))
-        yaw = np.arctan2(Rt[:, 1, 0], Rt[:, 0, 0])
+        zx, zy = -W[..., 4] / fzs, W[..., 3] / fzs
+        roll = np.arctan2(Rt[..., 2, 1], Rt[..., 2, 2])
+        pitch = np.arcsin(np.clip(-Rt[..., 2, 0], -1.0, 1.0))
+        yaw = np.arctan2(Rt[..., 1, 0], Rt[..., 0, 0])
         tilt = p.torso_tilt_max - TIGHTEN["tilt"]
         yawm = p.torso_yaw_max - TIGHTEN["tilt"]
         swt = p.swing_tilt_max - TIGHTEN["tilt"]
-        # swing-sole corners of the interior samples: (n-2, 4, 3)
-        cz = Ps[1:-1, None, :] + np.einsum("kij,cj->kci", Rs[1:-1], self.corners)
+        # swing-sole corners of the interior samples: (b, n-2, 4, 3)
+        cz = Ps[:, 1:-1, None, :] + np.einsum("bkij,cj->bkci", Rs[:, 1:-1], self.corners)
         si = self.s[1:-1]
         clear = p.clearance + TIGHTEN["clearance"]
         need = clear * np.minimum(1.0, np.minimum(si / 0.2, (1.0 - si) / 0.2))
@@ -257,45 +267,65 @@ class GaitProblem:
             (ay - zy) / ay,
             (ay + zy) / ay,
             (fz - p.normal_force_min) / self.weight,
-            1.0 - (W[:, 0] ** 2 + W[:, 1] ** 2) / (fr * fzs) ** 2,
+            1.0 - (W[..., 0] ** 2 + W[..., 1] ** 2) / (fr * fzs) ** 2,
             1.0 - (roll / tilt) ** 2,
             1.0 - (pitch / tilt) ** 2,
             1.0 - (yaw / yawm) ** 2,
-            ((cz[:, :, 2] - need[:, None]) / 0.02).ravel(),
-            ((cz[:, :, 1] - side_min) / 0.05).ravel(),
-            (1.0 - ((Q - self.q_mid) / self.q_half) ** 2).ravel(),
-            (1.0 - (G / self.effort) ** 2).ravel(),
-            (1.0 - (dQ / self.speed_max) ** 2).ravel(),
-            (1.0 - (Q[:, YAW] / (p.leg_yaw_max - TIGHTEN["tilt"])) ** 2).ravel(),
-            ((p.swing_height_max - TIGHTEN["height"] - cz[:, :, 2]) / 0.05).ravel(),
-            1.0 - (np.arctan2(Rs[:, 2, 1], Rs[:, 2, 2]) / swt) ** 2,
-            1.0 - (np.arcsin(np.clip(-Rs[:, 2, 0], -1.0, 1.0)) / swt) ** 2,
+            (cz[..., 2] - need[:, None]) / 0.02,
+            (cz[..., 1] - side_min) / 0.05,
+            1.0 - ((Q - self.q_mid) / self.q_half) ** 2,
+            1.0 - (G / self.effort) ** 2,
+            1.0 - (dQ / self.speed_max) ** 2,
+            1.0 - (Q[..., YAW] / (p.leg_yaw_max - TIGHTEN["tilt"])) ** 2,
+            (p.swing_height_max - TIGHTEN["height"] - cz[..., 2]) / 0.05,
+            1.0 - (np.arctan2(Rs[..., 2, 1], Rs[..., 2, 2]) / swt) ** 2,
+            1.0 - (np.arcsin(np.clip(-Rs[..., 2, 0], -1.0, 1.0)) / swt) ** 2,
             th_rate - p.theta_rate_min,
             # |∂h_d/∂θ| = |q̇_j| / θ̇ <= phase_slope_max, every joint and sample
-            (1.0 - (dQ / (slope * np.maximum(th_rate, 1e-3))[:, None]) ** 2).ravel(),
-            (Q[:, 3] - kmin) / 0.2,
-            (Q[:, 10] - kmin) / 0.2,
+            1.0 - (dQ / (slope * np.maximum(th_rate, 1e-3))[..., None]) ** 2,
+            (Q[..., 3] - kmin) / 0.2,
+            (Q[..., 10] - kmin) / 0.2,
         ]
-        # ---- end of step: landing pose (eq), landing velocity, impulse, release
+        sampled = np.concatenate([c.reshape(nb, -1) for c in ineq], axis=1)
+        GG = np.einsum("bij,bij->bi", G, G)
+        ddQ = S["ddQ"]
+        AA = np.einsum("bij,bij->bi", ddQ, ddQ)
+        out = []
+        for b in range(nb):
+            eq, end = self._end_of_step(Q[b, -1], dQ[b, -1], S["impact"][b])
+            ineq_v = np.concatenate([sampled[b], end])
+            cost = float(self.simpson @ GG[b]) * T / p.step_length
+            reg = p.smoothing * float(self.simpson @ AA[b]) * T / p.step_length
+            viol = max(float(np.abs(eq).max()), float(max(0.0, -ineq_v.min())))
+            out.append(Evaluation((cost + reg) / self.cost_scale, eq, ineq_v, cost, viol))
+        return out
+
+    def _end_of_step(
+        self, q_f: np.ndarray, v_f: np.ndarray, imp: ImpactMap
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The end of the step from the last sample: the landing pose (``eq``), and the
+        landing velocity, the impulse and the release (``ineq``)."""
+        p = self.params
         m, d = self.model, self.data
         qp = self._q0.copy()
-        qp[7:] = Q[-1]
-        vp = np.concatenate([self._zero6, dQ[-1]])
+        qp[7:] = q_f
+        vp = np.concatenate([self._zero6, v_f])
         pin.forwardKinematics(m, d, qp, vp)
         Ms = pin.updateFramePlacement(m, d, self.chain.swing_sole_frame)
         target = np.array([p.step_length, p.step_width, 0.0])
         eq = np.concatenate([(Ms.translation - target) / 0.01, pin.log3(Ms.rotation) / 0.01])
         vs = pin.getFrameVelocity(m, d, self.chain.swing_sole_frame, pin.LOCAL_WORLD_ALIGNED)
         rc = self.corners @ Ms.rotation.T
-        vz_land = vs.linear[2] + np.cross(vs.angular, rc)[:, 2]
-        v_f = dQ[-1]
+        wr = np.cross(vs.angular, rc)  # ω × r of each landing-sole corner
+        vz_land = vs.linear[2] + wr[:, 2]
         lam = imp.impulse @ v_f
         lz = max(lam[2], 1e-9)
+        fr = (p.friction_use * p.mu) * (1.0 - TIGHTEN["friction"])
         bx, by = self.half_sole - p.impulse_margin
         cx, cy = -lam[4] / lz, lam[3] / lz
         vz_rel = imp.corner_vz(v_f)
-        v_land = vs.linear + np.cross(vs.angular, rc)
-        ineq += [
+        v_land = vs.linear + wr
+        ineq = [
             (-vz_land - p.landing_speed) / 0.1,
             1.0 - np.einsum("ij,ij->i", v_land, v_land) / p.landing_speed_max**2,
             [
@@ -308,11 +338,4 @@ class GaitProblem:
             ],
             (vz_rel - p.release_speed) / 0.1,
         ]
-        ineq_v = np.concatenate(ineq)
-        cost = float(self.simpson @ np.einsum("ij,ij->i", G, G)) * T / p.step_length
-        ddQ = S["ddQ"]
-        reg = (
-            p.smoothing * float(self.simpson @ np.einsum("ij,ij->i", ddQ, ddQ)) * T / p.step_length
-        )
-        viol = max(float(np.abs(eq).max()), float(max(0.0, -ineq_v.min())))
-        return Evaluation((cost + reg) / self.cost_scale, eq, ineq_v, cost, viol)
+        return eq, np.concatenate(ineq)

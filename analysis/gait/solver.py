@@ -3,7 +3,9 @@ iterate kept.
 
 docs/design.md's measured recipe. The program has 70 variables, ~1200 sampled inequalities and 6
 equalities; its functions are one sweep of RNEA and kinematics over the samples (< 1 ms), so
-forward-difference Jacobians (70 sweeps) are affordable. Values and Jacobians are cached
+forward-difference Jacobians (70 sweeps) are affordable; the 70 stepped iterates go through
+`GaitProblem.evaluate_many` together (numpy's work done once for all of them, the same numbers
+as 70 separate evaluations). Values and Jacobians are cached
 separately by the exact bytes of the iterate: SLSQP asks for the cost, the constraints and
 their Jacobians at the same point through separate callbacks, and its line search must not pay
 for Jacobians. Every evaluation that meets the constraints (to ``feas_tol`` in the scaled
@@ -81,10 +83,9 @@ class CachedProgram:
             gf = np.empty(n)
             Je = np.empty((e0.eq.size, n))
             Ji = np.empty((e0.ineq.size, n))
-            for i in range(n):
-                zi = z.copy()
-                zi[i] += FD_STEP
-                e = self.p.evaluate(zi * self.scale)
+            Z = np.tile(z, (n, 1))
+            Z[np.arange(n), np.arange(n)] += FD_STEP  # row i: z with its entry i stepped
+            for i, e in enumerate(self.p.evaluate_many(Z * self.scale)):
                 gf[i] = (e.f - e0.f) / FD_STEP
                 Je[:, i] = (e.eq - e0.eq) / FD_STEP
                 Ji[:, i] = (e.ineq - e0.ineq) / FD_STEP
