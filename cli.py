@@ -984,9 +984,8 @@ def _poincare_yaw(gait, m1, r: float, as_json: bool) -> None:
 @click.option(
     "--jobs",
     type=int,
-    default=1,
-    show_default=True,
-    help="local worker processes (a Dask cluster when more than 1)",
+    default=None,
+    help="local worker processes, a Dask cluster when more than 1 [default: every core]",
 )
 @click.option(
     "--scheduler",
@@ -1028,7 +1027,7 @@ def m1_search(
     else:
         x0 = _parse_m1(start, "--start")
         x0 = np.zeros(10) if x0 is None else x0
-    if jobs < 1:
+    if jobs is not None and jobs < 1:
         _bad(f"--jobs must be >= 1, got {jobs}")
     settings = SearchSettings(
         backend=backend,

@@ -205,7 +205,7 @@ def search(
     x0,
     settings: SearchSettings | None = None,
     out: str | Path | None = None,
-    jobs: int = 1,
+    jobs: int | None = 1,
     gait_path: str | None = None,
     progress: Callable[[int, dict], None] | None = None,
     scheduler: str | None = None,
@@ -213,7 +213,7 @@ def search(
     """CMA-ES from ``x0`` (10 entries). Returns the best record (with ``generation``);
     every evaluation goes to ``out`` as it finishes, and stored ones are replayed. Each
     generation's new candidates are a sweep (`analysis.sweep`) on ``jobs`` local workers
-    (1: in this process) or on the Dask ``scheduler`` given."""
+    (1: in this process; None: every core) or on the Dask ``scheduler`` given."""
     from .records import Claims
     from .sweep import SHARE_POLL, run_sweep, sweep_client
 
