@@ -195,27 +195,30 @@ class GaitProblem:
         dQ = self.phi[1] @ B / T
         ddQ = self.phi[2] @ B / (T * T)
         m, d = self.model, self.data
-        qp = self._q0.copy()
-        vp = np.zeros(20)
-        ap = np.zeros(20)
         nb, n = Q.shape[:2]
-        tau = np.empty((nb, n, 20))
-        Rt = np.empty((nb, n, 3, 3))
-        Ps = np.empty((nb, n, 3))
-        Rs = np.empty((nb, n, 3, 3))
+        # the stance model's configuration, velocity and acceleration at every (iterate,
+        # sample): the root (the stance sole) fixed at the identity
+        qp = np.empty((nb * n, 21))
+        qp[:, :7] = self._q0[:7]
+        qp[:, 7:] = Q.reshape(-1, N_Q)
+        vp = np.zeros((nb * n, 20))
+        vp[:, 6:] = dQ.reshape(-1, N_Q)
+        ap = np.zeros((nb * n, 20))
+        ap[:, 6:] = ddQ.reshape(-1, N_Q)
+        tau = np.empty((nb * n, 20))
+        Rt = np.empty((nb * n, 3, 3))
+        Ps = np.empty((nb * n, 3))
+        Rs = np.empty((nb * n, 3, 3))
         tf, sf = self.chain.torso_frame, self.chain.swing_sole_frame
-        for b in range(nb):
-            for k in range(n):
-                qp[7:] = Q[b, k]
-                vp[6:] = dQ[b, k]
-                ap[6:] = ddQ[b, k]
-                tau[b, k] = pin.rnea(m, d, qp, vp, ap)
-                pin.framesForwardKinematics(m, d, qp)
-                Mt = d.oMf[tf]
-                Rt[b, k] = Mt.rotation
-                Ms = d.oMf[sf]
-                Ps[b, k] = Ms.translation
-                Rs[b, k] = Ms.rotation
+        for k in range(nb * n):
+            tau[k] = pin.rnea(m, d, qp[k], vp[k], ap[k])
+            pin.forwardKinematics(m, d, qp[k])
+            Rt[k] = pin.updateFramePlacement(m, d, tf).rotation
+            Ms = pin.updateFramePlacement(m, d, sf)
+            Ps[k] = Ms.translation
+            Rs[k] = Ms.rotation
+        tau = tau.reshape(nb, n, 20)
+        Rt, Ps, Rs = Rt.reshape(nb, n, 3, 3), Ps.reshape(nb, n, 3), Rs.reshape(nb, n, 3, 3)
         return {
             "Q": Q,
             "dQ": dQ,
