@@ -359,8 +359,7 @@ def test_foot_contacts_report_the_points():
                 w[3:] += np.cross(pt.position - fc.origin, pt.force)
             np.testing.assert_allclose(fc.wrench, w, atol=1e-12)
         assert p.foot_contacts() is c  # cached until the next step
-        # the contacts hold rows of the step's report: read-only, and not changed by the
-        # steps after
+        # the contacts' point arrays are read-only, and not changed by the steps after
         frozen = [(pt.position.copy(), pt.force.copy()) for pt in c["right"].points]
         for pt in c["right"].points:
             with pytest.raises(ValueError):

@@ -53,7 +53,6 @@ from ...core.errors import InvalidParameter
 from ...core.hookspecs import hookimpl
 from ...core.models import FloatingModel
 from ...core.plant import (
-    ContactPoint,
     FootContact,
     FootContacts,
     OptionSpec,
@@ -96,6 +95,9 @@ RIGID_STEP = "numpy" if _RigidStepCompiled is None else "compiled"
 
 _NORMAL = np.array([0.0, 0.0, 1.0])
 _NORMAL.setflags(write=False)
+#: the ground normal of each of a sole's corners (rows sliced for the corners in contact)
+_NORMALS = np.tile(_NORMAL, (N_PER_FOOT, 1))
+_NORMALS.setflags(write=False)
 
 
 class PinocchioPlant(Plant):
@@ -561,18 +563,21 @@ class PinocchioPlant(Plant):
             for side in SIDES:
                 o = self._fm.data.oMf[self._fm.sole_frame[side]].translation.copy()
                 out[side] = FootContact(side, False, np.zeros(6), o, ())
-        else:  # the report's arrays are read-only (`_finish`): the contacts hold rows of them
+        else:  # read-only, like the report's arrays (`_finish`): the loaded corners' rows
             P, forces, centres = self._report
             W, loaded = _foot_wrenches(P, forces, centres)
             W.setflags(write=False)
             on = loaded.tolist()
             for i, side in enumerate(SIDES):
-                pts = tuple(
-                    ContactPoint(P[j], _NORMAL, forces[j])
-                    for j in range(N_PER_FOOT * i, N_PER_FOOT * (i + 1))
-                    if on[j]
+                sl = slice(N_PER_FOOT * i, N_PER_FOOT * (i + 1))
+                mask = loaded[sl]
+                k = on[sl].count(True)
+                pos, f = P[sl][mask], forces[sl][mask]
+                pos.setflags(write=False)
+                f.setflags(write=False)
+                out[side] = FootContact(
+                    side, k > 0, W[i], centres[i], positions=pos, normals=_NORMALS[:k], forces=f
                 )
-                out[side] = FootContact(side, len(pts) > 0, W[i], centres[i], pts)
         self._contacts_cache = out
         return out
 
