@@ -35,7 +35,7 @@ import pinocchio as pin
 
 from .models import FloatingModel
 from .plant import FootContacts, Plant
-from .robot import Side
+from .robot import N_JOINTS, SIDES, Side
 from .stance import THETA_WEIGHTS
 from .stance import paper_joint_coordinates as _paper_coordinates
 from .state import RobotState
@@ -94,36 +94,62 @@ class TorsoHeight:
         return None
 
 
+class FootKinematics:
+    """The loop's one kinematics pass per tick, shared by the stance-lift guard and the
+    record: forward kinematics (positions) of a `RobotState.as_vector` row and the placements
+    of the two foot frames, on its own Pinocchio data of ``model``.
+
+    After `update`, ``rotation_t[i]`` is the transpose of foot i's world rotation (`SIDES`
+    order) and ``translation[i]`` its origin. The rotation is kept transposed so that
+    ``swapaxes`` gives back Pinocchio's column-major layout: the corners derived from it after
+    the run (`core.trajectory.Recorder.freeze`) are then the same BLAS products, bit for bit,
+    as ``(M.rotation @ corners.T).T + M.translation`` per tick."""
+
+    def __init__(self, model: FloatingModel) -> None:
+        self.m = model.model
+        self.d = self.m.createData()
+        self.frames = [model.foot_frame[s] for s in SIDES]
+        #: P1..P4 in the foot frame (4, 3)
+        self.corners = model.robot.sole_corners_in_foot()
+        self.q = np.empty(self.m.nq)
+        #: where each canonical joint goes in Pinocchio's q
+        self.q_index = 7 + model.pin_index
+        self.rotation_t = np.empty((2, 3, 3))
+        self.translation = np.empty((2, 3))
+
+    def update(self, vector: np.ndarray) -> None:
+        q = self.q
+        q[:7] = vector[:7]
+        q[self.q_index] = vector[13 : 13 + N_JOINTS]
+        pin.forwardKinematics(self.m, self.d, q)
+        for i, f in enumerate(self.frames):
+            M = pin.updateFramePlacement(self.m, self.d, f)
+            self.rotation_t[i] = M.rotation.T
+            self.translation[i] = M.translation
+
+
 class StanceLift:
     """A stance-sole corner more than ``max_lift`` (m) above the ground plane: "fell",
     "stance foot rotated". Not checked while a landing waits to become the stance foot
-    (``touchdown.landing``): the outgoing sole may then leave the ground as it should."""
+    (``touchdown.landing``): the outgoing sole may then leave the ground as it should.
+    Reads the foot poses of the tick from ``kinematics``, which the loop updates before it
+    asks the ending guards."""
 
-    def __init__(self, model: FloatingModel, max_lift: float, touchdown: Touchdown) -> None:
+    def __init__(self, kinematics: FootKinematics, max_lift: float, touchdown: Touchdown) -> None:
+        self.kinematics = kinematics
         self.max_lift = max_lift
         self.touchdown = touchdown
-        self.model, self.m, self.d = model, model.model, model.data
-        self.sc = model.robot.sole_corners_in_foot()
-        self.qj = np.empty(len(model.pin_index))
-        self.q = np.empty(self.m.nq)
 
-    def heights(self, state: RobotState, side: Side) -> np.ndarray:
-        """Heights of the ``side`` sole's corners P1..P4: one forward-kinematics pass of the
-        joint placements (positions only) and the foot's frame placement, the numbers of
-        `FloatingModel.update` + ``oMf`` at a fraction of its cost."""
-        q = self.q
-        q[:3] = state.base_pos
-        q[3:7] = state.base_quat
-        self.qj[self.model.pin_index] = state.q
-        q[7:] = self.qj
-        pin.forwardKinematics(self.m, self.d, q)
-        M = pin.updateFramePlacement(self.m, self.d, self.model.foot_frame[side])
-        return M.rotation[2] @ self.sc.T + M.translation[2]
+    def heights(self, side: Side) -> np.ndarray:
+        """Heights of the ``side`` sole's corners P1..P4 at the last `FootKinematics.update`."""
+        i = SIDES.index(side)
+        k = self.kinematics
+        return k.rotation_t[i, :, 2] @ k.corners.T + k.translation[i, 2]
 
     def check(self, tick: Tick) -> Ending | None:
         if not tick.walks or self.touchdown.landing:
             return None
-        z = self.heights(tick.state, tick.stance)
+        z = self.heights(tick.stance)
         if z.max() > self.max_lift:
             j = int(np.argmax(z))
             return Ending(

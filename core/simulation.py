@@ -15,6 +15,7 @@ from .errors import InvalidParameter, SimulationFailed
 from .guards import (
     BodyContact,
     Divergence,
+    FootKinematics,
     SectionCrossing,
     StanceLift,
     Tick,
@@ -140,8 +141,9 @@ def simulate(
 
     Per tick the loop records only what cannot be recomputed (`Recorder`: state, torques,
     ground wrenches, contact flags and sole centres, stance, step, the controller's
-    diagnostics); the ZMP and the sole corners are derived from them after the run. Its own
-    kinematics is one forward pass of the stance foot, for the stance-lift check.
+    diagnostics); the ZMP and the sole corners are derived from them after the run,
+    vectorised. Its own kinematics is one forward pass per tick (`core.guards.FootKinematics`:
+    the two foot frames), shared by the stance-lift guard and the record of the sole corners.
 
     Events (`core.controller.LoopEvent`: ``step_started``, ``section_crossed``, ``touchdown``,
     then one of ``fell``/``diverged``/``done`` and ``end``) go to the controller's
@@ -153,8 +155,10 @@ def simulate(
     ``profile``: a dict that receives the CPU time (s, `time.process_time`, summed over the
     ticks) of each phase of the tick — "state", "contacts", "checks" (with "body" the plant's
     body contacts), "controller", "diagnostics" (the controller's), "record", "step" — and
-    "ticks"; for benchmarks (about 15 clock reads per tick when
-    given, none otherwise).
+    "ticks"; for benchmarks. "checks" is everything between the state read and the
+    controller but the contacts: the state vector, the divergence guard, the kinematics pass,
+    the ending guards, touchdown and section crossing. It costs 11 clock reads per tick when
+    given (each phase's figure holds about one read's cost), none otherwise.
 
     The loop is flow (`Plant.step`), guards (`core.guards`: divergence; torso height, stance
     lift, body contact and the caller's ``guards``, each an object whose ``check(tick)``
@@ -170,8 +174,8 @@ def simulate(
     if stance not in SIDES:
         raise InvalidParameter("stance", stance, "valid: right, left")
     ls = settings or LoopSettings()
-    model = FloatingModel(plant.robot)
     robot = plant.robot
+    kinematics = FootKinematics(FloatingModel(robot))
     weight = robot.total_mass * plant.settings.gravity
     min_points = (
         ls.touchdown_min_points_soft
@@ -192,7 +196,7 @@ def simulate(
     )
     ending: list[Any] = [TorsoHeight(ls.fall_height * robot.leg_length)]
     if ls.max_stance_lift is not None:
-        ending.append(StanceLift(model, ls.max_stance_lift, touchdown))
+        ending.append(StanceLift(kinematics, ls.max_stance_lift, touchdown))
     if body is not None:
         ending.append(body)
     ending.extend(guards)
@@ -244,8 +248,11 @@ def simulate(
                 reason, detail = end.reason, end.detail
                 break
             good = state
+            kinematics.update(vec)  # the tick's one kinematics pass (guards and record)
             if prof is not None:
-                c1 = clock()
+                c2 = clock()
+                prof["checks"] += c2 - c1
+                c1 = c2
             contacts = tick.contacts = plant.foot_contacts()
             if prof is not None:
                 c2 = clock()
@@ -359,7 +366,9 @@ def simulate(
                 c5 = clock()
                 prof["diagnostics"] += c5 - c4
                 c4 = c5
-            rec.add(t, vec, tau, contacts, SIDES.index(controller.stance), step_index, diag)
+            rec.add(
+                t, vec, tau, contacts, SIDES.index(controller.stance), step_index, diag, kinematics
+            )
             if prof is not None:
                 c5 = clock()
                 prof["record"] += c5 - c4
@@ -410,7 +419,7 @@ def simulate(
         "detail": detail,
         **(meta or {}),
     }
-    traj = rec.freeze(info, model)
+    traj = rec.freeze(info, robot.sole_corners_in_foot())
     end_state = state if reason not in ("diverged", "error", "interrupted") else good
     result = SimulationResult(traj, fell, reason, detail, end_state, plant.time, wall, step_index)
     if interrupted:

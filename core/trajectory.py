@@ -191,15 +191,16 @@ def _jsonable(o: Any) -> Any:
 class Recorder:
     """The per-tick record of a run: only what cannot be recomputed afterwards (time, state,
     torques, ground wrenches, contact flags, sole centres, stance, step, the controller's
-    diagnostics), into arrays preallocated for ``n`` ticks; `freeze` derives the ZMP and the
-    sole corners, vectorised, and makes the `Trajectory`."""
+    diagnostics) and the foot poses of the loop's one kinematics pass
+    (`core.guards.FootKinematics`), into arrays preallocated for ``n`` ticks; `freeze`
+    derives the ZMP and the sole corners, vectorised, and makes the `Trajectory`."""
 
     def __init__(self, n: int = 0) -> None:
         self._n = 0
         self._cap = 0
         self._raw: dict[str, np.ndarray] = {}
+        self._extras: dict[str, np.ndarray] = {}
         self._grow(max(int(n), 1))
-        self._extras: dict[str, list] = {}
         self.events: list[dict[str, Any]] = []
 
     _SHAPES = {
@@ -209,18 +210,34 @@ class Recorder:
         "wrenches": ((2, 6), float),
         "in_contact": ((2,), bool),
         "origins": ((2, 3), float),
+        "foot_rotations_t": ((2, 3, 3), float),
+        "foot_translations": ((2, 3), float),
         "stance": ((), np.int8),
         "step_index": ((), np.int32),
         "saturated": ((N_JOINTS,), bool),
     }
 
     def _grow(self, cap: int) -> None:
+        n = self._n
         for k, (shape, dtype) in self._SHAPES.items():
             a = np.empty((cap, *shape), dtype)
             if k in self._raw:
-                a[: self._n] = self._raw[k][: self._n]
+                a[:n] = self._raw[k][:n]
             self._raw[k] = a
+        for k, col in self._extras.items():
+            self._extras[k] = a = np.full((cap, *col.shape[1:]), np.nan)
+            a[:n] = col[:n]
         self._cap = cap
+        r = self._raw
+        # the rows `add` writes, bound once
+        self._time, self._states, self._torques = r["time"], r["states"], r["torques"]
+        self._wrenches, self._in_contact, self._origins = (
+            r["wrenches"],
+            r["in_contact"],
+            r["origins"],
+        )
+        self._rot, self._trans = r["foot_rotations_t"], r["foot_translations"]
+        self._stance, self._step, self._saturated = r["stance"], r["step_index"], r["saturated"]
 
     def add(
         self,
@@ -231,58 +248,63 @@ class Recorder:
         stance: int,
         step: int,
         extras: dict[str, Any] | None = None,
+        feet=None,
     ) -> None:
-        """One tick: ``contacts`` is the plant's `FootContacts` (right, left)."""
+        """One tick: ``contacts`` is the plant's `FootContacts` (right, left); ``feet`` the
+        `core.guards.FootKinematics` updated on this tick's state (the sole corners are
+        zeros without it); ``extras`` a dict of arrays (a key missing on a tick: NaN there)."""
         n = self._n
         if n == self._cap:
             self._grow(2 * self._cap)
-        r = self._raw
-        r["time"][n] = t
-        r["states"][n] = state_vector
-        r["torques"][n] = torques
-        w, f, o = r["wrenches"][n], r["in_contact"][n], r["origins"][n]
-        for i, side in enumerate(SIDES):
-            c = contacts[side]
-            w[i] = c.wrench
-            f[i] = c.in_contact
-            o[i] = c.origin
-        r["stance"][n] = stance
-        r["step_index"][n] = step
-        r["saturated"][n] = False
+        self._time[n] = t
+        self._states[n] = state_vector
+        self._torques[n] = torques
+        right, left = contacts["right"], contacts["left"]
+        w, o = self._wrenches[n], self._origins[n]
+        w[0] = right.wrench
+        w[1] = left.wrench
+        o[0] = right.origin
+        o[1] = left.origin
+        self._in_contact[n] = right.in_contact, left.in_contact
+        if feet is None:
+            self._rot[n] = 0.0
+            self._trans[n] = 0.0
+        else:
+            self._rot[n] = feet.rotation_t
+            self._trans[n] = feet.translation
+        self._stance[n] = stance
+        self._step[n] = step
+        self._saturated[n] = False
         self._n = n + 1
         if extras:
             for k, v in extras.items():
                 col = self._extras.get(k)
                 if col is None:
-                    col = self._extras[k] = []
-                if len(col) < n:  # a key that appeared late: pad earlier ticks with NaN
-                    col.extend([np.full(np.shape(v), np.nan)] * (n - len(col)))
-                col.append(np.asarray(v, float))
+                    col = self._extras[k] = np.full((self._cap, *np.shape(v)), np.nan)
+                col[n] = v
 
     def __len__(self) -> int:
         return self._n
 
     def mark_saturated(self, saturated: np.ndarray) -> None:
         """The plant's `saturated` after the step of the last recorded tick."""
-        self._raw["saturated"][self._n - 1] = saturated
+        self._saturated[self._n - 1] = saturated
 
-    def freeze(self, meta: dict[str, Any], model=None) -> Trajectory:
-        """The `Trajectory`; ``model`` (a `FloatingModel` of the robot) gives the sole
-        corners (zeros without it)."""
+    def freeze(self, meta: dict[str, Any], corners_in_foot: np.ndarray | None = None) -> Trajectory:
+        """The `Trajectory`; ``corners_in_foot`` (4, 3), P1..P4 in the foot frame
+        (`RobotParams.sole_corners_in_foot`), gives the sole corners from the recorded foot
+        poses (zeros without it)."""
         n = self._n
         a = {k: v[:n].copy() for k, v in self._raw.items()}
         origins = a.pop("origins")
+        rot_t, trans = a.pop("foot_rotations_t"), a.pop("foot_translations")
         a["zmp"] = zmp_of_ticks(a["wrenches"], origins, a["in_contact"], a["stance"])
         a["sole_corners"] = (
-            sole_corners_of_states(model, a["states"])
-            if model is not None
+            sole_corners_of_poses(rot_t, trans, corners_in_foot)
+            if corners_in_foot is not None
             else np.zeros((n, 2, 4, 3))
         )
-        extras = {}
-        for k, col in self._extras.items():
-            if len(col) < n:
-                col = col + [np.full(np.shape(col[0]), np.nan)] * (n - len(col))
-            extras[k] = np.array(col)
+        extras = {k: col[:n].copy() for k, col in self._extras.items()}
         return Trajectory(**a, events=list(self.events), meta=meta, extras=extras)
 
 
@@ -313,26 +335,12 @@ def zmp_of_ticks(
     return zmp
 
 
-def sole_corners_of_states(model, states: np.ndarray) -> np.ndarray:
-    """World P1..P4 of each sole (N, 2, 4, 3) for `RobotState.as_vector` rows ``states``:
-    one forward-kinematics pass (positions) per tick and the foot frames' placements."""
-    import pinocchio as pin
-
-    n = len(states)
-    out = np.empty((n, 2, 4, 3))
-    m, d = model.model, model.data
-    sc = model.robot.sole_corners_in_foot()
-    frames = [model.foot_frame[s] for s in SIDES]
-    q = np.empty(m.nq)
-    qj = np.empty(len(model.pin_index))
-    pidx = model.pin_index
-    for k in range(n):
-        x = states[k]
-        q[:7] = x[:7]
-        qj[pidx] = x[13 : 13 + N_JOINTS]
-        q[7:] = qj
-        pin.forwardKinematics(m, d, q)
-        for i, f in enumerate(frames):
-            M = pin.updateFramePlacement(m, d, f)
-            out[k, i] = (M.rotation @ sc.T).T + M.translation
-    return out
+def sole_corners_of_poses(
+    rotations_t: np.ndarray, translations: np.ndarray, corners_in_foot: np.ndarray
+) -> np.ndarray:
+    """World P1..P4 of each sole (N, 2, 4, 3) from the foot poses (`core.guards.FootKinematics`:
+    the transposed world rotations (N, 2, 3, 3) and origins (N, 2, 3)) and the corners in the
+    foot frame (4, 3): for all ticks at once the numbers of ``(R @ corners.T).T + p`` per
+    tick, element for element (each product is the same BLAS call on the same layout)."""
+    prod = np.matmul(np.swapaxes(rotations_t, -1, -2), np.asarray(corners_in_foot, float).T)
+    return np.swapaxes(prod, -1, -2) + translations[:, :, None, :]
