@@ -7,20 +7,28 @@ others' work); ratios are what to compare across machines, with the absolute fig
 beside them.
 
 Per engine (its walk defaults: dt, options) a `wang2012` walk of ``STEPS`` steps from the
-gait's start is run twice: once with ``simulate(profile=...)`` for the phases, once without
-for the whole tick and the real-time factor. Phases (µs per tick):
+gait's start, each walk on a fresh plant and controller, after one short warm-up walk (the
+process's one-time imports: the gait's first ZMP table pulls in scipy, ~0.25 s that had
+landed in the first walk's "controller torques"). Every figure is the median of
+``REPEATS`` rounds of: a profiled walk, an unprofiled walk, the replay. Rows (µs per tick):
 
-- engine step: ``plant.step``; state read: ``plant.state()``; foot_contacts;
-- controller: ``torques`` (+ the ``finished`` check) inside the loop;
-- recording: the raw per-tick record (`core.trajectory.Recorder.add`) and the controller's
-  ``diagnostics()`` (in brackets: the diagnostics alone);
-- fall checks: the finite/height checks, the stance-lift kinematics, body contacts and the
-  touchdown logic (body contacts alone in brackets);
-- raw engine: ``step`` + ``state()`` with constant torques (the walk's first) for 0.2 s from
-  the same start (the robot is still on its feet);
-- controller alone: ``torques`` on the walk's recorded states, contacts and touchdowns
-  replayed outside the loop;
-- loop / (raw + controller): the whole tick over the two, the loop's own overhead.
+- engine step, state read, foot_contacts, controller torques (+ the loop's checks of them),
+  recording (in brackets: the controller's ``diagnostics()``, the rest is
+  `core.trajectory.Recorder.add`), fall checks (the state vector, divergence, the kinematics
+  pass, torso height, stance lift, body contacts, touchdown and section crossing; in
+  brackets: the engine's ``body_contacts``): ``simulate(profile=...)``, with the cost of
+  the profile's own clock reads (measured in the same run, `_READS`) taken out; each
+  read is a system call, and the code after it runs from colder caches, so the phases
+  can still sum to more than the whole tick;
+- whole tick: a second walk without the profile, its CPU time over its ticks (set-up and
+  the post-run derivation included);
+- raw engine: ``step`` + ``state()`` of a third plant replaying the walk's own torques from
+  the same start, which gives the walk's own states (the replay is checked against the
+  recorded states; its largest difference is printed);
+- controller alone: ``torques`` of a fresh controller on the replay's states and contacts
+  (touchdowns replayed), outside the loop; in the loop the same calls cost more, as the
+  engine's step between them evicts their data from the caches;
+- loop / (raw engine + controller) and the real-time factor (CPU time; wall time).
 """
 
 from __future__ import annotations
@@ -32,11 +40,11 @@ import pinocchio as pin
 
 from benchmarks._walkrig import rig, step_snapshots
 from stridelab.core.controller import StepEvent
-from stridelab.core.plant import FootContact
-from stridelab.core.robot import SIDES
 from stridelab.core.simulation import simulate
 
 STEPS = 3
+#: each figure is the median over this many walks (the machine is shared)
+REPEATS = 3
 #: the raw-engine run: constant torques this long (s); the robot is still on its feet
 RAW_TIME = 0.2
 
@@ -49,71 +57,102 @@ def _us(s: float) -> str:
     return f"{1e6 * s:8.1f}"
 
 
-def tick_table(backend: str, dt: float | None = None, steps: int = STEPS):
-    """Print the per-phase table of one engine; returns its figures (s per tick)."""
+#: clock reads' costs each phase of `simulate(profile=...)` holds: about one per timed
+#: interval; "checks" (body contacts included) four: its two intervals and the body-contact
+#: query's own two reads, which lie wholly inside it ("body" holds one of them)
+_READS = {
+    "step": 1,
+    "state": 1,
+    "contacts": 1,
+    "controller": 1,
+    "diagnostics": 1,
+    "record": 1,
+    "checks": 4,
+    "body": 1,
+}
+
+
+def _walk(backend: str, dt: float | None, steps: int, profile=None):
+    """One walk on a fresh rig: (result, CPU time s)."""
     plant, ctrl, s0, T = rig(backend, dt)
-    dur = steps * T * 1.6 + 0.5
-    prof: dict[str, float] = {}
     with plant:
-        simulate(plant, ctrl, s0, "right", dur, max_steps=steps, profile=prof)
-        plant2, ctrl2, _, _ = rig(backend, dt)
-        with plant2:
+        c0 = _cpu()
+        res = simulate(
+            plant, ctrl, s0, "right", steps * T * 1.6 + 0.5, max_steps=steps, profile=profile
+        )
+        return res, _cpu() - c0
+
+
+def _replay(backend: str, dt: float | None, tr) -> tuple[float, float, float]:
+    """(raw engine, controller alone: s per tick; the replay's largest state difference)
+    on a fresh rig: the engine stepped with the walk's own torques from the same start,
+    then a fresh controller on the states and contacts that replay read."""
+    plant, ctrl, s0, _ = rig(backend, dt)
+    n = len(tr)
+    states, contacts, raw, drift = [], [], 0.0, 0.0
+    with plant:
+        plant.reset(s0)
+        st = plant.state()
+        for i in range(n):
+            states.append(st)  # the state and contacts of tick i, as the loop read them
+            contacts.append(plant.foot_contacts())
+            drift = max(drift, float(np.max(np.abs(st.as_vector() - tr.states[i]))))
             c0 = _cpu()
-            res = simulate(plant2, ctrl2, s0, "right", dur, max_steps=steps)
-            cpu_run = _cpu() - c0
-            # raw engine: constant torques from the same start
-            tr = res.trajectory
-            tau0 = tr.torques[0].copy()
-            plant2.reset(s0)
-            n_raw = int(round(RAW_TIME / plant2.dt))
-            t0 = _cpu()
-            for _ in range(n_raw):
-                plant2.step(tau0)
-                plant2.state()
-            raw = (_cpu() - t0) / n_raw
-    # controller alone, on the recorded states, contacts rebuilt from the record
+            plant.step(tr.torques[i])
+            st = plant.state()
+            raw += _cpu() - c0
     touch = {e["time"]: e for e in tr.events if e["kind"] == "touchdown"}
-    ctrl2.reset(s0, "right")
-    states = [tr.state(i) for i in range(len(tr))]
-    contacts = [
-        {
-            s: FootContact(s, bool(tr.in_contact[i, j]), tr.wrenches[i, j].copy(), np.zeros(3))
-            for j, s in enumerate(SIDES)
-        }
-        for i in range(len(tr))
-    ]
+    ctrl.reset(s0, "right")
     t_ctrl = 0.0
-    for i in range(len(tr)):
+    for i in range(n):
         t = float(tr.time[i])
         if t in touch:
             e = touch[t]
-            ctrl2.on_touchdown(StepEvent(t, e["step"], e["new_stance"], states[i], {}))
+            ctrl.on_touchdown(StepEvent(t, e["step"], e["new_stance"], states[i], {}))
         c0 = _cpu()
-        ctrl2.torques(states[i], contacts[i], t)
+        ctrl.torques(states[i], contacts[i], t)
         t_ctrl += _cpu() - c0
-    ctrl_alone = t_ctrl / len(tr)
-    n = prof["ticks"]
-    ph = {
-        k: prof[k] / n
-        for k in (
-            "step",
-            "state",
-            "contacts",
-            "controller",
-            "diagnostics",
-            "record",
-            "checks",
-            "body",
+    return raw / n, t_ctrl / n, drift
+
+
+def tick_table(backend: str, dt: float | None = None, steps: int = STEPS):
+    """Print the per-phase table of one engine (medians over ``REPEATS``); returns its
+    figures (s per tick)."""
+    plant, ctrl, s0, _ = rig(backend, dt)
+    with plant:  # warm-up: the process's one-time imports and caches
+        simulate(plant, ctrl, s0, "right", 0.01)
+    reps = []
+    for _ in range(REPEATS):
+        prof: dict[str, float] = {}
+        _walk(backend, dt, steps, prof)
+        read = _median_call(_cpu, 20000, 1000)
+        res, cpu_run = _walk(backend, dt, steps)
+        tr = res.trajectory
+        raw, ctrl_alone, drift = _replay(backend, dt, tr)
+        n = prof["ticks"]
+        reps.append(
+            {
+                **{k: prof[k] / n - r * read for k, r in _READS.items()},
+                "read": read,
+                "whole": cpu_run / len(tr),
+                "raw": raw,
+                "controller_alone": ctrl_alone,
+                "drift": drift,
+                "rtf": res.sim_time / cpu_run,
+                "rtf_wall": res.realtime_factor,
+            }
         )
-    }
-    whole = cpu_run / len(tr)
-    rtf = res.sim_time / cpu_run
-    rtf_wall = res.realtime_factor
+    ph = {k: float(np.median([r[k] for r in reps])) for k in reps[0]}
+    ph["drift"] = max(r["drift"] for r in reps)
+    whole, raw, ctrl_alone, read = ph["whole"], ph["raw"], ph["controller_alone"], ph["read"]
     ratio = whole / (raw + ctrl_alone)
-    dt_used = plant2.dt
+    ratios = ", ".join(f"{r['whole'] / (r['raw'] + r['controller_alone']):.2f}" for r in reps)
+    rtf, rtf_wall = ph["rtf"], ph["rtf_wall"]
+    n_tr = len(tr)
     print(
-        f"    tick table, {backend} (dt {1e3 * dt_used:g} ms, {res.steps_completed} steps, "
-        f"{len(tr)} ticks), µs per tick:"
+        f"    tick table, {backend} (dt {1e3 * plant.dt:g} ms, {res.steps_completed} steps, "
+        f"{n_tr} ticks), µs per tick, medians of {REPEATS} walks (profile clock reads taken "
+        f"out: {1e6 * read:.2f} µs each, {sum(_READS.values()) + 1} per tick):"
     )
     rows = [
         ("engine step", ph["step"]),
@@ -121,27 +160,20 @@ def tick_table(backend: str, dt: float | None = None, steps: int = STEPS):
         ("foot_contacts", ph["contacts"]),
         ("controller torques", ph["controller"]),
         (
-            f"recording (+ controller diagnostics {1e6 * ph['diagnostics']:.1f})",
+            f"recording (controller diagnostics {1e6 * ph['diagnostics']:.1f})",
             ph["record"] + ph["diagnostics"],
         ),
         (f"fall checks (body contacts {1e6 * ph['body']:.1f})", ph["checks"]),
         ("whole tick", whole),
-        ("raw engine (step + state, constant torques)", raw),
+        ("raw engine (step + state, the walk's torques)", raw),
         ("controller alone", ctrl_alone),
     ]
     for label, v in rows:
-        print(f"      {label:46s} {_us(v)}")
-    print(f"      {'loop / (raw engine + controller)':46s} {ratio:8.2f}")
-    print(f"      {'real-time factor (CPU time; wall time)':46s} {rtf:8.2f} ({rtf_wall:.2f})")
-    return {
-        "whole": whole,
-        "raw": raw,
-        "controller": ctrl_alone,
-        "ratio": ratio,
-        "rtf": rtf,
-        "rtf_wall": rtf_wall,
-        **ph,
-    }
+        print(f"      {label:48s} {_us(v)}")
+    print(f"      {'loop / (raw engine + controller)':48s} {ratio:8.2f} (repeats {ratios})")
+    print(f"      {'real-time factor (CPU time; wall time)':48s} {rtf:8.2f} ({rtf_wall:.2f})")
+    print(f"      (the raw engine's replay left the walk's states by at most {ph['drift']:.1e})")
+    return {**ph, "ratio": ratio}
 
 
 def constraint_dynamics_case():

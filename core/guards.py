@@ -99,23 +99,24 @@ class FootKinematics:
     record: forward kinematics (positions) of a `RobotState.as_vector` row and the placements
     of the two foot frames, on its own Pinocchio data of ``model``.
 
-    After `update`, ``rotation_t[i]`` is the transpose of foot i's world rotation (`SIDES`
-    order) and ``translation[i]`` its origin. The rotation is kept transposed so that
-    ``swapaxes`` gives back Pinocchio's column-major layout: the corners derived from it after
-    the run (`core.trajectory.Recorder.freeze`) are then the same BLAS products, bit for bit,
-    as ``(M.rotation @ corners.T).T + M.translation`` per tick."""
+    After `update`, ``poses_t[i]`` is the transposed 4x4 world placement of foot i (`SIDES`
+    order): its rows 0-2 hold the rotation's columns, row 3 the origin. Kept transposed so
+    that the rotation block read back through ``swapaxes`` has Pinocchio's column-major
+    layout: the corners derived after the run (`core.trajectory.sole_corners_of_poses`) are
+    then the same BLAS products, bit for bit, as ``(M.rotation @ corners.T).T +
+    M.translation`` per tick."""
 
     def __init__(self, model: FloatingModel) -> None:
         self.m = model.model
         self.d = self.m.createData()
         self.frames = [model.foot_frame[s] for s in SIDES]
-        #: P1..P4 in the foot frame (4, 3)
-        self.corners = model.robot.sole_corners_in_foot()
+        #: P1..P4 in the foot frame, homogeneous (4, 4): rows [x, y, z, 1]
+        corners = model.robot.sole_corners_in_foot()
+        self.corners_h = np.hstack([corners, np.ones((len(corners), 1))])
         self.q = np.empty(self.m.nq)
         #: where each canonical joint goes in Pinocchio's q
         self.q_index = 7 + model.pin_index
-        self.rotation_t = np.empty((2, 3, 3))
-        self.translation = np.empty((2, 3))
+        self.poses_t = np.empty((2, 4, 4))
 
     def update(self, vector: np.ndarray) -> None:
         q = self.q
@@ -123,9 +124,12 @@ class FootKinematics:
         q[self.q_index] = vector[13 : 13 + N_JOINTS]
         pin.forwardKinematics(self.m, self.d, q)
         for i, f in enumerate(self.frames):
-            M = pin.updateFramePlacement(self.m, self.d, f)
-            self.rotation_t[i] = M.rotation.T
-            self.translation[i] = M.translation
+            self.poses_t[i] = pin.updateFramePlacement(self.m, self.d, f).homogeneous.T
+
+    def corner_heights(self, i: int) -> np.ndarray:
+        """World z of foot i's corners P1..P4 at the last `update` (one product: row z of
+        the placement against the homogeneous corners)."""
+        return self.poses_t[i, :, 2] @ self.corners_h.T
 
 
 class StanceLift:
@@ -142,9 +146,7 @@ class StanceLift:
 
     def heights(self, side: Side) -> np.ndarray:
         """Heights of the ``side`` sole's corners P1..P4 at the last `FootKinematics.update`."""
-        i = SIDES.index(side)
-        k = self.kinematics
-        return k.rotation_t[i, :, 2] @ k.corners.T + k.translation[i, 2]
+        return self.kinematics.corner_heights(0 if side == "right" else 1)
 
     def check(self, tick: Tick) -> Ending | None:
         if not tick.walks or self.touchdown.landing:
@@ -259,11 +261,13 @@ class SectionCrossing:
     def check(self, tick: Tick) -> Crossing | None:
         if self.crossed:
             return None
-        qp, dqp = _paper_coordinates(tick.state, tick.stance)
-        th = float(qp[2] * THETA_WEIGHTS[2] + qp[3] * THETA_WEIGHTS[3])
+        (i2, s2), (i3, s3) = _THETA_JOINTS[tick.stance]
+        q = tick.state.q
+        th = float(q[i2] * s2 * THETA_WEIGHTS[2] + q[i3] * s3 * THETA_WEIGHTS[3])
         if th < self.theta:
             return None
         self.crossed = True
+        qp, dqp = _paper_coordinates(tick.state, tick.stance)
         return Crossing(
             th,
             [
@@ -273,6 +277,18 @@ class SectionCrossing:
             ],
         )
 
+
+def _theta_joints(side: Side) -> tuple[tuple[int, float], tuple[int, float]]:
+    """(canonical index, sign) of the paper joints q3 and q4 (θ's, `THETA_WEIGHTS`) in
+    ``side`` stance, read off `paper_joint_coordinates` of a probe state with q = 1..14: θ
+    per tick from two numbers, the same products as from the whole paper coordinates."""
+    probe = np.arange(1.0, N_JOINTS + 1)
+    z = np.zeros(3)
+    qp, _ = _paper_coordinates(RobotState(z, (0, 0, 0, 1), z, z, probe, np.zeros(N_JOINTS)), side)
+    return tuple((int(abs(qp[j])) - 1, float(np.sign(qp[j]))) for j in (2, 3))
+
+
+_THETA_JOINTS = {side: _theta_joints(side) for side in SIDES}
 
 __all__ = [
     "BodyContact",

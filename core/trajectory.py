@@ -210,8 +210,7 @@ class Recorder:
         "wrenches": ((2, 6), float),
         "in_contact": ((2,), bool),
         "origins": ((2, 3), float),
-        "foot_rotations_t": ((2, 3, 3), float),
-        "foot_translations": ((2, 3), float),
+        "foot_poses_t": ((2, 4, 4), float),
         "stance": ((), np.int8),
         "step_index": ((), np.int32),
         "saturated": ((N_JOINTS,), bool),
@@ -236,7 +235,7 @@ class Recorder:
             r["in_contact"],
             r["origins"],
         )
-        self._rot, self._trans = r["foot_rotations_t"], r["foot_translations"]
+        self._poses = r["foot_poses_t"]
         self._stance, self._step, self._saturated = r["stance"], r["step_index"], r["saturated"]
 
     def add(
@@ -266,12 +265,7 @@ class Recorder:
         o[0] = right.origin
         o[1] = left.origin
         self._in_contact[n] = right.in_contact, left.in_contact
-        if feet is None:
-            self._rot[n] = 0.0
-            self._trans[n] = 0.0
-        else:
-            self._rot[n] = feet.rotation_t
-            self._trans[n] = feet.translation
+        self._poses[n] = 0.0 if feet is None else feet.poses_t
         self._stance[n] = stance
         self._step[n] = step
         self._saturated[n] = False
@@ -297,10 +291,10 @@ class Recorder:
         n = self._n
         a = {k: v[:n].copy() for k, v in self._raw.items()}
         origins = a.pop("origins")
-        rot_t, trans = a.pop("foot_rotations_t"), a.pop("foot_translations")
+        poses_t = a.pop("foot_poses_t")
         a["zmp"] = zmp_of_ticks(a["wrenches"], origins, a["in_contact"], a["stance"])
         a["sole_corners"] = (
-            sole_corners_of_poses(rot_t, trans, corners_in_foot)
+            sole_corners_of_poses(poses_t, corners_in_foot)
             if corners_in_foot is not None
             else np.zeros((n, 2, 4, 3))
         )
@@ -335,12 +329,11 @@ def zmp_of_ticks(
     return zmp
 
 
-def sole_corners_of_poses(
-    rotations_t: np.ndarray, translations: np.ndarray, corners_in_foot: np.ndarray
-) -> np.ndarray:
-    """World P1..P4 of each sole (N, 2, 4, 3) from the foot poses (`core.guards.FootKinematics`:
-    the transposed world rotations (N, 2, 3, 3) and origins (N, 2, 3)) and the corners in the
-    foot frame (4, 3): for all ticks at once the numbers of ``(R @ corners.T).T + p`` per
-    tick, element for element (each product is the same BLAS call on the same layout)."""
-    prod = np.matmul(np.swapaxes(rotations_t, -1, -2), np.asarray(corners_in_foot, float).T)
-    return np.swapaxes(prod, -1, -2) + translations[:, :, None, :]
+def sole_corners_of_poses(poses_t: np.ndarray, corners_in_foot: np.ndarray) -> np.ndarray:
+    """World P1..P4 of each sole (N, 2, 4, 3) from the transposed foot placements (N, 2, 4, 4)
+    (`core.guards.FootKinematics.poses_t`) and the corners in the foot frame (4, 3): for all
+    ticks at once the numbers of ``(R @ corners.T).T + p`` per tick, element for element
+    (each product is the same BLAS call on the same layout)."""
+    rotations = np.swapaxes(poses_t[..., :3, :3], -1, -2)
+    prod = np.matmul(rotations, np.asarray(corners_in_foot, float).T)
+    return np.swapaxes(prod, -1, -2) + poses_t[:, :, None, 3, :3]
