@@ -70,6 +70,8 @@ _READS = {
     "checks": 4,
     "body": 1,
 }
+#: reads per tick: the intervals' (body's inside "checks") and the one between ticks
+_READS_PER_TICK = sum(_READS.values()) - _READS["body"] + 1
 
 
 def _walk(backend: str, dt: float | None, steps: int, profile=None):
@@ -152,7 +154,7 @@ def tick_table(backend: str, dt: float | None = None, steps: int = STEPS):
     print(
         f"    tick table, {backend} (dt {1e3 * plant.dt:g} ms, {res.steps_completed} steps, "
         f"{n_tr} ticks), µs per tick, medians of {REPEATS} walks (profile clock reads taken "
-        f"out: {1e6 * read:.2f} µs each, {sum(_READS.values()) + 1} per tick):"
+        f"out: {1e6 * read:.2f} µs each, {_READS_PER_TICK} per tick):"
     )
     rows = [
         ("engine step", ph["step"]),
