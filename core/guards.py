@@ -35,7 +35,7 @@ import pinocchio as pin
 
 from .models import FloatingModel
 from .plant import FootContacts, Plant
-from .robot import Side
+from .robot import N_JOINTS, SIDES, Side
 from .stance import THETA_WEIGHTS
 from .stance import paper_joint_coordinates as _paper_coordinates
 from .state import RobotState
@@ -94,36 +94,64 @@ class TorsoHeight:
         return None
 
 
+class FootKinematics:
+    """The loop's one kinematics pass per tick, shared by the stance-lift guard and the
+    record: forward kinematics (positions) of a `RobotState.as_vector` row and the placements
+    of the two foot frames, on its own Pinocchio data of ``model``.
+
+    After `update`, ``poses_t[i]`` is the transposed 4x4 world placement of foot i (`SIDES`
+    order): its rows 0-2 hold the rotation's columns, row 3 the origin. Kept transposed so
+    that the rotation block read back through ``swapaxes`` has Pinocchio's column-major
+    layout: the corners derived after the run (`core.trajectory.sole_corners_of_poses`) are
+    then the same BLAS products, bit for bit, as ``(M.rotation @ corners.T).T +
+    M.translation`` per tick."""
+
+    def __init__(self, model: FloatingModel) -> None:
+        self.m = model.model
+        self.d = self.m.createData()
+        self.frames = [model.foot_frame[s] for s in SIDES]
+        #: P1..P4 in the foot frame, homogeneous (4, 4): rows [x, y, z, 1]
+        corners = model.robot.sole_corners_in_foot()
+        self.corners_h = np.hstack([corners, np.ones((len(corners), 1))])
+        self.q = np.empty(self.m.nq)
+        #: where each canonical joint goes in Pinocchio's q
+        self.q_index = 7 + model.pin_index
+        self.poses_t = np.empty((2, 4, 4))
+
+    def update(self, vector: np.ndarray) -> None:
+        q = self.q
+        q[:7] = vector[:7]
+        q[self.q_index] = vector[13 : 13 + N_JOINTS]
+        pin.forwardKinematics(self.m, self.d, q)
+        for i, f in enumerate(self.frames):
+            self.poses_t[i] = pin.updateFramePlacement(self.m, self.d, f).homogeneous.T
+
+    def corner_heights(self, i: int) -> np.ndarray:
+        """World z of foot i's corners P1..P4 at the last `update` (one product: row z of
+        the placement against the homogeneous corners)."""
+        return self.poses_t[i, :, 2] @ self.corners_h.T
+
+
 class StanceLift:
     """A stance-sole corner more than ``max_lift`` (m) above the ground plane: "fell",
     "stance foot rotated". Not checked while a landing waits to become the stance foot
-    (``touchdown.landing``): the outgoing sole may then leave the ground as it should."""
+    (``touchdown.landing``): the outgoing sole may then leave the ground as it should.
+    Reads the foot poses of the tick from ``kinematics``, which the loop updates before it
+    asks the ending guards."""
 
-    def __init__(self, model: FloatingModel, max_lift: float, touchdown: Touchdown) -> None:
+    def __init__(self, kinematics: FootKinematics, max_lift: float, touchdown: Touchdown) -> None:
+        self.kinematics = kinematics
         self.max_lift = max_lift
         self.touchdown = touchdown
-        self.model, self.m, self.d = model, model.model, model.data
-        self.sc = model.robot.sole_corners_in_foot()
-        self.qj = np.empty(len(model.pin_index))
-        self.q = np.empty(self.m.nq)
 
-    def heights(self, state: RobotState, side: Side) -> np.ndarray:
-        """Heights of the ``side`` sole's corners P1..P4: one forward-kinematics pass of the
-        joint placements (positions only) and the foot's frame placement, the numbers of
-        `FloatingModel.update` + ``oMf`` at a fraction of its cost."""
-        q = self.q
-        q[:3] = state.base_pos
-        q[3:7] = state.base_quat
-        self.qj[self.model.pin_index] = state.q
-        q[7:] = self.qj
-        pin.forwardKinematics(self.m, self.d, q)
-        M = pin.updateFramePlacement(self.m, self.d, self.model.foot_frame[side])
-        return M.rotation[2] @ self.sc.T + M.translation[2]
+    def heights(self, side: Side) -> np.ndarray:
+        """Heights of the ``side`` sole's corners P1..P4 at the last `FootKinematics.update`."""
+        return self.kinematics.corner_heights(0 if side == "right" else 1)
 
     def check(self, tick: Tick) -> Ending | None:
         if not tick.walks or self.touchdown.landing:
             return None
-        z = self.heights(tick.state, tick.stance)
+        z = self.heights(tick.stance)
         if z.max() > self.max_lift:
             j = int(np.argmax(z))
             return Ending(
@@ -233,11 +261,13 @@ class SectionCrossing:
     def check(self, tick: Tick) -> Crossing | None:
         if self.crossed:
             return None
-        qp, dqp = _paper_coordinates(tick.state, tick.stance)
-        th = float(qp[2] * THETA_WEIGHTS[2] + qp[3] * THETA_WEIGHTS[3])
+        (i2, s2), (i3, s3) = _THETA_JOINTS[tick.stance]
+        q = tick.state.q
+        th = float(q[i2] * s2 * THETA_WEIGHTS[2] + q[i3] * s3 * THETA_WEIGHTS[3])
         if th < self.theta:
             return None
         self.crossed = True
+        qp, dqp = _paper_coordinates(tick.state, tick.stance)
         return Crossing(
             th,
             [
@@ -247,6 +277,18 @@ class SectionCrossing:
             ],
         )
 
+
+def _theta_joints(side: Side) -> tuple[tuple[int, float], tuple[int, float]]:
+    """(canonical index, sign) of the paper joints q3 and q4 (θ's, `THETA_WEIGHTS`) in
+    ``side`` stance, read off `paper_joint_coordinates` of a probe state with q = 1..14: θ
+    per tick from two numbers, the same products as from the whole paper coordinates."""
+    probe = np.arange(1.0, N_JOINTS + 1)
+    z = np.zeros(3)
+    qp, _ = _paper_coordinates(RobotState(z, (0, 0, 0, 1), z, z, probe, np.zeros(N_JOINTS)), side)
+    return tuple((int(abs(qp[j])) - 1, float(np.sign(qp[j]))) for j in (2, 3))
+
+
+_THETA_JOINTS = {side: _theta_joints(side) for side in SIDES}
 
 __all__ = [
     "BodyContact",
