@@ -230,13 +230,13 @@ class Touchdown:
             return None
         if self.loaded_since is None:
             self.loaded_since = t
-        flat = not cs.points or len(cs.points) >= self.min_points
+        flat = cs.n_points == 0 or cs.n_points >= self.min_points
         wait = t - self.loaded_since
         if not (flat or wait >= self.max_wait):
             return None
         self.airborne_since = None
         self.loaded_since = None
-        return Landing(swing, len(cs.points), float(fz), wait, bool(flat))
+        return Landing(swing, cs.n_points, float(fz), wait, bool(flat))
 
 
 @dataclass(frozen=True)

@@ -73,7 +73,7 @@ class RobotState:
             ("q", q),
             ("dq", dq),
         ):
-            a.flags.writeable = False
+            a.setflags(write=False)
             object.__setattr__(self, name, a)
         return self
 
