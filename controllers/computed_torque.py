@@ -18,7 +18,7 @@ from ..core.plant import FootContacts
 from ..core.robot import RobotParams
 from ..core.stance import THETA_WEIGHTS, StanceChain, theta
 from ..core.state import RobotState
-from .reference import Correction, PathController, ReferencePath, zmp_world
+from .reference import Correction, PathController, ReferencePath, sole_point_world
 
 
 class ComputedTorqueController(PathController):
@@ -68,7 +68,7 @@ class ComputedTorqueController(PathController):
         self._theta_law = all(
             hasattr(reference, n) for n in ("time_of_theta", "dtheta_of_time", "ddq_of_time")
         )
-        self._last: dict[str, np.ndarray] = {}
+        self._tick: tuple | None = None
 
     def _start_step(self, q, dq) -> None:
         th, dth = theta(q), float(THETA_WEIGHTS @ dq)
@@ -99,24 +99,33 @@ class ComputedTorqueController(PathController):
             )
         return ddh * (dth * dth) + dh * ddth_d - self.kd * (dq - dh * dth) - self.kp * (q - h)
 
+    def reset(self, state: RobotState, stance) -> None:
+        super().reset(state, stance)
+        self._tick = None
+
     def torques(self, state: RobotState, contacts: FootContacts, t: float) -> np.ndarray:
         self._follow_landing(state, t)
-        c = self.chain.coordinates(state, self.stance)
-        ddq = self.accelerations(c.q, c.dq)
-        tau, wrench = self.chain.rnea(c.q, c.dq, ddq)
-        th = theta(c.q)
-        zd = self.ref.zmp(th)
-        self._last = {
-            "zmp_d": zd,
-            "zmp_d_world": zmp_world(c, zd),
-            "theta": np.array([th]),
-            "q2_error": np.array([c.q[1] - self.ref.h(th)[1]]),
-            "model_wrench": wrench,
-        }
+        q, dq = self.chain.joint_coordinates(state, self.stance)
+        ddq = self.accelerations(q, dq)
+        tau, wrench = self.chain.rnea(q, dq, ddq)
+        self._tick = (state, q, wrench)
         return self.chain.paper_torques_to_canonical(tau, self.stance)
 
     def diagnostics(self) -> dict[str, np.ndarray]:
-        return self._last
+        """Desired ZMP (sole frame and world), θ, q2 error, the model's ground wrench."""
+        if self._tick is None:
+            return {}
+        state, q, wrench = self._tick
+        th = theta(q)
+        zd = self.ref.zmp(th)
+        pose = self.chain.sole_pose(state, self.stance)
+        return {
+            "zmp_d": zd,
+            "zmp_d_world": sole_point_world(pose, self.stance, zd),
+            "theta": np.array([th]),
+            "q2_error": np.array([q[1] - self.ref.h(th)[1]]),
+            "model_wrench": wrench,
+        }
 
 
 @hookimpl

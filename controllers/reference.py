@@ -113,9 +113,14 @@ class SteeringCorrection:
 def zmp_world(coords, zmp_sole: np.ndarray) -> np.ndarray:
     """A ZMP given in the stance-sole frame (x forward, y left) as a world point; ``coords``
     are the `StanceCoordinates` the controller used (mirror image for left stance)."""
-    M = coords.sole_pose
-    p = M.rotation @ np.array([zmp_sole[0], zmp_sole[1], 0.0]) + M.translation
-    if coords.side == "left":
+    return sole_point_world(coords.sole_pose, coords.side, zmp_sole)
+
+
+def sole_point_world(sole_pose, side, zmp_sole: np.ndarray) -> np.ndarray:
+    """`zmp_world` from the stance sole's pose alone (`StanceChain.sole_pose`: the mirror
+    image's for left stance) and the stance side."""
+    p = sole_pose.rotation @ np.array([zmp_sole[0], zmp_sole[1], 0.0]) + sole_pose.translation
+    if side == "left":
         p[1] = -p[1]
     return p
 

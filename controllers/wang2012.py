@@ -36,7 +36,7 @@ from .reference import (
     PathController,
     ReferencePath,
     SteeringCorrection,
-    zmp_world,
+    sole_point_world,
 )
 
 try:  # the compiled row assembly (controllers/_wang2012_kernel.pyx); numpy otherwise
@@ -187,9 +187,10 @@ ZMP_SHIFT_RAMP = 0.05
 class Rows:
     """The affine rows of the three controllers at one state (W q̈ + H = 0 each). W, H, Ws,
     Hs, Wj, Hj, A, B are views of the controller's buffers, overwritten by its next `rows`
-    call; Mr, hr, xi, zmp_d are the row's own."""
+    call; Mr, hr, xi, zmp_d are the row's own; h is h_d(θ) they were built at (read it
+    only: it may be the reference's memo)."""
 
-    __slots__ = ("W", "H", "Ws", "Hs", "Wj", "Hj", "Mr", "hr", "xi", "zmp_d", "A", "B")
+    __slots__ = ("W", "H", "Ws", "Hs", "Wj", "Hj", "Mr", "hr", "xi", "zmp_d", "h", "A", "B")
 
 
 class Wang2012Controller(PathController):
@@ -478,7 +479,7 @@ class Wang2012Controller(PathController):
                 s = min(1.0, (th - mem.zmp_shift_from) / ZMP_SHIFT_RAMP)
                 px = px + mem.zmp_shift * s * s * (3.0 - 2.0 * s)
                 p = np.array((px, py))
-        r.zmp_d = p
+        r.zmp_d, r.h = p, h
         qp, vp = self._qp, self._vp
         qp[7:] = q
         vp[6:] = dq
@@ -490,7 +491,7 @@ class Wang2012Controller(PathController):
         # --- swing ankle: angular velocity, Jacobian and drift of the frame after q13, at
         # the state and at q_d = h, q̇_d = h' θ̇, q̈_d(θ̈ = 0) = h'' θ̇²
         pin.forwardKinematics(m, d, qp, vp, self._a0)
-        pin.computeJointJacobians(m, d, qp)
+        pin.computeJointJacobians(m, d)  # on the placements forwardKinematics just computed
         J = pin.getJointJacobian(m, d, jid, pin.LOCAL_WORLD_ALIGNED)
         R = d.oMi[jid].rotation
         w = pin.getVelocity(m, d, jid, pin.LOCAL_WORLD_ALIGNED).angular
@@ -500,7 +501,7 @@ class Wang2012Controller(PathController):
         vpd[6:] = dh * dth
         apd[6:] = ddh * (dth * dth)
         pin.forwardKinematics(m, dd, qpd, vpd, apd)
-        pin.computeJointJacobians(m, dd, qpd)
+        pin.computeJointJacobians(m, dd)
         Jd = pin.getJointJacobian(m, dd, jid, pin.LOCAL_WORLD_ALIGNED)
         Rd = dd.oMi[jid].rotation
         wd = pin.getVelocity(m, dd, jid, pin.LOCAL_WORLD_ALIGNED).angular
@@ -718,13 +719,12 @@ class Wang2012Controller(PathController):
         if self._tick is None:
             return {}
         state, q, r, ddq = self._tick
-        c = self.chain.coordinates(state, self.stance)
-        th = theta(q)
+        pose = self.chain.sole_pose(state, self.stance)
         out = {
             "zmp_d": r.zmp_d,
-            "zmp_d_world": zmp_world(c, r.zmp_d),
-            "theta": np.array([th]),
-            "q2_error": np.array([q[1] - self.ref.h(th)[1]]),
+            "zmp_d_world": sole_point_world(pose, self.stance, r.zmp_d),
+            "theta": np.array([theta(q)]),
+            "q2_error": np.array([q[1] - r.h[1]]),
             "model_wrench": r.Mr @ ddq + r.hr,
         }
         if self.mass_feedback is not None:

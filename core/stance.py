@@ -78,14 +78,23 @@ def theta(q: np.ndarray) -> float:
 
 
 # --------------------------------------------------------------------------- mirror
+_Y_FLIP = np.array([1.0, -1.0, 1.0])
+#: the quaternion (x, y, z, w) of the mirror image is (-x, y, -z, w)
+_QUAT_FLIP = np.array([-1.0, 1.0, -1.0, 1.0])
+
+
 def mirror_state(s: RobotState) -> RobotState:
-    """The sagittal mirror image (y -> -y) of a floating state, legs swapped."""
-    x, y, z, w = s.base_quat
-    q = np.concatenate([s.q[7:], s.q[:7]]) * MIRROR_SIGN
-    dq = np.concatenate([s.dq[7:], s.dq[:7]]) * MIRROR_SIGN
-    m = np.array([1.0, -1.0, 1.0])
-    return RobotState(
-        s.base_pos * m, (-x, y, -z, w), s.base_lin_vel * m, -s.base_ang_vel * m, q, dq
+    """The sagittal mirror image (y -> -y) of a floating state, legs swapped.
+
+    The image of a valid state is valid (sign changes and a permutation), so it is built
+    without the public constructor's checks (`RobotState.trusted`)."""
+    return RobotState.trusted(
+        s.base_pos * _Y_FLIP,
+        s.base_quat * _QUAT_FLIP,
+        s.base_lin_vel * _Y_FLIP,
+        -s.base_ang_vel * _Y_FLIP,
+        s.q[_SWAP] * MIRROR_SIGN,
+        s.dq[_SWAP] * MIRROR_SIGN,
     )
 
 
@@ -139,6 +148,9 @@ class StanceChain:
         self.swing_sole_frame = self.model.getFrameId("swing_sole")
         self.swing_foot_frame = self.model.getFrameId("swing_foot")
         self.stance_sole_frame = self.model.getFrameId("stance_sole")
+        # `sole_pose`'s configuration of the floating model, and where the joints go in it
+        self._qf = np.zeros(self.floating.model.nq)
+        self._qf_joints = 7 + self.floating.pin_index
 
     # ------------------------------------------------------------------ construction
     def _build(self) -> pin.Model:
@@ -252,6 +264,24 @@ class StanceChain:
         M = fl.data.oMf[fl.sole_frame["right"]]
         v = pin.getFrameVelocity(fl.model, fl.data, fl.sole_frame["right"], pin.LOCAL_WORLD_ALIGNED)
         return StanceCoordinates(side, q, dq, M.copy(), np.concatenate([v.linear, v.angular]))
+
+    def sole_pose(self, state: RobotState, side: Side) -> pin.SE3:
+        """The stance sole's pose in world, as `coordinates` gives it (the mirror image's for
+        left stance), by one position-only kinematics pass: what a law needs of the floating
+        state besides its joint coordinates (the desired ZMP in world)."""
+        if side not in SIDES:
+            raise InvalidInput(f"unknown stance side {side!r}; valid: right, left")
+        qf, fl = self._qf, self.floating
+        if side == "left":  # the mirror image's configuration, as mirror_state builds it
+            qf[:3] = state.base_pos * _Y_FLIP
+            qf[3:7] = state.base_quat * _QUAT_FLIP
+            qf[self._qf_joints] = state.q[_SWAP] * MIRROR_SIGN
+        else:
+            qf[:3] = state.base_pos
+            qf[3:7] = state.base_quat
+            qf[self._qf_joints] = state.q
+        pin.forwardKinematics(fl.model, fl.data, qf)
+        return pin.updateFramePlacement(fl.model, fl.data, fl.sole_frame["right"])
 
     def pin_configuration(self, q: np.ndarray, sole_pose: pin.SE3 | None = None) -> np.ndarray:
         """Configuration vector of the stance model: [sole pose (7), q1..q14]."""

@@ -58,6 +58,17 @@ def test_coordinates_round_trip(s, side):
 
 @settings(max_examples=40, deadline=None)
 @given(states(), sides)
+def test_sole_pose_is_that_of_coordinates(s, side):
+    """The position-only pass gives the stance sole pose of `coordinates` to the last bit (the
+    same Pinocchio placements on the same numbers): the laws' diagnostics use it."""
+    want = CHAIN.coordinates(s, side).sole_pose
+    got = CHAIN.sole_pose(s, side)
+    assert np.array_equal(got.rotation, want.rotation)
+    assert np.array_equal(got.translation, want.translation)
+
+
+@settings(max_examples=40, deadline=None)
+@given(states(), sides)
 def test_swing_foot_pose_agrees(s, side):
     c = CHAIN.coordinates(s, side)
     M = CHAIN.swing_sole_pose(c.q, c.sole_pose)
