@@ -1,13 +1,16 @@
 # cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True
-"""Compiled assembly of the 14 rows of `wang2012` (eq. 11, 16-17/28, 21-22/29) from the model
-quantities Pinocchio has computed: the same arithmetic as the numpy path of
+"""Compiled assembly and solve of the 14 rows of `wang2012` (eq. 11, 16-17/28, 21-22/29, 30-31)
+from the model quantities Pinocchio has computed: the same arithmetic as the numpy path of
 `controllers.wang2012.Wang2012Controller.rows`, in loops instead of ~60 small numpy calls
-(numpy's per-call overhead, ~1 µs, not the arithmetic, is the cost at this size).
+(numpy's per-call overhead, ~1 µs, not the arithmetic, is the cost at this size), and the
+same LAPACK dgesv as scipy.linalg.lapack.dgesv without its wrapper.
 tests/test_wang2012.py checks it against the numpy path on hypothesis-drawn states.
 """
 
-#: bumped when the signature changes, so that a stale build is not used
-API = 2
+from scipy.linalg.cython_lapack cimport dgesv
+
+#: bumped when the interface changes, so that a stale build is not used
+API = 3
 
 
 cdef inline void _correction(double th, bint active, double th0, double thm,
@@ -33,75 +36,137 @@ cdef inline void _correction(double th, bint active, double th0, double thm,
         ddp[i] = (6.0 * w / (L * L)) * ab + (-6.0 * w2 / (L * L)) * b[i]
 
 
-def assemble(const double[:, :] M, const double[:] nle, const double[:, :] J, const double[:, :] Jd,
-             const double[:, :] R, const double[:, :] Rd, const double[:] w, const double[:] wd,
-             const double[:] acc, const double[:] accd, const double[:] q, const double[:] dq, const double[:] h,
-             const double[:] dh, const double[:] ddh, double px, double py, const double[:, :] S,
-             bint u_active, double u_th0, double u_thm, const double[:] u_y0,
-             const double[:] u_b, bint x_active, double x_th0, double x_thm,
-             const double[:] x_y0, const double[:] x_b, double k1, double k2, const double[:] kd, const double[:] kp,
-             const double[:] c, double[:, :] A, double[:] B, double[:] xi):
-    """Fill A (14 x 14) and B (14) of eq. (30) and ξ_xy (2).
+cdef class Law:
+    """The rows A q̈ + B = 0 of eq. (30) and q̈ = -A⁻¹ B, on arrays bound once.
 
-    M, nle: crba (upper triangle) and nonLinearEffects of the stance chain (20 coordinates:
-    6 free-flyer at the stance sole, then q1..q14); J, Jd: 6 x 20 LOCAL_WORLD_ALIGNED Jacobians
-    of the frame after q13 at q and at h_d(θ); R, Rd its rotations; w, wd, acc, accd its
-    world-aligned angular velocities and velocity-product accelerations; S: u = S q; c: θ = cᵀq;
-    u_*, x_*: the corrections u_c and ξ_xyc (`Correction` fields: active, θ0, θm, y0, b).
+    Bound at construction (Pinocchio's own storage, which every call overwrites in place):
+    M, nle: ``data.M`` (crba, upper triangle) and ``data.nle`` of the stance chain (20
+    coordinates: 6 free-flyer at the stance sole, then q1..q14); J, Jd: ``data.J`` (6 x 20,
+    world axes, computeJointJacobians) at q and at h_d(θ), of which the angular rows of the
+    first ``support`` joint columns are the frame after q13's (the later columns are not in
+    its support: zero in its Jacobian); R, Rd: that frame's rotations (``data.oMi[j]``); S:
+    u = S q; c: θ = cᵀq; the gains; and the outputs A (14 x 14), B (14), ξ_xy (2).
     """
-    cdef Py_ssize_t i, j, k, r
-    cdef double th = 0.0, dth = 0.0, dth2, g, s, sdh, sddh, y, dy
-    cdef double s21 = 0.0, s12 = 0.0, s02 = 0.0, s20 = 0.0
-    cdef double dqd[14]
-    cdef double uc[10]
-    cdef double duc[10]
-    cdef double dduc[10]
-    cdef double xic[2]
-    cdef double dxic[2]
-    cdef double ddxic[2]
-    for j in range(14):
-        th += c[j] * q[j]
-        dth += c[j] * dq[j]
-    _correction(th, u_active, u_th0, u_thm, u_y0, u_b, uc, duc, dduc, 10)
-    _correction(th, x_active, x_th0, x_thm, x_y0, x_b, xic, dxic, ddxic, 2)
-    dth2 = dth * dth
-    for j in range(14):
-        dqd[j] = dh[j] * dth
-    # ZMP rows: moment about P = (px, py, 0) of the root wrench M_r q̈ + h_r
-    for j in range(14):
-        A[0, j] = M[3, 6 + j] - py * M[2, 6 + j]
-        A[1, j] = M[4, 6 + j] + px * M[2, 6 + j]
-    B[0] = nle[3] - py * nle[2]
-    B[1] = nle[4] + px * nle[2]
-    # swing ankle: ξ_xy = ½ vex(R_d Rᵀ − R R_dᵀ)_xy
-    for k in range(3):
-        s21 += Rd[2, k] * R[1, k]
-        s12 += Rd[1, k] * R[2, k]
-        s02 += Rd[0, k] * R[2, k]
-        s20 += Rd[2, k] * R[0, k]
-    xi[0] = 0.5 * (s21 - s12)
-    xi[1] = 0.5 * (s02 - s20)
-    for i in range(2):
-        g = -dxic[i]
+
+    cdef const double[:, :] M, J, Jd, R, Rd, S
+    cdef const double[:] nle, c, kd, kp
+    cdef double[:, :] A
+    cdef double[:] B, xi
+    cdef double k1, k2
+    cdef Py_ssize_t support
+    cdef double lu[196]
+    cdef double x[14]
+    cdef int ipiv[14]
+
+    def __init__(self, M, nle, J, Jd, R, Rd, Py_ssize_t support, S, c, double k1, double k2,
+                 kd, kp, A, B, xi):
+        self.M, self.nle, self.J, self.Jd, self.R, self.Rd = M, nle, J, Jd, R, Rd
+        self.support = support
+        self.S, self.c, self.k1, self.k2, self.kd, self.kp = S, c, k1, k2, kd, kp
+        self.A, self.B, self.xi = A, B, xi
+
+    def assemble(self, const double[:] w, const double[:] wd, const double[:] acc,
+                 const double[:] accd, const double[:] q, const double[:] dq,
+                 const double[:] h, const double[:] dh, const double[:] ddh, double px,
+                 double py, bint u_active, double u_th0, double u_thm, const double[:] u_y0,
+                 const double[:] u_b, bint x_active, double x_th0, double x_thm,
+                 const double[:] x_y0, const double[:] x_b):
+        """Fill A, B and ξ_xy at (q, q̇) from the bound model terms. w, wd, acc, accd: the
+        frame after q13's world-aligned angular velocities and velocity-product accelerations
+        at q and at h_d(θ); h, dh, ddh: h_d and its θ-derivatives; px, py: ZMP_d; u_*, x_*:
+        the corrections u_c and ξ_xyc (`Correction` fields: active, θ0, θm, y0, b)."""
+        cdef const double[:, :] M = self.M
+        cdef const double[:, :] J = self.J
+        cdef const double[:, :] Jd = self.Jd
+        cdef const double[:, :] R = self.R
+        cdef const double[:, :] Rd = self.Rd
+        cdef const double[:, :] S = self.S
+        cdef const double[:] nle = self.nle
+        cdef const double[:] c = self.c
+        cdef double[:, :] A = self.A
+        cdef double[:] B = self.B
+        cdef double[:] xi = self.xi
+        cdef Py_ssize_t i, j, k, r
+        cdef Py_ssize_t ns = self.support
+        cdef double th = 0.0, dth = 0.0, dth2, g, s, sdh, sddh, y, dy
+        cdef double s21 = 0.0, s12 = 0.0, s02 = 0.0, s20 = 0.0
+        cdef double dqd[14]
+        cdef double uc[10]
+        cdef double duc[10]
+        cdef double dduc[10]
+        cdef double xic[2]
+        cdef double dxic[2]
+        cdef double ddxic[2]
+        cdef double Ja[2][14]
+        cdef double Jda[2][14]
         for j in range(14):
-            g += Jd[3 + i, 6 + j] * dh[j]
+            th += c[j] * q[j]
+            dth += c[j] * dq[j]
+        _correction(th, u_active, u_th0, u_thm, u_y0, u_b, uc, duc, dduc, 10)
+        _correction(th, x_active, x_th0, x_thm, x_y0, x_b, xic, dxic, ddxic, 2)
+        dth2 = dth * dth
         for j in range(14):
-            A[2 + i, j] = g * c[j] - J[3 + i, 6 + j]
-        B[2 + i] = ((accd[i] - acc[i]) - ddxic[i] * dth2
-                    + k1 * ((wd[i] - w[i]) - dxic[i] * dth) + k2 * (xi[i] - xic[i]))
-    # partial joints: u = S q tracks u_d + u_c
-    for r in range(10):
-        sdh = 0.0
-        sddh = 0.0
-        y = -uc[r]
-        dy = -duc[r] * dth
+            dqd[j] = dh[j] * dth
+        # the frame's angular Jacobian rows x, y over q1..q14 (zero past its support)
+        for i in range(2):
+            for j in range(14):
+                if j < ns:
+                    Ja[i][j] = J[3 + i, 6 + j]
+                    Jda[i][j] = Jd[3 + i, 6 + j]
+                else:
+                    Ja[i][j] = 0.0
+                    Jda[i][j] = 0.0
+        # ZMP rows: moment about P = (px, py, 0) of the root wrench M_r q̈ + h_r
         for j in range(14):
-            s = S[r, j]
-            sdh += s * dh[j]
-            sddh += s * ddh[j]
-            y += s * (q[j] - h[j])
-            dy += s * (dq[j] - dqd[j])
-        g = sdh + duc[r]
+            A[0, j] = M[3, 6 + j] - py * M[2, 6 + j]
+            A[1, j] = M[4, 6 + j] + px * M[2, 6 + j]
+        B[0] = nle[3] - py * nle[2]
+        B[1] = nle[4] + px * nle[2]
+        # swing ankle: ξ_xy = ½ vex(R_d Rᵀ − R R_dᵀ)_xy
+        for k in range(3):
+            s21 += Rd[2, k] * R[1, k]
+            s12 += Rd[1, k] * R[2, k]
+            s02 += Rd[0, k] * R[2, k]
+            s20 += Rd[2, k] * R[0, k]
+        xi[0] = 0.5 * (s21 - s12)
+        xi[1] = 0.5 * (s02 - s20)
+        for i in range(2):
+            g = -dxic[i]
+            for j in range(14):
+                g += Jda[i][j] * dh[j]
+            for j in range(14):
+                A[2 + i, j] = g * c[j] - Ja[i][j]
+            B[2 + i] = ((accd[i] - acc[i]) - ddxic[i] * dth2
+                        + self.k1 * ((wd[i] - w[i]) - dxic[i] * dth) + self.k2 * (xi[i] - xic[i]))
+        # partial joints: u = S q tracks u_d + u_c
+        for r in range(10):
+            sdh = 0.0
+            sddh = 0.0
+            y = -uc[r]
+            dy = -duc[r] * dth
+            for j in range(14):
+                s = S[r, j]
+                sdh += s * dh[j]
+                sddh += s * ddh[j]
+                y += s * (q[j] - h[j])
+                dy += s * (dq[j] - dqd[j])
+            g = sdh + duc[r]
+            for j in range(14):
+                A[4 + r, j] = S[r, j] - g * c[j]
+            B[4 + r] = -(sddh + dduc[r]) * dth2 + self.kd[r] * dy + self.kp[r] * y
+
+    def solve(self, double[:] ddq):
+        """q̈ = -A⁻¹ B (eq. 31) into ``ddq`` by LAPACK dgesv on a column-major copy of A (what
+        scipy.linalg.lapack.dgesv hands it); returns dgesv's info (> 0: A is singular)."""
+        cdef const double[:, :] A = self.A
+        cdef const double[:] B = self.B
+        cdef int n = 14, nrhs = 1, info = 0
+        cdef Py_ssize_t i, j
         for j in range(14):
-            A[4 + r, j] = S[r, j] - g * c[j]
-        B[4 + r] = -(sddh + dduc[r]) * dth2 + kd[r] * dy + kp[r] * y
+            for i in range(14):
+                self.lu[j * 14 + i] = A[i, j]
+            self.x[j] = B[j]
+        dgesv(&n, &nrhs, self.lu, &n, self.ipiv, self.x, &n, &info)
+        for i in range(14):
+            ddq[i] = -self.x[i]
+        return info

@@ -43,7 +43,7 @@ try:  # the compiled row assembly (controllers/_wang2012_kernel.pyx); numpy othe
     from . import _wang2012_kernel as _kernel
 except ImportError:  # pragma: no cover - not built (no C compiler)
     _kernel = None
-if getattr(_kernel, "API", None) != 2:  # not built, or a stale build
+if getattr(_kernel, "API", None) != 3:  # not built, or a stale build
     _kernel = None
 
 _XYZQUAT_ID = np.array([0.0, 0, 0, 0, 0, 0, 1])
@@ -366,6 +366,34 @@ class Wang2012Controller(PathController):
         self._qpd = self._qp.copy()
         self._vp, self._vpd, self._apd, self._ap, self._a0 = (np.zeros(20) for _ in range(5))
         self._A, self._B, self._xi = np.zeros((14, 14)), np.zeros(14), np.zeros(2)
+        # Pinocchio's storage, overwritten in place by each call: M and nle of crba and
+        # nonLinearEffects, the joint Jacobians and the frame after q13's rotations
+        m, d, dd = self.chain.model, self.chain.data, self._data_d
+        self._M, self._nle = d.M, d.nle
+        self._R, self._Rd = d.oMi[self._ankle].rotation, dd.oMi[self._ankle].rotation
+        # the joints q1..q_n before that frame (its support): q14 moves the sole, not the frame
+        cols = sorted(m.joints[j].idx_v - 6 for j in m.supports[self._ankle] if j > 1)
+        if cols != list(range(len(cols))):
+            raise AssertionError(f"the swing-ankle frame's support is not q1..q_n: {cols}")
+        self._law = None
+        if _kernel is not None:
+            self._law = _kernel.Law(
+                self._M,
+                self._nle,
+                d.J,
+                dd.J,
+                self._R,
+                self._Rd,
+                len(cols),
+                self.S_u,
+                THETA_WEIGHTS,
+                self._k1,
+                self._k2,
+                *self._joint_gains,
+                self._A,
+                self._B,
+                self._xi,
+            )
 
     # ------------------------------------------------------------------ events
     def _start_step(self, q: np.ndarray, dq: np.ndarray) -> None:
@@ -485,15 +513,14 @@ class Wang2012Controller(PathController):
         vp[6:] = dq
         # --- dynamics: τ_full = M [0; q̈] + nle; root rows are the ground wrench on the
         # stance foot in the sole frame. crba fills the upper triangle, which holds M[:6, 6:].
-        M = pin.crba(m, d, qp)
-        nle = pin.nonLinearEffects(m, d, qp, vp)
+        M, nle = self._M, self._nle  # what these two calls fill
+        pin.crba(m, d, qp)
+        pin.nonLinearEffects(m, d, qp, vp)
         r.Mr, r.hr = M[:6, 6:].copy(), nle[:6].copy()
         # --- swing ankle: angular velocity, Jacobian and drift of the frame after q13, at
         # the state and at q_d = h, q̇_d = h' θ̇, q̈_d(θ̈ = 0) = h'' θ̇²
         pin.forwardKinematics(m, d, qp, vp, self._a0)
         pin.computeJointJacobians(m, d)  # on the placements forwardKinematics just computed
-        J = pin.getJointJacobian(m, d, jid, pin.LOCAL_WORLD_ALIGNED)
-        R = d.oMi[jid].rotation
         w = pin.getVelocity(m, d, jid, pin.LOCAL_WORLD_ALIGNED).angular
         drift = pin.getAcceleration(m, d, jid, pin.LOCAL_WORLD_ALIGNED).angular
         qpd, vpd, apd = self._qpd, self._vpd, self._apd
@@ -502,27 +529,18 @@ class Wang2012Controller(PathController):
         apd[6:] = ddh * (dth * dth)
         pin.forwardKinematics(m, dd, qpd, vpd, apd)
         pin.computeJointJacobians(m, dd)
-        Jd = pin.getJointJacobian(m, dd, jid, pin.LOCAL_WORLD_ALIGNED)
-        Rd = dd.oMi[jid].rotation
         wd = pin.getVelocity(m, dd, jid, pin.LOCAL_WORLD_ALIGNED).angular
         drift_d = pin.getAcceleration(m, dd, jid, pin.LOCAL_WORLD_ALIGNED).angular  # J_d h'' θ̇²
-        kd, kp = self._joint_gains
         A, B, xi = self._A, self._B, self._xi
         if compiled is None:
-            compiled = _kernel is not None
+            compiled = self._law is not None
         if compiled:
-            if _kernel is None:
+            if self._law is None:
                 raise SimulationFailed(
                     "the compiled wang2012 kernel is not built (pip install -e . builds it)"
                 )
             uc, xc = self.mem.u_c, self.mem.xi_c
-            _kernel.assemble(
-                M,
-                nle,
-                J,
-                Jd,
-                R,
-                Rd,
+            self._law.assemble(
                 w,
                 wd,
                 drift,
@@ -534,7 +552,6 @@ class Wang2012Controller(PathController):
                 ddh,
                 px,
                 py,
-                self.S_u,
                 uc.active,
                 uc.theta0,
                 uc.theta_m,
@@ -545,23 +562,15 @@ class Wang2012Controller(PathController):
                 xc.theta_m,
                 xc.y0,
                 xc.coefficient_b,
-                self._k1,
-                self._k2,
-                kd,
-                kp,
-                c,
-                A,
-                B,
-                xi,
             )
         else:
             self._assemble_numpy(
                 M,
                 nle,
-                J,
-                Jd,
-                R,
-                Rd,
+                pin.getJointJacobian(m, d, jid, pin.LOCAL_WORLD_ALIGNED),
+                pin.getJointJacobian(m, dd, jid, pin.LOCAL_WORLD_ALIGNED),
+                self._R,
+                self._Rd,
                 w,
                 wd,
                 drift,
@@ -582,6 +591,7 @@ class Wang2012Controller(PathController):
             # eq. (43): y3cs = u − u_d − u_c − u_s, so ü_s = u_s'' θ̇² + u_s' θ̈ joins the rows
             # like u_c does; added after the assembly so that β = 0 is the plain law, bit for bit
             s0, s1, s2 = us(th)
+            kd, kp = self._joint_gains
             A[4:] -= np.outer(s1, c)
             B[4:] -= s2 * (dth * dth) + kd * (s1 * dth) + kp * s0
         r.xi = xi.copy()
@@ -631,14 +641,19 @@ class Wang2012Controller(PathController):
         B[4:] = -(S @ ddh + dduc) * dth2 + kd * dy + kp * y
 
     def accelerations(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, Rows]:
-        """q̈ = -A⁻¹ B (eq. 30–31)."""
+        """q̈ = -A⁻¹ B (eq. 30–31), by LAPACK dgesv (the kernel's call when it is built)."""
         r = self.rows(q, dq)
-        _, _, x, info = _dgesv(r.A, r.B)
+        if self._law is not None:
+            ddq = np.empty(14)
+            info = self._law.solve(ddq)
+        else:
+            _, _, x, info = _dgesv(r.A, r.B)
+            ddq = -x
         if info != 0:
             raise SimulationFailed(
                 f"wang2012: A (eq. 30) is singular at q={q} (LAPACK dgesv info {info})"
             )
-        return -x, r
+        return ddq, r
 
     def paper_torques(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, Rows, np.ndarray]:
         """Γ by the stance-chain inverse dynamics of the solved q̈ (eq. 1)."""

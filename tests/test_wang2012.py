@@ -136,11 +136,21 @@ def test_compiled_row_kernel_is_built_and_in_use(monkeypatch):
         "(pip install -e . compiles it; set STRIDELAB_ALLOW_NUMPY_LEMKE=1 to accept numpy)"
     )
     calls = []
-    real = W2012._kernel.assemble
-    monkeypatch.setattr(W2012._kernel, "assemble", lambda *a: calls.append(1) or real(*a))
     ctrl = _controller()
-    ctrl.rows(np.zeros(14), np.full(14, 0.1))
-    assert calls == [1]  # rows() assembles with the kernel by default
+    real = ctrl._law
+
+    class Recording:  # the kernel's Law, counting what rows() and accelerations() ask of it
+        def assemble(self, *a):
+            calls.append("assemble")
+            return real.assemble(*a)
+
+        def solve(self, out):
+            calls.append("solve")
+            return real.solve(out)
+
+    monkeypatch.setattr(ctrl, "_law", Recording())
+    ctrl.accelerations(np.zeros(14), np.full(14, 0.1))
+    assert calls == ["assemble", "solve"]  # the kernel assembles and solves by default
 
 
 ASSEMBLIES = [
@@ -193,6 +203,19 @@ def test_compiled_and_numpy_assemblies_agree_to_round_off(q, dq, corrected):
     np.testing.assert_allclose(A, b.A, rtol=0, atol=1e-12 * (1 + np.abs(b.A).max()))
     np.testing.assert_allclose(B, b.B, rtol=0, atol=1e-12 * (1 + np.abs(b.B).max()))
     np.testing.assert_allclose(xi, b.xi, rtol=0, atol=1e-15)
+
+
+@needs_row_kernel
+@settings(max_examples=25, deadline=None)
+@given(vec14, rvec14)
+def test_compiled_solve_is_scipys_dgesv_bit_for_bit(q, dq):
+    """The kernel hands LAPACK's dgesv the same column-major A and B as scipy's wrapper (the
+    numpy path's solve), so q̈ is the same to the last bit."""
+    ctrl = _controller(m1={1: 2.0, 6: 5.0})
+    ddq, r = ctrl.accelerations(q, dq)
+    _, _, x, info = W2012._dgesv(r.A, r.B)
+    assert info == 0
+    assert np.array_equal(ddq, -x)
 
 
 def test_m1_parsing_names_the_entry():
