@@ -37,7 +37,9 @@ cdef inline void _correction(double th, bint active, double th0, double thm,
 
 
 cdef class Law:
-    """The rows A q̈ + B = 0 of eq. (30) and q̈ = -A⁻¹ B, on arrays bound once.
+    """The rows A q̈ + B = 0 of eq. (30) and q̈ = -A⁻¹ B, on arrays bound once. Per tick:
+    `state` (q, q̇ into the model's configuration), `desired` (h_d(θ) and its rates into the
+    desired one), Pinocchio on both, `assemble`, `solve`.
 
     Bound at construction (Pinocchio's own storage, which every call overwrites in place):
     M, nle: ``data.M`` (crba, upper triangle) and ``data.nle`` of the stance chain (20
@@ -45,13 +47,16 @@ cdef class Law:
     world axes, computeJointJacobians) at q and at h_d(θ), of which the angular rows of the
     first ``support`` joint columns are the frame after q13's (the later columns are not in
     its support: zero in its Jacobian); R, Rd: that frame's rotations (``data.oMi[j]``); S:
-    u = S q; c: θ = cᵀq; the gains; and the outputs A (14 x 14), B (14), ξ_xy (2).
+    u = S q; c: θ = cᵀq; the gains; the outputs A (14 x 14), B (14), ξ_xy (2); and the
+    stance chain's configuration, velocity and acceleration vectors (20 or 21) at q and at
+    h_d(θ), whose joint parts `state` and `desired` write.
     """
 
     cdef const double[:, :] M, J, Jd, R, Rd, S
     cdef const double[:] nle, c, kd, kp
     cdef double[:, :] A
-    cdef double[:] B, xi
+    cdef double[:] B, xi, qp, vp, qpd, vpd, apd
+    cdef const double[:] q, dq, h, dh, ddh
     cdef double k1, k2
     cdef Py_ssize_t support
     cdef double lu[196]
@@ -59,22 +64,46 @@ cdef class Law:
     cdef int ipiv[14]
 
     def __init__(self, M, nle, J, Jd, R, Rd, Py_ssize_t support, S, c, double k1, double k2,
-                 kd, kp, A, B, xi):
+                 kd, kp, A, B, xi, qp, vp, qpd, vpd, apd):
         self.M, self.nle, self.J, self.Jd, self.R, self.Rd = M, nle, J, Jd, R, Rd
         self.support = support
         self.S, self.c, self.k1, self.k2, self.kd, self.kp = S, c, k1, k2, kd, kp
         self.A, self.B, self.xi = A, B, xi
+        self.qp, self.vp, self.qpd, self.vpd, self.apd = qp, vp, qpd, vpd, apd
+
+    def state(self, const double[:] q, const double[:] dq):
+        """q, q̇ into the joint parts of the configuration and velocity; returns (θ, θ̇)."""
+        cdef Py_ssize_t j
+        cdef double th = 0.0, dth = 0.0
+        self.q, self.dq = q, dq
+        for j in range(14):
+            self.qp[7 + j] = q[j]
+            self.vp[6 + j] = dq[j]
+            th += self.c[j] * q[j]
+            dth += self.c[j] * dq[j]
+        return th, dth
+
+    def desired(self, const double[:] h, const double[:] dh, const double[:] ddh, double dth):
+        """q_d = h, q̇_d = h' θ̇, q̈_d(θ̈ = 0) = h'' θ̇² into the desired configuration."""
+        cdef Py_ssize_t j
+        cdef double dth2 = dth * dth
+        self.h, self.dh, self.ddh = h, dh, ddh
+        for j in range(14):
+            self.qpd[7 + j] = h[j]
+            self.vpd[6 + j] = dh[j] * dth
+            self.apd[6 + j] = ddh[j] * dth2
 
     def assemble(self, const double[:] w, const double[:] wd, const double[:] acc,
-                 const double[:] accd, const double[:] q, const double[:] dq,
-                 const double[:] h, const double[:] dh, const double[:] ddh, double px,
-                 double py, bint u_active, double u_th0, double u_thm, const double[:] u_y0,
-                 const double[:] u_b, bint x_active, double x_th0, double x_thm,
-                 const double[:] x_y0, const double[:] x_b):
-        """Fill A, B and ξ_xy at (q, q̇) from the bound model terms. w, wd, acc, accd: the
-        frame after q13's world-aligned angular velocities and velocity-product accelerations
-        at q and at h_d(θ); h, dh, ddh: h_d and its θ-derivatives; px, py: ZMP_d; u_*, x_*:
-        the corrections u_c and ξ_xyc (`Correction` fields: active, θ0, θm, y0, b)."""
+                 const double[:] accd, double px, double py, u_c, xi_c):
+        """Fill A, B and ξ_xy at the last `state` and `desired` from the bound model terms.
+        w, wd, acc, accd: the frame after q13's world-aligned angular velocities and
+        velocity-product accelerations at q and at h_d(θ); px, py: ZMP_d; u_c, xi_c: the
+        corrections (`controllers.reference.Correction`)."""
+        cdef const double[:] q = self.q
+        cdef const double[:] dq = self.dq
+        cdef const double[:] h = self.h
+        cdef const double[:] dh = self.dh
+        cdef const double[:] ddh = self.ddh
         cdef const double[:, :] M = self.M
         cdef const double[:, :] J = self.J
         cdef const double[:, :] Jd = self.Jd
@@ -102,8 +131,10 @@ cdef class Law:
         for j in range(14):
             th += c[j] * q[j]
             dth += c[j] * dq[j]
-        _correction(th, u_active, u_th0, u_thm, u_y0, u_b, uc, duc, dduc, 10)
-        _correction(th, x_active, x_th0, x_thm, x_y0, x_b, xic, dxic, ddxic, 2)
+        _correction(th, u_c.active, u_c.theta0, u_c.theta_m, u_c.y0, u_c.coefficient_b,
+                    uc, duc, dduc, 10)
+        _correction(th, xi_c.active, xi_c.theta0, xi_c.theta_m, xi_c.y0, xi_c.coefficient_b,
+                    xic, dxic, ddxic, 2)
         dth2 = dth * dth
         for j in range(14):
             dqd[j] = dh[j] * dth

@@ -190,7 +190,109 @@ class Rows:
     call; Mr, hr, xi, zmp_d are the row's own; h is h_d(θ) they were built at (read it
     only: it may be the reference's memo)."""
 
-    __slots__ = ("W", "H", "Ws", "Hs", "Wj", "Hj", "Mr", "hr", "xi", "zmp_d", "h", "A", "B")
+    __slots__ = ("Mr", "hr", "xi", "zmp_d", "h", "A", "B")
+
+    @property
+    def W(self) -> np.ndarray:
+        return self.A[:2]
+
+    @property
+    def H(self) -> np.ndarray:
+        return self.B[:2]
+
+    @property
+    def Ws(self) -> np.ndarray:
+        return self.A[2:4]
+
+    @property
+    def Hs(self) -> np.ndarray:
+        return self.B[2:4]
+
+    @property
+    def Wj(self) -> np.ndarray:
+        return self.A[4:]
+
+    @property
+    def Hj(self) -> np.ndarray:
+        return self.B[4:]
+
+
+class _NumpyLaw:
+    """The numpy twin of the compiled `_wang2012_kernel.Law` (same construction, same calls,
+    the same numbers to round-off: tests/test_wang2012.py compares the two); `rows` uses it
+    where the kernel is not built, or when asked (``compiled=False``)."""
+
+    def __init__(
+        self, M, nle, J, Jd, R, Rd, support, S, c, k1, k2, kd, kp, A, B, xi, qp, vp, qpd, vpd, apd
+    ) -> None:
+        self.M, self.nle, self.J, self.Jd, self.R, self.Rd = M, nle, J, Jd, R, Rd
+        self.support, self.S, self.c, self.k1, self.k2, self.kd, self.kp = (
+            support,
+            S,
+            c,
+            k1,
+            k2,
+            kd,
+            kp,
+        )
+        self.A, self.B, self.xi = A, B, xi
+        self.qp, self.vp, self.qpd, self.vpd, self.apd = qp, vp, qpd, vpd, apd
+
+    def state(self, q, dq) -> tuple[float, float]:
+        self.q, self.dq = q, dq
+        self.qp[7:] = q
+        self.vp[6:] = dq
+        return float(self.c @ q), float(self.c @ dq)
+
+    def desired(self, h, dh, ddh, dth: float) -> None:
+        self.h, self.dh, self.ddh = h, dh, ddh
+        self.qpd[7:] = h
+        self.vpd[6:] = dh * dth
+        self.apd[6:] = ddh * (dth * dth)
+
+    def _angular_rows(self, J) -> np.ndarray:
+        """Rows x, y of the frame after q13's angular Jacobian over q1..q14 (zero past its
+        support)."""
+        out = np.zeros((2, 14))
+        out[:, : self.support] = J[3:5, 6 : 6 + self.support]
+        return out
+
+    def assemble(self, w, wd, acc, accd, px, py, u_c, xi_c) -> None:
+        c, A, B, xi = self.c, self.A, self.B, self.xi
+        q, dq, h, dh, ddh = self.q, self.dq, self.h, self.dh, self.ddh
+        th, dth = float(c @ q), float(c @ dq)
+        Mr, hr = self.M[:6, 6:], self.nle[:6]
+        # ZMP rows: moment about P = (px, py, 0): M_P = M_O - P × F
+        A[0] = Mr[3] - py * Mr[2]
+        A[1] = Mr[4] + px * Mr[2]
+        B[0] = hr[3] - py * hr[2]
+        B[1] = hr[4] + px * hr[2]
+        # ξ̈ = ω̇_d - ω̇ = (J_d h') θ̈ + drift_d - J q̈ - drift;  θ̈ = cᵀ q̈
+        dqd = dh * dth
+        dth2 = dth * dth
+        xi[:] = _orientation_error(self.R, self.Rd)
+        dxi = (wd - w)[:2]
+        xic, dxic, ddxic = xi_c(th)
+        Ws = A[2:4]
+        np.multiply((self._angular_rows(self.Jd) @ dh - dxic)[:, None], c, out=Ws)
+        Ws -= self._angular_rows(self.J)
+        B[2:4] = (
+            (accd - acc)[:2] - ddxic * dth2 + self.k1 * (dxi - dxic * dth) + self.k2 * (xi - xic)
+        )
+        # partial joints: ü = S q̈; ü_d = S (h'' θ̇² + h' θ̈); ü_c = u_c'' θ̇² + u_c' θ̈
+        S = self.S
+        uc, duc, dduc = u_c(th)
+        y = S @ (q - h) - uc
+        dy = S @ (dq - dqd) - duc * dth
+        Wj = A[4:]
+        np.multiply((S @ dh + duc)[:, None], c, out=Wj)
+        np.subtract(S, Wj, out=Wj)
+        B[4:] = -(S @ ddh + dduc) * dth2 + self.kd * dy + self.kp * y
+
+    def solve(self, ddq) -> int:
+        _, _, x, info = _dgesv(self.A, self.B)
+        ddq[:] = -x
+        return info
 
 
 class Wang2012Controller(PathController):
@@ -366,8 +468,9 @@ class Wang2012Controller(PathController):
         self._qpd = self._qp.copy()
         self._vp, self._vpd, self._apd, self._ap, self._a0 = (np.zeros(20) for _ in range(5))
         self._A, self._B, self._xi = np.zeros((14, 14)), np.zeros(14), np.zeros(2)
-        # Pinocchio's storage, overwritten in place by each call: M and nle of crba and
-        # nonLinearEffects, the joint Jacobians and the frame after q13's rotations
+        # the law's numbers, in Pinocchio's storage (overwritten in place by each call): M and
+        # nle of crba and nonLinearEffects, the joint Jacobians and the frame after q13's
+        # rotations, at q and at h_d(θ)
         m, d, dd = self.chain.model, self.chain.data, self._data_d
         self._M, self._nle = d.M, d.nle
         self._R, self._Rd = d.oMi[self._ankle].rotation, dd.oMi[self._ankle].rotation
@@ -375,25 +478,31 @@ class Wang2012Controller(PathController):
         cols = sorted(m.joints[j].idx_v - 6 for j in m.supports[self._ankle] if j > 1)
         if cols != list(range(len(cols))):
             raise AssertionError(f"the swing-ankle frame's support is not q1..q_n: {cols}")
-        self._law = None
-        if _kernel is not None:
-            self._law = _kernel.Law(
-                self._M,
-                self._nle,
-                d.J,
-                dd.J,
-                self._R,
-                self._Rd,
-                len(cols),
-                self.S_u,
-                THETA_WEIGHTS,
-                self._k1,
-                self._k2,
-                *self._joint_gains,
-                self._A,
-                self._B,
-                self._xi,
-            )
+        bound = (
+            self._M,
+            self._nle,
+            d.J,
+            dd.J,
+            self._R,
+            self._Rd,
+            len(cols),
+            self.S_u,
+            THETA_WEIGHTS,
+            self._k1,
+            self._k2,
+            *self._joint_gains,
+            self._A,
+            self._B,
+            self._xi,
+            self._qp,
+            self._vp,
+            self._qpd,
+            self._vpd,
+            self._apd,
+        )
+        self._numpy_law = _NumpyLaw(*bound)
+        self._compiled_law = None if _kernel is None else _kernel.Law(*bound)
+        self._law = self._compiled_law or self._numpy_law
 
     # ------------------------------------------------------------------ events
     def _start_step(self, q: np.ndarray, dq: np.ndarray) -> None:
@@ -485,12 +594,20 @@ class Wang2012Controller(PathController):
         Pinocchio computes the model terms; the rows are assembled by the compiled kernel
         (controllers/_wang2012_kernel.pyx) when it is built, else by numpy (``compiled``
         forces one or the other: False for numpy, True raises if the kernel is missing)."""
+        if compiled is None:
+            law = self._law
+        elif not compiled:
+            law = self._numpy_law
+        elif self._compiled_law is None:
+            raise SimulationFailed(
+                "the compiled wang2012 kernel is not built (pip install -e . builds it)"
+            )
+        else:
+            law = self._compiled_law
         m, d, dd = self.chain.model, self.chain.data, self._data_d
         jid = self._ankle
         r = Rows()
-        c = THETA_WEIGHTS
-        th = float(c @ q)
-        dth = float(c @ dq)
+        th, dth = law.state(q, dq)  # q, q̇ into the configuration; θ = cᵀq, θ̇ = cᵀq̇
         ref = self.ref
         if self._ref_at is not None:  # the shipped gait's one-call query
             h, dh, ddh, px, py = self._ref_at(th)
@@ -509,146 +626,41 @@ class Wang2012Controller(PathController):
                 p = np.array((px, py))
         r.zmp_d, r.h = p, h
         qp, vp = self._qp, self._vp
-        qp[7:] = q
-        vp[6:] = dq
         # --- dynamics: τ_full = M [0; q̈] + nle; root rows are the ground wrench on the
         # stance foot in the sole frame. crba fills the upper triangle, which holds M[:6, 6:].
-        M, nle = self._M, self._nle  # what these two calls fill
         pin.crba(m, d, qp)
         pin.nonLinearEffects(m, d, qp, vp)
-        r.Mr, r.hr = M[:6, 6:].copy(), nle[:6].copy()
+        r.Mr, r.hr = self._M[:6, 6:].copy(), self._nle[:6].copy()
         # --- swing ankle: angular velocity, Jacobian and drift of the frame after q13, at
         # the state and at q_d = h, q̇_d = h' θ̇, q̈_d(θ̈ = 0) = h'' θ̇²
         pin.forwardKinematics(m, d, qp, vp, self._a0)
         pin.computeJointJacobians(m, d)  # on the placements forwardKinematics just computed
         w = pin.getVelocity(m, d, jid, pin.LOCAL_WORLD_ALIGNED).angular
         drift = pin.getAcceleration(m, d, jid, pin.LOCAL_WORLD_ALIGNED).angular
-        qpd, vpd, apd = self._qpd, self._vpd, self._apd
-        qpd[7:] = h
-        vpd[6:] = dh * dth
-        apd[6:] = ddh * (dth * dth)
-        pin.forwardKinematics(m, dd, qpd, vpd, apd)
+        law.desired(h, dh, ddh, dth)
+        pin.forwardKinematics(m, dd, self._qpd, self._vpd, self._apd)
         pin.computeJointJacobians(m, dd)
         wd = pin.getVelocity(m, dd, jid, pin.LOCAL_WORLD_ALIGNED).angular
         drift_d = pin.getAcceleration(m, dd, jid, pin.LOCAL_WORLD_ALIGNED).angular  # J_d h'' θ̇²
+        law.assemble(w, wd, drift, drift_d, px, py, mem.u_c, mem.xi_c)
         A, B, xi = self._A, self._B, self._xi
-        if compiled is None:
-            compiled = self._law is not None
-        if compiled:
-            if self._law is None:
-                raise SimulationFailed(
-                    "the compiled wang2012 kernel is not built (pip install -e . builds it)"
-                )
-            uc, xc = self.mem.u_c, self.mem.xi_c
-            self._law.assemble(
-                w,
-                wd,
-                drift,
-                drift_d,
-                q,
-                dq,
-                h,
-                dh,
-                ddh,
-                px,
-                py,
-                uc.active,
-                uc.theta0,
-                uc.theta_m,
-                uc.y0,
-                uc.coefficient_b,
-                xc.active,
-                xc.theta0,
-                xc.theta_m,
-                xc.y0,
-                xc.coefficient_b,
-            )
-        else:
-            self._assemble_numpy(
-                M,
-                nle,
-                pin.getJointJacobian(m, d, jid, pin.LOCAL_WORLD_ALIGNED),
-                pin.getJointJacobian(m, dd, jid, pin.LOCAL_WORLD_ALIGNED),
-                self._R,
-                self._Rd,
-                w,
-                wd,
-                drift,
-                drift_d,
-                q,
-                dq,
-                h,
-                dh,
-                ddh,
-                p,
-                self.mem.u_c(th),
-                self.mem.xi_c(th),
-                th,
-                dth,
-            )
         us = self.mem.u_s
         if us.active and th > us.theta_s:
             # eq. (43): y3cs = u − u_d − u_c − u_s, so ü_s = u_s'' θ̇² + u_s' θ̈ joins the rows
             # like u_c does; added after the assembly so that β = 0 is the plain law, bit for bit
             s0, s1, s2 = us(th)
             kd, kp = self._joint_gains
-            A[4:] -= np.outer(s1, c)
+            A[4:] -= np.outer(s1, THETA_WEIGHTS)
             B[4:] -= s2 * (dth * dth) + kd * (s1 * dth) + kp * s0
         r.xi = xi.copy()
-        r.W, r.H, r.Ws, r.Hs, r.Wj, r.Hj = A[:2], B[:2], A[2:4], B[2:4], A[4:], B[4:]
         r.A, r.B = A, B
         return r
-
-    def _assemble_numpy(
-        self, M, nle, J, Jd, R, Rd, w, wd, drift, drift_d, q, dq, h, dh, ddh, p, u_c, xi_c, th, dth
-    ) -> None:
-        """The rows into ``self._A``, ``self._B``, ``self._xi`` with numpy (the kernel's
-        reference: tests/test_wang2012.py compares the two)."""
-        c = THETA_WEIGHTS
-        A, B = self._A, self._B
-        Mr, hr = M[:6, 6:], nle[:6]
-        px, py = float(p[0]), float(p[1])
-        # ZMP rows: moment about P = (px, py, 0): M_P = M_O - P × F
-        A[0] = Mr[3] - py * Mr[2]
-        A[1] = Mr[4] + px * Mr[2]
-        B[0] = hr[3] - py * hr[2]
-        B[1] = hr[4] + px * hr[2]
-        # ξ̈ = ω̇_d - ω̇ = (J_d h') θ̈ + drift_d - J q̈ - drift;  θ̈ = cᵀ q̈
-        dqd = dh * dth
-        dth2 = dth * dth
-        xi = self._xi
-        xi[:] = _orientation_error(R, Rd)
-        dxi = (wd - w)[:2]
-        xic, dxic, ddxic = xi_c
-        Ws = A[2:4]
-        np.multiply((Jd[3:5, 6:] @ dh - dxic)[:, None], c, out=Ws)
-        Ws -= J[3:5, 6:]
-        B[2:4] = (
-            (drift_d - drift)[:2]
-            - ddxic * dth2
-            + self._k1 * (dxi - dxic * dth)
-            + self._k2 * (xi - xic)
-        )
-        # partial joints: ü = S q̈; ü_d = S (h'' θ̇² + h' θ̈); ü_c = u_c'' θ̇² + u_c' θ̈
-        S = self.S_u
-        uc, duc, dduc = u_c
-        y = S @ (q - h) - uc
-        dy = S @ (dq - dqd) - duc * dth
-        Wj = A[4:]
-        np.multiply((S @ dh + duc)[:, None], c, out=Wj)
-        np.subtract(S, Wj, out=Wj)
-        kd, kp = self._joint_gains
-        B[4:] = -(S @ ddh + dduc) * dth2 + kd * dy + kp * y
 
     def accelerations(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, Rows]:
         """q̈ = -A⁻¹ B (eq. 30–31), by LAPACK dgesv (the kernel's call when it is built)."""
         r = self.rows(q, dq)
-        if self._law is not None:
-            ddq = np.empty(14)
-            info = self._law.solve(ddq)
-        else:
-            _, _, x, info = _dgesv(r.A, r.B)
-            ddq = -x
+        ddq = np.empty(14)
+        info = self._law.solve(ddq)
         if info != 0:
             raise SimulationFailed(
                 f"wang2012: A (eq. 30) is singular at q={q} (LAPACK dgesv info {info})"

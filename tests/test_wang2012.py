@@ -135,22 +135,20 @@ def test_compiled_row_kernel_is_built_and_in_use(monkeypatch):
         "stridelab.controllers._wang2012_kernel is not importable: the extension was not built "
         "(pip install -e . compiles it; set STRIDELAB_ALLOW_NUMPY_LEMKE=1 to accept numpy)"
     )
-    calls = []
     ctrl = _controller()
+    assert ctrl._law is ctrl._compiled_law is not None
+    calls = []
     real = ctrl._law
 
-    class Recording:  # the kernel's Law, counting what rows() and accelerations() ask of it
-        def assemble(self, *a):
-            calls.append("assemble")
-            return real.assemble(*a)
-
-        def solve(self, out):
-            calls.append("solve")
-            return real.solve(out)
+    class Recording:  # the kernel's Law, counting the calls rows() and accelerations() make
+        def __getattr__(self, name):
+            calls.append(name)
+            return getattr(real, name)
 
     monkeypatch.setattr(ctrl, "_law", Recording())
     ctrl.accelerations(np.zeros(14), np.full(14, 0.1))
-    assert calls == ["assemble", "solve"]  # the kernel assembles and solves by default
+    # the kernel writes the configurations, assembles and solves by default
+    assert calls == ["state", "desired", "assemble", "solve"]
 
 
 ASSEMBLIES = [
