@@ -49,6 +49,13 @@ from ..core.errors import InvalidInput
 from ..core.files import read_small_file
 from ..core.stance import THETA_WEIGHTS
 
+try:  # the compiled scalar query (controllers/_gait_kernel.pyx); Python otherwise
+    from . import _gait_kernel
+except ImportError:  # pragma: no cover - not built (no C compiler)
+    _gait_kernel = None
+if getattr(_gait_kernel, "API", None) != 1:  # not built, or a stale build
+    _gait_kernel = None
+
 FORMAT = "stridelab.reference_gait/1"
 DEGREE = 6
 _NTAB = 2049
@@ -153,6 +160,20 @@ class ReferenceGait:
         self._inv_dth_u = (_NTAB - 1) / (self._hi - self._lo)
         self._last: tuple[float, float] | None = None
         self._memo: tuple | None = None
+        #: the compiled s(θ) and weights of `_path_at_s` (None: the Python loops below)
+        self._weights = np.zeros(28)
+        self._query = None
+        if _gait_kernel is not None:
+            self._query = _gait_kernel.Query(
+                s_u,
+                np.array(self._cth_l),
+                np.array(self._cth1_l),
+                np.array(self._cth2_l),
+                self._lo,
+                self._hi,
+                self._inv_dth_u,
+                self._weights,
+            )
         # ends for the quadratic continuation: (θ_end, h, h', h'') at s = 0 and s = 1
         self._ends = {e: (self._th(e), *(a.copy() for a in self._path_at_s(e))) for e in (0.0, 1.0)}
         self._dth_end = {e: self._dth(e) / self.duration for e in (0.0, 1.0)}
@@ -245,7 +266,12 @@ class ReferenceGait:
 
         h = p·C, h' = (p/θ')·C', h'' = (p/θ'²)·C'' - (p θ''/θ'³)·C' with p = [1, s, .., s^6]:
         the weights are scalars, so one product with the stacked coefficients gives all
-        three (numpy's per-call overhead, not arithmetic, is the cost at this size)."""
+        three (numpy's per-call overhead, not arithmetic, is the cost at this size). The
+        compiled query forms the same weights."""
+        if self._query is not None:
+            self._query.weights(s)
+            r = np.dot(self._weights, self._Kb)
+            return r[:14], r[14:28], r[28:]
         t1 = 0.0
         for c in self._cth1_l:
             t1 = t1 * s + c
@@ -300,6 +326,10 @@ class ReferenceGait:
         last = self._last
         if last is not None and last[0] == th:
             return last[1]
+        if self._query is not None:  # the same arithmetic, compiled
+            s = self._query.s(th)
+            self._last = (th, s)
+            return s
         S = self._s_u
         if th <= self._lo or th >= self._hi:  # at or past an end: the end's s
             s = S[0] if th <= self._lo else S[-1]
