@@ -493,14 +493,24 @@ class ReferenceGait:
     def dtheta_of_time(self, t):
         """θ̇(t) (rad/s); the end rates outside [0, T]."""
         T = self.duration
+        if isinstance(t, float):  # one instant: np.polyval's Horner, in floats
+            s = t / T
+            return float(self._dth(0.0 if s < 0.0 else (1.0 if s > 1.0 else s)) / T)
         s = np.clip(np.asarray(t, float) / T, 0.0, 1.0)
         v = np.polyval(self.cth1[::-1], s) / T
         return float(v) if v.ndim == 0 else v
 
     def time_of_theta(self, theta):
         """t(θ): the inverse of `theta_of_time` (linear continuation outside the step)."""
-        th = np.asarray(theta, float)
         T = self.duration
+        if isinstance(theta, float):  # one θ: the array path's arithmetic without arrays
+            th = float(theta)
+            if (th - self.theta_i) * self.direction < 0:
+                return (th - self.theta_i) / self._dth_end[0.0]
+            if (th - self.theta_f) * self.direction > 0:
+                return T + (th - self.theta_f) / self._dth_end[1.0]
+            return self._s_scalar(th) * T
+        th = np.asarray(theta, float)
         t = np.asarray(self.phase(th), float) * T
         past = (th - self.theta_f) * self.direction > 0
         before = (th - self.theta_i) * self.direction < 0
@@ -510,6 +520,11 @@ class ReferenceGait:
 
     def _time(self, t, which: int):
         T = self.duration
+        if isinstance(t, float) and 0.0 <= t <= T:  # one instant of the step: one product
+            P = (t / T) ** np.arange(DEGREE + 1)
+            if which == 0:
+                return P @ self.C
+            return (P[:-1] @ self.C1) / T if which == 1 else (P[:-2] @ self.C2) / (T * T)
         t_arr = np.asarray(t, float)
         inside = (t_arr >= 0) & (t_arr <= T)
         out = self.state_at_s(np.clip(t_arr / T, 0.0, 1.0))[which]

@@ -187,10 +187,10 @@ ZMP_SHIFT_RAMP = 0.05
 class Rows:
     """The affine rows of the three controllers at one state (W q̈ + H = 0 each). W, H, Ws,
     Hs, Wj, Hj, A, B are views of the controller's buffers, overwritten by its next `rows`
-    call; Mr, hr, xi, zmp_d are the row's own; h is h_d(θ) they were built at (read it
-    only: it may be the reference's memo)."""
+    call; Mr, hr, xi, zmp_d are the row's own; theta is θ and h is h_d(θ) they were built at
+    (read h only: it may be the reference's memo)."""
 
-    __slots__ = ("Mr", "hr", "xi", "zmp_d", "h", "A", "B")
+    __slots__ = ("Mr", "hr", "xi", "zmp_d", "theta", "h", "A", "B")
 
     @property
     def W(self) -> np.ndarray:
@@ -624,7 +624,7 @@ class Wang2012Controller(PathController):
                 s = min(1.0, (th - mem.zmp_shift_from) / ZMP_SHIFT_RAMP)
                 px = px + mem.zmp_shift * s * s * (3.0 - 2.0 * s)
                 p = np.array((px, py))
-        r.zmp_d, r.h = p, h
+        r.zmp_d, r.theta, r.h = p, th, h
         qp, vp = self._qp, self._vp
         # --- dynamics: τ_full = M [0; q̈] + nle; root rows are the ground wrench on the
         # stance foot in the sole frame. crba fills the upper triangle, which holds M[:6, 6:].
@@ -750,7 +750,7 @@ class Wang2012Controller(PathController):
         out = {
             "zmp_d": r.zmp_d,
             "zmp_d_world": sole_point_world(pose, self.stance, r.zmp_d),
-            "theta": np.array([theta(q)]),
+            "theta": np.array([r.theta]),
             "q2_error": np.array([q[1] - r.h[1]]),
             "model_wrench": r.Mr @ ddq + r.hr,
         }

@@ -59,6 +59,9 @@ E_MATRIX = _e_matrix()
 _SWAP = np.concatenate([np.arange(7, 14), np.arange(7)])
 _LEFT_INDEX = _SWAP[PAPER_FROM_CANONICAL]
 _LEFT_SIGN = MIRROR_SIGN[PAPER_FROM_CANONICAL]
+# canonical joint j of the real robot from the paper torques: Γ[P[j]] in right stance (P is its
+# own inverse), Γ[P[swap(j)]] times the mirror sign in left stance
+_CANON_LEFT_INDEX = PAPER_FROM_CANONICAL[_SWAP]
 
 
 def paper_joint_coordinates(state: RobotState, side: Side) -> tuple[np.ndarray, np.ndarray]:
@@ -79,6 +82,9 @@ def theta(q: np.ndarray) -> float:
 
 # --------------------------------------------------------------------------- mirror
 _Y_FLIP = np.array([1.0, -1.0, 1.0])
+#: pin.SE3ToXYZQUAT of the identity: the stance sole at the origin, as the law assumes it
+_XYZQUAT_ID = np.array([0.0, 0, 0, 0, 0, 0, 1])
+_ZEROS6 = np.zeros(6)
 #: the quaternion (x, y, z, w) of the mirror image is (-x, y, -z, w)
 _QUAT_FLIP = np.array([-1.0, 1.0, -1.0, 1.0])
 
@@ -285,8 +291,8 @@ class StanceChain:
 
     def pin_configuration(self, q: np.ndarray, sole_pose: pin.SE3 | None = None) -> np.ndarray:
         """Configuration vector of the stance model: [sole pose (7), q1..q14]."""
-        M = pin.SE3.Identity() if sole_pose is None else sole_pose
-        return np.concatenate([pin.SE3ToXYZQUAT(M), np.asarray(q, float)])
+        pose = _XYZQUAT_ID if sole_pose is None else pin.SE3ToXYZQUAT(sole_pose)
+        return np.concatenate([pose, np.asarray(q, float)])
 
     def pin_velocity(
         self, dq: np.ndarray, sole_pose: pin.SE3 | None = None, sole_twist: np.ndarray | None = None
@@ -318,9 +324,10 @@ class StanceChain:
 
     def paper_torques_to_canonical(self, tau_paper: np.ndarray, side: Side) -> np.ndarray:
         """Torques Γ1..Γ14 of the stance model -> canonical joint torques of the real robot."""
-        t = np.empty(14)
-        t[PAPER_FROM_CANONICAL] = tau_paper
-        return mirror_torques(t) if side == "left" else t
+        tau_paper = np.asarray(tau_paper, float)
+        if side == "left":  # mirror_torques of the right-stance mapping, in one step
+            return tau_paper[_CANON_LEFT_INDEX] * MIRROR_SIGN
+        return tau_paper[PAPER_FROM_CANONICAL]
 
     # ------------------------------------------------------------------ dynamics
     def rnea(
@@ -330,8 +337,8 @@ class StanceChain:
         default the identity), returns (Γ (14), ground wrench on the stance foot at the sole
         centre in the sole frame [F, M] (6))."""
         qp = self.pin_configuration(q, sole_pose)
-        vp = np.concatenate([np.zeros(6), dq])
-        ap = np.concatenate([np.zeros(6), ddq])
+        vp = np.concatenate([_ZEROS6, dq])
+        ap = np.concatenate([_ZEROS6, ddq])
         tau = pin.rnea(self.model, self.data, qp, vp, ap)
         # root rows: the wrench the root "joint" (the ground) applies to the stance foot
         return tau[6:].copy(), tau[:6].copy()
