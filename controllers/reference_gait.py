@@ -262,7 +262,7 @@ class ReferenceGait:
         return v
 
     def _path_at_s(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(h, h', h'') at one s inside the step (views into one fresh array).
+        """(h, h', h'') at one s inside the step (read-only views into one fresh array).
 
         h = p·C, h' = (p/θ')·C', h'' = (p/θ'²)·C'' - (p θ''/θ'³)·C' with p = [1, s, .., s^6]:
         the weights are scalars, so one product with the stacked coefficients gives all
@@ -271,6 +271,7 @@ class ReferenceGait:
         if self._query is not None:
             self._query.weights(s)
             r = np.dot(self._weights, self._Kb)
+            r.flags.writeable = False
             return r[:14], r[14:28], r[28:]
         t1 = 0.0
         for c in self._cth1_l:
@@ -320,6 +321,7 @@ class ReferenceGait:
             ),
             self._Kb,
         )
+        r.flags.writeable = False
         return r[:14], r[14:28], r[28:]
 
     def _s_scalar(self, th: float) -> float:
@@ -375,10 +377,10 @@ class ReferenceGait:
             end = 1.0 if (th - self.theta_f) * self.direction > 0 else 0.0
             t0, q, dh, ddh = self._ends[end]
             out = _continue(q, dh, ddh, th - t0)
+            for a in out:  # shared by every caller of this θ (`at` hands them out uncopied)
+                a.setflags(write=False)
         else:
-            out = self._path_at_s(self._s_scalar(th))
-        for a in out:  # shared by every caller of this θ (`at` hands them out uncopied)
-            a.setflags(write=False)
+            out = self._path_at_s(self._s_scalar(th))  # read-only views already
         self._memo = (th, out)
         return out
 
