@@ -49,6 +49,13 @@ from ..core.errors import InvalidInput
 from ..core.files import read_small_file
 from ..core.stance import THETA_WEIGHTS
 
+try:  # the compiled scalar query (controllers/_gait_kernel.pyx); Python otherwise
+    from . import _gait_kernel
+except ImportError:  # pragma: no cover - not built (no C compiler)
+    _gait_kernel = None
+if getattr(_gait_kernel, "API", None) != 1:  # not built, or a stale build
+    _gait_kernel = None
+
 FORMAT = "stridelab.reference_gait/1"
 DEGREE = 6
 _NTAB = 2049
@@ -153,6 +160,20 @@ class ReferenceGait:
         self._inv_dth_u = (_NTAB - 1) / (self._hi - self._lo)
         self._last: tuple[float, float] | None = None
         self._memo: tuple | None = None
+        #: the compiled s(θ) and weights of `_path_at_s` (None: the Python loops below)
+        self._weights = np.zeros(28)
+        self._query = None
+        if _gait_kernel is not None:
+            self._query = _gait_kernel.Query(
+                s_u,
+                np.array(self._cth_l),
+                np.array(self._cth1_l),
+                np.array(self._cth2_l),
+                self._lo,
+                self._hi,
+                self._inv_dth_u,
+                self._weights,
+            )
         # ends for the quadratic continuation: (θ_end, h, h', h'') at s = 0 and s = 1
         self._ends = {e: (self._th(e), *(a.copy() for a in self._path_at_s(e))) for e in (0.0, 1.0)}
         self._dth_end = {e: self._dth(e) / self.duration for e in (0.0, 1.0)}
@@ -241,11 +262,17 @@ class ReferenceGait:
         return v
 
     def _path_at_s(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(h, h', h'') at one s inside the step (views into one fresh array).
+        """(h, h', h'') at one s inside the step (read-only views into one fresh array).
 
         h = p·C, h' = (p/θ')·C', h'' = (p/θ'²)·C'' - (p θ''/θ'³)·C' with p = [1, s, .., s^6]:
         the weights are scalars, so one product with the stacked coefficients gives all
-        three (numpy's per-call overhead, not arithmetic, is the cost at this size)."""
+        three (numpy's per-call overhead, not arithmetic, is the cost at this size). The
+        compiled query forms the same weights."""
+        if self._query is not None:
+            self._query.weights(s)
+            r = np.dot(self._weights, self._Kb)
+            r.flags.writeable = False
+            return r[:14], r[14:28], r[28:]
         t1 = 0.0
         for c in self._cth1_l:
             t1 = t1 * s + c
@@ -294,12 +321,17 @@ class ReferenceGait:
             ),
             self._Kb,
         )
+        r.flags.writeable = False
         return r[:14], r[14:28], r[28:]
 
     def _s_scalar(self, th: float) -> float:
         last = self._last
         if last is not None and last[0] == th:
             return last[1]
+        if self._query is not None:  # the same arithmetic, compiled
+            s = self._query.s(th)
+            self._last = (th, s)
+            return s
         S = self._s_u
         if th <= self._lo or th >= self._hi:  # at or past an end: the end's s
             s = S[0] if th <= self._lo else S[-1]
@@ -345,10 +377,10 @@ class ReferenceGait:
             end = 1.0 if (th - self.theta_f) * self.direction > 0 else 0.0
             t0, q, dh, ddh = self._ends[end]
             out = _continue(q, dh, ddh, th - t0)
+            for a in out:  # shared by every caller of this θ (`at` hands them out uncopied)
+                a.setflags(write=False)
         else:
-            out = self._path_at_s(self._s_scalar(th))
-        for a in out:  # shared by every caller of this θ (`at` hands them out uncopied)
-            a.setflags(write=False)
+            out = self._path_at_s(self._s_scalar(th))  # read-only views already
         self._memo = (th, out)
         return out
 
@@ -463,14 +495,24 @@ class ReferenceGait:
     def dtheta_of_time(self, t):
         """θ̇(t) (rad/s); the end rates outside [0, T]."""
         T = self.duration
+        if isinstance(t, float):  # one instant: np.polyval's Horner, in floats
+            s = t / T
+            return float(self._dth(0.0 if s < 0.0 else (1.0 if s > 1.0 else s)) / T)
         s = np.clip(np.asarray(t, float) / T, 0.0, 1.0)
         v = np.polyval(self.cth1[::-1], s) / T
         return float(v) if v.ndim == 0 else v
 
     def time_of_theta(self, theta):
         """t(θ): the inverse of `theta_of_time` (linear continuation outside the step)."""
-        th = np.asarray(theta, float)
         T = self.duration
+        if isinstance(theta, float):  # one θ: the array path's arithmetic without arrays
+            th = float(theta)
+            if (th - self.theta_i) * self.direction < 0:
+                return (th - self.theta_i) / self._dth_end[0.0]
+            if (th - self.theta_f) * self.direction > 0:
+                return T + (th - self.theta_f) / self._dth_end[1.0]
+            return self._s_scalar(th) * T
+        th = np.asarray(theta, float)
         t = np.asarray(self.phase(th), float) * T
         past = (th - self.theta_f) * self.direction > 0
         before = (th - self.theta_i) * self.direction < 0
@@ -480,6 +522,11 @@ class ReferenceGait:
 
     def _time(self, t, which: int):
         T = self.duration
+        if isinstance(t, float) and 0.0 <= t <= T:  # one instant of the step: one product
+            P = (t / T) ** np.arange(DEGREE + 1)
+            if which == 0:
+                return P @ self.C
+            return (P[:-1] @ self.C1) / T if which == 1 else (P[:-2] @ self.C2) / (T * T)
         t_arr = np.asarray(t, float)
         inside = (t_arr >= 0) & (t_arr <= T)
         out = self.state_at_s(np.clip(t_arr / T, 0.0, 1.0))[which]

@@ -59,6 +59,9 @@ E_MATRIX = _e_matrix()
 _SWAP = np.concatenate([np.arange(7, 14), np.arange(7)])
 _LEFT_INDEX = _SWAP[PAPER_FROM_CANONICAL]
 _LEFT_SIGN = MIRROR_SIGN[PAPER_FROM_CANONICAL]
+# canonical joint j of the real robot from the paper torques: Γ[P[j]] in right stance (P is its
+# own inverse), Γ[P[swap(j)]] times the mirror sign in left stance
+_CANON_LEFT_INDEX = PAPER_FROM_CANONICAL[_SWAP]
 
 
 def paper_joint_coordinates(state: RobotState, side: Side) -> tuple[np.ndarray, np.ndarray]:
@@ -78,14 +81,26 @@ def theta(q: np.ndarray) -> float:
 
 
 # --------------------------------------------------------------------------- mirror
+_Y_FLIP = np.array([1.0, -1.0, 1.0])
+#: pin.SE3ToXYZQUAT of the identity: the stance sole at the origin, as the law assumes it
+_XYZQUAT_ID = np.array([0.0, 0, 0, 0, 0, 0, 1])
+_ZEROS6 = np.zeros(6)
+#: the quaternion (x, y, z, w) of the mirror image is (-x, y, -z, w)
+_QUAT_FLIP = np.array([-1.0, 1.0, -1.0, 1.0])
+
+
 def mirror_state(s: RobotState) -> RobotState:
-    """The sagittal mirror image (y -> -y) of a floating state, legs swapped."""
-    x, y, z, w = s.base_quat
-    q = np.concatenate([s.q[7:], s.q[:7]]) * MIRROR_SIGN
-    dq = np.concatenate([s.dq[7:], s.dq[:7]]) * MIRROR_SIGN
-    m = np.array([1.0, -1.0, 1.0])
-    return RobotState(
-        s.base_pos * m, (-x, y, -z, w), s.base_lin_vel * m, -s.base_ang_vel * m, q, dq
+    """The sagittal mirror image (y -> -y) of a floating state, legs swapped.
+
+    The image of a valid state is valid (sign changes and a permutation), so it is built
+    without the public constructor's checks (`RobotState.trusted`)."""
+    return RobotState.trusted(
+        s.base_pos * _Y_FLIP,
+        s.base_quat * _QUAT_FLIP,
+        s.base_lin_vel * _Y_FLIP,
+        -s.base_ang_vel * _Y_FLIP,
+        s.q[_SWAP] * MIRROR_SIGN,
+        s.dq[_SWAP] * MIRROR_SIGN,
     )
 
 
@@ -139,6 +154,9 @@ class StanceChain:
         self.swing_sole_frame = self.model.getFrameId("swing_sole")
         self.swing_foot_frame = self.model.getFrameId("swing_foot")
         self.stance_sole_frame = self.model.getFrameId("stance_sole")
+        # `sole_pose`'s configuration of the floating model, and where the joints go in it
+        self._qf = np.zeros(self.floating.model.nq)
+        self._qf_joints = 7 + self.floating.pin_index
 
     # ------------------------------------------------------------------ construction
     def _build(self) -> pin.Model:
@@ -253,10 +271,28 @@ class StanceChain:
         v = pin.getFrameVelocity(fl.model, fl.data, fl.sole_frame["right"], pin.LOCAL_WORLD_ALIGNED)
         return StanceCoordinates(side, q, dq, M.copy(), np.concatenate([v.linear, v.angular]))
 
+    def sole_pose(self, state: RobotState, side: Side) -> pin.SE3:
+        """The stance sole's pose in world, as `coordinates` gives it (the mirror image's for
+        left stance), by one position-only kinematics pass: what a law needs of the floating
+        state besides its joint coordinates (the desired ZMP in world)."""
+        if side not in SIDES:
+            raise InvalidInput(f"unknown stance side {side!r}; valid: right, left")
+        qf, fl = self._qf, self.floating
+        if side == "left":  # the mirror image's configuration, as mirror_state builds it
+            qf[:3] = state.base_pos * _Y_FLIP
+            qf[3:7] = state.base_quat * _QUAT_FLIP
+            qf[self._qf_joints] = state.q[_SWAP] * MIRROR_SIGN
+        else:
+            qf[:3] = state.base_pos
+            qf[3:7] = state.base_quat
+            qf[self._qf_joints] = state.q
+        pin.forwardKinematics(fl.model, fl.data, qf)
+        return pin.updateFramePlacement(fl.model, fl.data, fl.sole_frame["right"])
+
     def pin_configuration(self, q: np.ndarray, sole_pose: pin.SE3 | None = None) -> np.ndarray:
         """Configuration vector of the stance model: [sole pose (7), q1..q14]."""
-        M = pin.SE3.Identity() if sole_pose is None else sole_pose
-        return np.concatenate([pin.SE3ToXYZQUAT(M), np.asarray(q, float)])
+        pose = _XYZQUAT_ID if sole_pose is None else pin.SE3ToXYZQUAT(sole_pose)
+        return np.concatenate([pose, np.asarray(q, float)])
 
     def pin_velocity(
         self, dq: np.ndarray, sole_pose: pin.SE3 | None = None, sole_twist: np.ndarray | None = None
@@ -288,9 +324,10 @@ class StanceChain:
 
     def paper_torques_to_canonical(self, tau_paper: np.ndarray, side: Side) -> np.ndarray:
         """Torques Γ1..Γ14 of the stance model -> canonical joint torques of the real robot."""
-        t = np.empty(14)
-        t[PAPER_FROM_CANONICAL] = tau_paper
-        return mirror_torques(t) if side == "left" else t
+        tau_paper = np.asarray(tau_paper, float)
+        if side == "left":  # mirror_torques of the right-stance mapping, in one step
+            return tau_paper[_CANON_LEFT_INDEX] * MIRROR_SIGN
+        return tau_paper[PAPER_FROM_CANONICAL]
 
     # ------------------------------------------------------------------ dynamics
     def rnea(
@@ -300,8 +337,8 @@ class StanceChain:
         default the identity), returns (Γ (14), ground wrench on the stance foot at the sole
         centre in the sole frame [F, M] (6))."""
         qp = self.pin_configuration(q, sole_pose)
-        vp = np.concatenate([np.zeros(6), dq])
-        ap = np.concatenate([np.zeros(6), ddq])
+        vp = np.concatenate([_ZEROS6, dq])
+        ap = np.concatenate([_ZEROS6, ddq])
         tau = pin.rnea(self.model, self.data, qp, vp, ap)
         # root rows: the wrench the root "joint" (the ground) applies to the stance foot
         return tau[6:].copy(), tau[:6].copy()
