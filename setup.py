@@ -5,9 +5,10 @@ per-tick query (controllers/_gait_kernel.pyx); all other metadata and the packag
 pyproject.toml.
 
 The extensions are optional: where they cannot be compiled (no C compiler) the install still
-succeeds, controllers/wang2012.py assembles its rows with numpy, the reference gait answers in Python, and backends/pinocchio/lcp.py falls
-back to its numpy pivoting loop (tests/test_lcp_kernel.py and the kernel test of
-tests/test_wang2012.py fail then, unless STRIDELAB_ALLOW_NUMPY_LEMKE=1, so CI notices).
+succeeds, controllers/wang2012.py assembles its rows with numpy, the reference gait answers in
+Python, and backends/pinocchio/lcp.py falls back to its numpy pivoting loop
+(tests/test_lcp_kernel.py and the kernel test of tests/test_wang2012.py fail then, unless
+STRIDELAB_ALLOW_NUMPY_LEMKE=1, so CI notices).
 ``-ffp-contract=off`` keeps ``x - d * xr`` two roundings, as in numpy, so the pivots are
 those of the numpy path.
 """
