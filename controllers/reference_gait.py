@@ -162,10 +162,20 @@ class ReferenceGait:
         self._memo: tuple | None = None
         #: the compiled s(θ) and weights of `_path_at_s` (None: the Python loops below)
         self._weights = np.zeros(28)
+        self._bind_query()
+        # ends for the quadratic continuation: (θ_end, h, h', h'') at s = 0 and s = 1
+        self._ends = {e: (self._th(e), *(a.copy() for a in self._path_at_s(e))) for e in (0.0, 1.0)}
+        self._dth_end = {e: self._dth(e) / self.duration for e in (0.0, 1.0)}
+
+    def _bind_query(self, compiled: bool = True) -> None:
+        """The compiled query on this gait's table and weights buffer (None where the kernel
+        is not built, or with ``compiled=False``: the Python loops). `__init__` calls it, and
+        `__setstate__` after a copy or unpickling (the query holds memoryviews of the arrays:
+        it cannot be pickled, and a copied one would write the original's weights)."""
         self._query = None
-        if _gait_kernel is not None:
+        if compiled and _gait_kernel is not None:
             self._query = _gait_kernel.Query(
-                s_u,
+                self._s_u_arr,
                 np.array(self._cth_l),
                 np.array(self._cth1_l),
                 np.array(self._cth2_l),
@@ -174,9 +184,20 @@ class ReferenceGait:
                 self._inv_dth_u,
                 self._weights,
             )
-        # ends for the quadratic continuation: (θ_end, h, h', h'') at s = 0 and s = 1
-        self._ends = {e: (self._th(e), *(a.copy() for a in self._path_at_s(e))) for e in (0.0, 1.0)}
-        self._dth_end = {e: self._dth(e) / self.duration for e in (0.0, 1.0)}
+
+    def __getstate__(self) -> dict:
+        """Everything but the compiled query (rebound by `__setstate__`; whether it was in use
+        is kept) and the memo of the last θ (views handed out uncopied: a cache)."""
+        state = self.__dict__.copy()
+        state["_query_compiled"] = state.pop("_query", None) is not None
+        state["_last"] = state["_memo"] = None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        compiled = state.pop("_query_compiled", True)
+        self.__dict__.update(state)
+        self._bind_query(compiled)
 
     # ------------------------------------------------------------------ file
     @classmethod

@@ -460,7 +460,6 @@ class Wang2012Controller(PathController):
         #: θ̇ of the reference at the section (the speed correction's target)
         self.dtheta_section = self._reference_rate(self.theta_section)
         self._tick: tuple | None = None
-        self._ref_at = getattr(reference, "at", None)
         self._k1 = self.gains.K1 / self.gains.eps
         self._k2 = self.gains.K2 / self.gains.eps**2
         # buffers of the per-tick computation (the law runs every millisecond)
@@ -468,6 +467,18 @@ class Wang2012Controller(PathController):
         self._qpd = self._qp.copy()
         self._vp, self._vpd, self._apd, self._ap, self._a0 = (np.zeros(20) for _ in range(5))
         self._A, self._B, self._xi = np.zeros((14, 14)), np.zeros(14), np.zeros(2)
+        self._bind_law()
+
+    #: the attributes bound to this controller's Pinocchio data and buffers (views into
+    #: ``chain.data`` and ``_data_d``, the laws holding them): a copy or an unpickled
+    #: controller drops them and binds its own (`_bind_law`)
+    _BOUND = ("_M", "_nle", "_R", "_Rd", "_numpy_law", "_compiled_law", "_law", "_ref_at")
+
+    def _bind_law(self, compiled: bool = True) -> None:
+        """Bind the law's numbers to ``chain.data``, ``_data_d`` and the buffers, and build
+        the numpy and (if built) compiled laws on them; ``compiled=False`` runs the numpy one.
+        `__init__` calls it, and `__setstate__` after a copy or unpickling."""
+        self._ref_at = getattr(self.ref, "at", None)
         # the law's numbers, in Pinocchio's storage (overwritten in place by each call): M and
         # nle of crba and nonLinearEffects, the joint Jacobians and the frame after q13's
         # rotations, at q and at h_d(θ)
@@ -502,7 +513,25 @@ class Wang2012Controller(PathController):
         )
         self._numpy_law = _NumpyLaw(*bound)
         self._compiled_law = None if _kernel is None else _kernel.Law(*bound)
-        self._law = self._compiled_law or self._numpy_law
+        self._law = (compiled and self._compiled_law) or self._numpy_law
+
+    def __getstate__(self) -> dict:
+        """Everything but the bound objects (`_BOUND`: the compiled law cannot be pickled, and
+        a copied numpy law would hold arrays detached from the copy's Pinocchio data); which
+        law was in use is kept."""
+        state = self.__dict__.copy()
+        state["_law_compiled"] = (
+            self._compiled_law is not None and state.get("_law") is self._compiled_law
+        )
+        for k in self._BOUND:
+            state.pop(k, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        compiled = state.pop("_law_compiled", True)
+        self.__dict__.update(state)
+        self._bind_law(compiled)
 
     # ------------------------------------------------------------------ events
     def _start_step(self, q: np.ndarray, dq: np.ndarray) -> None:
