@@ -503,10 +503,12 @@ class DartPlant(Plant):
             w = R @ w if self._body_ang else w
             v = R @ v if self._body_lin else v
         # DART's own numbers (checked finite after each step): no validation again; pos and
-        # vel are fresh copies that only this state holds
+        # vel are fresh copies that only this state holds (some of its arrays are views of
+        # them): the plant lets go of them here
         self._state = RobotState.trusted(
             pos[3:6], np.array(quat), v, w, pos[self._dof], vel[self._dof]
         )
+        self._after = None
         return self._state
 
     @property

@@ -729,8 +729,10 @@ class PyBulletPlant(Plant):
 
     @staticmethod
     def _foot_contact(side, origin: np.ndarray, raw) -> FootContact:
-        """PyBullet contact tuples of one foot (robot queried as body A, the points that
-        push or penetrate) -> FootContact, its points as arrays.
+        """PyBullet contact tuples of one foot (robot queried as body A) -> FootContact, its
+        points as arrays. Does not filter: the caller must pass only the points at which the
+        foot pushes or penetrates (``c[9] > 0 or c[8] < 0``, as `_contact_points` keeps);
+        every tuple given becomes a contact point.
 
         The sums of `FootContact.from_points`, in plain floats: numpy's per-call overhead on
         3-vectors (np.cross alone costs ~50 us in numpy 2) would make this 1 ms."""

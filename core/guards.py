@@ -116,7 +116,17 @@ class FootKinematics:
         self.q = np.empty(self.m.nq)
         #: where each canonical joint goes in Pinocchio's q
         self.q_index = 7 + model.pin_index
-        self.poses_t = np.empty((2, 4, 4))
+        #: NaN until the first `update` (heights read before it are NaN, not garbage)
+        self.poses_t = np.full((2, 4, 4), np.nan)
+
+    def fresh(self) -> FootKinematics:
+        """Another pass on the same model: its own Pinocchio data and buffers (NaN poses)."""
+        k = object.__new__(FootKinematics)
+        k.m, k.frames, k.corners_h, k.q_index = self.m, self.frames, self.corners_h, self.q_index
+        k.d = self.m.createData()
+        k.q = np.empty(self.m.nq)
+        k.poses_t = np.full((2, 4, 4), np.nan)
+        return k
 
     def update(self, vector: np.ndarray) -> None:
         q = self.q
@@ -136,22 +146,48 @@ class StanceLift:
     """A stance-sole corner more than ``max_lift`` (m) above the ground plane: "fell",
     "stance foot rotated". Not checked while a landing waits to become the stance foot
     (``touchdown.landing``): the outgoing sole may then leave the ground as it should.
-    Reads the foot poses of the tick from ``kinematics``, which the loop updates before it
-    asks the ending guards."""
 
-    def __init__(self, kinematics: FootKinematics, max_lift: float, touchdown: Touchdown) -> None:
-        self.kinematics = kinematics
+    ``kinematics`` is either a `FloatingModel` of the robot (as a user builds one for
+    ``simulate(guards=...)``): the guard then keeps its own `FootKinematics` and updates it
+    from ``tick.vector`` in every `check`; or the loop's shared `FootKinematics`, which the
+    loop updates before it asks the ending guards (then `check` reads it, no pass of its
+    own)."""
+
+    def __init__(
+        self, kinematics: FootKinematics | FloatingModel, max_lift: float, touchdown: Touchdown
+    ) -> None:
+        #: whether the guard updates ``kinematics`` itself (built from a FloatingModel)
+        self.owns_kinematics = not isinstance(kinematics, FootKinematics)
+        #: the FloatingModel given, None when given the loop's FootKinematics
+        self.model = kinematics if self.owns_kinematics else None
+        self.kinematics = FootKinematics(kinematics) if self.owns_kinematics else kinematics
         self.max_lift = max_lift
         self.touchdown = touchdown
+        self._scratch: FootKinematics | None = None
 
-    def heights(self, side: Side) -> np.ndarray:
-        """Heights of the ``side`` sole's corners P1..P4 at the last `FootKinematics.update`."""
-        return self.kinematics.corner_heights(0 if side == "right" else 1)
+    def heights(
+        self, state: RobotState | Side | None = None, side: Side | None = None
+    ) -> np.ndarray:
+        """Heights of a sole's corners P1..P4 (m): ``heights(side)`` at the last
+        `FootKinematics.update` (the tick's, in or after `check`); ``heights(state, side)``,
+        the form before the shared pass, of that `RobotState` (one pass on a scratch
+        kinematics: the tick's is left as it is)."""
+        if side is None:
+            state, side = None, state
+        i = 0 if side == "right" else 1
+        if state is None:
+            return self.kinematics.corner_heights(i)
+        if self._scratch is None:
+            self._scratch = self.kinematics.fresh()
+        self._scratch.update(state.as_vector())
+        return self._scratch.corner_heights(i)
 
     def check(self, tick: Tick) -> Ending | None:
+        if self.owns_kinematics:
+            self.kinematics.update(tick.vector)
         if not tick.walks or self.touchdown.landing:
             return None
-        z = self.heights(tick.stance)
+        z = self.kinematics.corner_heights(0 if tick.stance == "right" else 1)
         if z.max() > self.max_lift:
             j = int(np.argmax(z))
             return Ending(

@@ -179,6 +179,20 @@ class ContactPoint:
 
 _NO_POINTS = np.zeros((0, 3))
 _NO_POINTS.setflags(write=False)
+_FLOAT = np.dtype(float)
+
+
+def _point_array(a: Any) -> np.ndarray:
+    """``a`` as a read-only float k x 3 array (no copy when it already is a float ndarray of
+    that shape): one of `FootContact`'s point arrays."""
+    if not (type(a) is np.ndarray and a.dtype is _FLOAT and a.ndim == 2 and a.shape[1] == 3):
+        a = np.asarray(a, float)
+        if a.size == 0:
+            a = a.reshape(0, 3)
+        if a.ndim != 2 or a.shape[1] != 3:
+            raise ValueError(f"FootContact point arrays are k x 3, got shape {a.shape}")
+    a.setflags(write=False)
+    return a
 
 
 class FootContact:
@@ -189,7 +203,13 @@ class FootContact:
     produce it: ``positions``, ``normals`` and ``forces`` (k x 3, world; k = `n_points`).
     `points` builds one `ContactPoint` per row the first time it is read (the walking loop
     only counts the points, so it never builds them). A contact constructed from ``points``
-    gives the arrays from them on first reading instead. Immutable."""
+    gives the arrays from them on first reading instead. Immutable: no attribute can be set
+    and the three point arrays are read-only, on every engine.
+
+    Not a dataclass (it was a frozen one): `replace` stands for ``dataclasses.replace``,
+    pickles of the dataclass still load (`__setstate__`), and there is no field-wise ``==``
+    (the dataclass's compared arrays, which raised for any but the same objects): contacts
+    compare, and hash, by identity."""
 
     __slots__ = ("side", "in_contact", "wrench", "origin", "_points", "_arrays")
 
@@ -210,13 +230,25 @@ class FootContact:
         normals: np.ndarray | None = None,
         forces: np.ndarray | None = None,
     ) -> None:
-        """``points`` or the three arrays ``positions``, ``normals``, ``forces`` (float,
-        k x 3, owned by the contact from now on), not both."""
+        """``points`` (any iterable of `ContactPoint`) or the three arrays ``positions``,
+        ``normals``, ``forces`` (float, k x 3 with the same k), not both. A float ndarray of
+        that shape is taken as it is and made read-only (the contact owns it from now on);
+        anything else is converted."""
+        if type(points) is not tuple:
+            points = tuple(points)
         arrays = None
-        if positions is not None:
+        if positions is not None or normals is not None or forces is not None:
             if points:
                 raise ValueError("FootContact takes points or arrays, not both")
-            arrays = (positions, normals, forces)
+            if positions is None or normals is None or forces is None:
+                raise ValueError("FootContact needs all three of positions, normals and forces")
+            arrays = (_point_array(positions), _point_array(normals), _point_array(forces))
+            k = len(arrays[0])
+            if len(arrays[1]) != k or len(arrays[2]) != k:
+                raise ValueError(
+                    f"FootContact point arrays differ in length: {k}, {len(arrays[1])}, "
+                    f"{len(arrays[2])}"
+                )
         elif not points:
             arrays = (_NO_POINTS, _NO_POINTS, _NO_POINTS)
         put = object.__setattr__
@@ -224,7 +256,7 @@ class FootContact:
         put(self, "in_contact", in_contact)
         put(self, "wrench", wrench)
         put(self, "origin", origin)
-        put(self, "_points", None if arrays is not None and len(arrays[0]) else tuple(points))
+        put(self, "_points", None if arrays is not None and len(arrays[0]) else points)
         put(self, "_arrays", arrays)
 
     def __setattr__(self, name: str, value: Any) -> None:
@@ -238,6 +270,35 @@ class FootContact:
             (self.side, self.in_contact, self.wrench, self.origin),
         )
 
+    def __setstate__(self, state: Any) -> None:
+        """Load a pickle of the frozen dataclass FootContact was: its state is the field
+        dict (side, in_contact, wrench, origin, points), or (None, that dict) for slots."""
+        if isinstance(state, tuple):
+            fields: dict[str, Any] = {}
+            for part in state:
+                fields.update(part or {})
+            state = fields
+        FootContact.__init__(self, **state)
+
+    def replace(self, **changes: Any) -> FootContact:
+        """A copy with ``changes`` (what ``dataclasses.replace`` gave): any of ``side``,
+        ``in_contact``, ``wrench``, ``origin``, and ``points`` or any of ``positions``,
+        ``normals``, ``forces`` (the ones not given are this contact's; the wrench is not
+        recomputed)."""
+        kw = {
+            k: changes.pop(k, getattr(self, k)) for k in ("side", "in_contact", "wrench", "origin")
+        }
+        arrays = {k: changes.pop(k) for k in ("positions", "normals", "forces") if k in changes}
+        if "points" in changes:
+            if arrays:
+                raise ValueError("FootContact takes points or arrays, not both")
+            return FootContact(**kw, points=changes.pop("points"), **changes)
+        if arrays or self._arrays is not None:
+            p, n, f = self._point_arrays()
+            arrays = {"positions": p, "normals": n, "forces": f, **arrays}
+            return FootContact(**kw, **arrays, **changes)
+        return FootContact(**kw, points=self._points, **changes)
+
     def __repr__(self) -> str:
         return (
             f"FootContact(side={self.side!r}, in_contact={self.in_contact}, "
@@ -250,8 +311,7 @@ class FootContact:
         if a is None:
             pts = self._points
             a = tuple(
-                np.array([getattr(q, k) for q in pts], float)
-                for k in ("position", "normal", "force")
+                _point_array([getattr(q, k) for q in pts]) for k in ("position", "normal", "force")
             )
             object.__setattr__(self, "_arrays", a)
         return a
@@ -298,8 +358,9 @@ class FootContact:
     def from_points(
         side: Side, origin: np.ndarray, points: tuple[ContactPoint, ...]
     ) -> FootContact:
-        """Sum per-point forces into the wrench at ``origin``."""
+        """Sum per-point forces into the wrench at ``origin`` (``points``: any iterable)."""
         o = np.asarray(origin, float)
+        points = tuple(points)
         w = np.zeros(6)
         if points:
             r = np.array([p.position for p in points]) - o

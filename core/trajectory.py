@@ -284,10 +284,13 @@ class Recorder:
         """The plant's `saturated` after the step of the last recorded tick."""
         self._saturated[self._n - 1] = saturated
 
-    def freeze(self, meta: dict[str, Any], corners_in_foot: np.ndarray | None = None) -> Trajectory:
+    def freeze(self, meta: dict[str, Any], corners_in_foot: Any = None) -> Trajectory:
         """The `Trajectory`; ``corners_in_foot`` (4, 3), P1..P4 in the foot frame
         (`RobotParams.sole_corners_in_foot`), gives the sole corners from the recorded foot
-        poses (zeros without it)."""
+        poses (zeros without it). A `FloatingModel` of the robot (the argument before the
+        foot poses were recorded) is accepted too: its robot's corners are used."""
+        if hasattr(corners_in_foot, "robot"):
+            corners_in_foot = corners_in_foot.robot.sole_corners_in_foot()
         n = self._n
         a = {k: v[:n].copy() for k, v in self._raw.items()}
         origins = a.pop("origins")

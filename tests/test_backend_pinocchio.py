@@ -491,12 +491,19 @@ def test_state_arrays_compiled_numpy_and_from_pinocchio_agree_bit_for_bit():
     """The plant's state read (compiled `state_arrays`, its numpy twin) is
     `FloatingModel.from_pinocchio`'s state to the last bit, on random configurations
     (quaternions of any norm, velocities over five decades)."""
+    import os
+
     import stridelab.backends.pinocchio.plant as bp
 
     rng = np.random.default_rng(5)
     impls = [bp.state_arrays_numpy]
     if bp._state_arrays_compiled is not None:
         impls.append(bp._state_arrays_compiled)
+    elif os.environ.get("STRIDELAB_ALLOW_NUMPY_LEMKE") != "1":
+        pytest.fail(
+            "the compiled state_arrays (backends/pinocchio/step_kernel.pyx) is not built "
+            "(pip install -e . compiles it; set STRIDELAB_ALLOW_NUMPY_LEMKE=1 to accept numpy)"
+        )
     for _ in range(500):
         q = rng.normal(size=FM.model.nq) * 10.0 ** rng.uniform(-1, 1)
         v = rng.normal(size=FM.model.nv) * 10.0 ** rng.uniform(-2, 3)
