@@ -99,17 +99,21 @@ def samples(s: RobustnessSettings) -> list[dict[str, Any]]:
 
 
 def run_point(point: dict) -> dict:
-    """One sample as a sweep point: walk its spec, return how far it got."""
+    """One sample as a sweep point: walk its spec, return how far it got and what it asked of
+    the actuators (ticks saturated, the largest |commanded| / limit)."""
     from .runspec import RunSpec, run
 
     r = run(RunSpec.from_dict(point["spec"]))
     m = r.metrics
+    sat = m.get("saturation") or r.sim.trajectory.saturation()
     return {
         "steps_completed": m["steps_completed"],
         "reason": m["reason"],
         "detail": m["detail"],
         "walked": m["reason"] == "steps",
         "fall_time": m.get("fall_time"),
+        "saturated_ticks": sat["ticks"],
+        "max_torque_over_limit": sat["max_torque_over_limit"],
     }
 
 
@@ -143,6 +147,8 @@ def summarise(s: RobustnessSettings, records: list[dict]) -> dict[str, Any]:
                     "sample": r["point"]["sample"],
                     "steps": r.get("result", {}).get("steps_completed"),
                     "why": r.get("error") or r["result"]["detail"],
+                    # None in records written before the study recorded saturation
+                    "saturated_ticks": r.get("result", {}).get("saturated_ticks"),
                 }
                 for r in recs
                 if r not in ok

@@ -46,6 +46,11 @@ def test_a_tiny_study_runs_and_summarises():
     recs = run_sweep(rb.run_point, rb.samples(s), jobs=1)
     out = rb.summarise(s, recs)["engines"]["pinocchio"]
     assert out["samples"] == 1 and out["walked"] == 1 and out["errors"] == 0
+    # the record says what the run asked of the actuators: one step from a start within the
+    # paper's perturbation stays within the 150 N m limit (the nominal walks ask at most
+    # 110 N m over 20 steps, README Walking), and asks something
+    res = recs[0]["result"]
+    assert res["saturated_ticks"] == 0 and 0 < res["max_torque_over_limit"] < 1
 
 
 def test_settings_are_checked():
