@@ -156,17 +156,7 @@ class SteeringDesign:
 def _gait_of(d: dict | None):
     from ..controllers.reference_gait import ReferenceGait
 
-    if d is None:
-        return ReferenceGait.load()
-    return ReferenceGait(
-        d["coefficients"],
-        float(d["duration"]),
-        d.get("params"),
-        d.get("metrics"),
-        d.get("robot"),
-        d.get("variables"),
-        d.get("design"),
-    )
+    return ReferenceGait.load() if d is None else ReferenceGait.from_dict(d)
 
 
 def evaluate_point(point: dict) -> dict:

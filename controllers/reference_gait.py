@@ -212,17 +212,23 @@ class ReferenceGait:
         if not isinstance(d, dict) or d.get("format") != FORMAT:
             raise InvalidInput(f"{p} is not a reference gait file (format {FORMAT!r})")
         try:
-            return cls(
-                d["coefficients"],
-                float(d["duration"]),
-                d.get("params"),
-                d.get("metrics"),
-                d.get("robot"),
-                d.get("variables"),
-                d.get("design"),
-            )
+            return cls.from_dict(d)
         except (KeyError, TypeError, ValueError) as e:
             raise InvalidInput(f"reference gait file {p} is malformed: {e}") from None
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ReferenceGait:
+        """The gait of a `to_dict` (what a file holds); raises KeyError, TypeError or
+        ValueError on a malformed one (`load` turns them into one-line errors)."""
+        return cls(
+            d["coefficients"],
+            float(d["duration"]),
+            d.get("params"),
+            d.get("metrics"),
+            d.get("robot"),
+            d.get("variables"),
+            d.get("design"),
+        )
 
     def to_dict(self) -> dict:
         return {

@@ -23,7 +23,7 @@ import pinocchio as pin
 
 from .errors import InvalidInput
 from .models import FloatingModel
-from .robot import JOINT_NAMES, MIRROR_SIGN, SIDES, RobotParams, Side
+from .robot import JOINT_NAMES, LEG_JOINTS, MIRROR_SIGN, SIDES, RobotParams, Side
 from .state import RobotState
 
 #: canonical joint index of each paper coordinate q1..q14 in right stance
@@ -168,19 +168,7 @@ class StanceChain:
         for j in range(1, fm.njoints):
             if not np.allclose(fd.oMi[j].rotation, np.eye(3), atol=1e-12):
                 raise AssertionError("joint frames must be world-aligned at zero configuration")
-        axis_of = {
-            f"{s}_{jn}": ax
-            for s in SIDES
-            for jn, ax in (
-                ("hip_yaw", "z"),
-                ("hip_roll", "x"),
-                ("hip_pitch", "y"),
-                ("knee", "y"),
-                ("ankle_pitch", "y"),
-                ("ankle_roll", "x"),
-                ("ankle_yaw", "z"),
-            )
-        }
+        axis_of = {f"{s}_{jn}": ax for s in SIDES for jn, ax in LEG_JOINTS}
         for n in JOINT_NAMES:
             ax = fm.joints[fm.getJointId(n)].shortname()
             if not ax.endswith(axis_of[n].upper()):
