@@ -259,6 +259,32 @@ class FootContact:
         put(self, "_points", None if arrays is not None and len(arrays[0]) else points)
         put(self, "_arrays", arrays)
 
+    @classmethod
+    def trusted(
+        cls,
+        side: Side,
+        in_contact: bool,
+        wrench: np.ndarray,
+        origin: np.ndarray,
+        positions: np.ndarray,
+        normals: np.ndarray,
+        forces: np.ndarray,
+    ) -> FootContact:
+        """A contact an engine built itself from its point arrays, without the checks of the
+        constructor (as `RobotState.trusted`): ``positions``, ``normals`` and ``forces`` must
+        already be read-only float64 k x 3 arrays of one k that nothing else writes, and
+        ``wrench`` and ``origin`` arrays the engine no longer changes. Users and plugins
+        build contacts with ``FootContact(...)``, which checks and converts."""
+        self = object.__new__(cls)
+        put = object.__setattr__
+        put(self, "side", side)
+        put(self, "in_contact", in_contact)
+        put(self, "wrench", wrench)
+        put(self, "origin", origin)
+        put(self, "_points", None if len(positions) else ())
+        put(self, "_arrays", (positions, normals, forces))
+        return self
+
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError(f"FootContact is immutable (cannot set {name!r})")
 

@@ -347,7 +347,7 @@ def simulate(
                     ),
                 )
                 break
-            if not np.all(np.isfinite(tau)):
+            if not np.isfinite(tau).all():
                 reason, detail = "diverged", "controller returned non-finite torques"
                 break
             done = _finished(controller)

@@ -530,32 +530,41 @@ def test_psd_solve_on_a_rank_deficient_delassus_block():
     assert np.allclose(Jn.T @ y, Jn.T @ ls, rtol=0, atol=1e-10)
 
 
-def test_foot_wrenches_compiled_numpy_and_from_points_agree_bit_for_bit():
+def test_foot_report_compiled_numpy_and_from_points_agree_bit_for_bit():
     """The sole wrenches of foot_contacts (compiled, numpy twin) are the numbers of
-    `FootContact.from_points` on the same corners, exactly, on loads of every pattern."""
+    `FootContact.from_points` on the same corners, exactly, on loads of every pattern; the
+    per-sole point arrays are the loaded corners' rows, in order, and every array is
+    read-only (the contacts hand them out)."""
     import stridelab.backends.pinocchio.plant as bp
-    from stridelab.backends.pinocchio.contact import foot_wrenches_numpy
+    from stridelab.backends.pinocchio.contact import foot_report_numpy
     from stridelab.core.plant import ContactPoint, FootContact
 
     rng = np.random.default_rng(3)
-    impls = [foot_wrenches_numpy]
-    if bp._foot_wrenches_compiled is not None:
-        impls.append(bp._foot_wrenches_compiled)
+    impls = [foot_report_numpy]
+    if bp._foot_report_compiled is not None:
+        impls.append(bp._foot_report_compiled)
     for _ in range(300):
         P = rng.normal(size=(8, 3)) * 0.1
         F = rng.normal(size=(8, 3)) * 10.0 ** rng.integers(-3, 3, size=(8, 1))
         C = rng.normal(size=(2, 3)) * 0.1
         got = [f(P, F, C) for f in impls]
         for i, side in enumerate(SIDES):
+            on = F[4 * i : 4 * i + 4, 2] > 0
             pts = tuple(
                 ContactPoint(P[j], np.array([0.0, 0, 1]), F[j])
                 for j in range(4 * i, 4 * i + 4)
                 if F[j, 2] > 0
             )
             ref = FootContact.from_points(side, C[i], pts).wrench
-            for W, loaded in got:
+            for W, loaded, *feet in got:
+                pos, frc = feet[i]
                 assert np.array_equal(W[i], ref)
-                assert np.array_equal(loaded[4 * i : 4 * i + 4], F[4 * i : 4 * i + 4, 2] > 0)
+                assert np.array_equal(loaded[4 * i : 4 * i + 4], on)
+                assert pos.shape == frc.shape == (int(on.sum()), 3)
+                assert np.array_equal(pos, P[4 * i : 4 * i + 4][on])
+                assert np.array_equal(frc, F[4 * i : 4 * i + 4][on])
+                for a in (W, loaded, pos, frc):
+                    assert not a.flags.writeable
 
 
 def test_body_check_shortcuts_give_the_full_answer():

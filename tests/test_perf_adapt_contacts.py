@@ -119,3 +119,39 @@ def test_dart_state_is_read_once_per_step_and_follows_resets():
         assert not s2.q.flags.writeable and not s2.base_pos.flags.writeable
         p.reset(s)
         assert p.state() is not s and p.state().allclose(s, atol=1e-15)
+
+
+def test_pinocchio_trusted_contacts_are_what_the_checked_constructor_builds():
+    """The Pinocchio plant builds its contacts with `FootContact.trusted` (no checks): each
+    is, field for field and bit for bit, what ``FootContact(...)`` builds from the same
+    arrays, read-only and immutable like it; a sole in the air has no points."""
+    with _standing("pinocchio") as p:
+        for lifted in (False, True):
+            if lifted:  # the robot 5 cm up: both soles in the air this tick
+                s = p.state()
+                p.reset(s.replace(base_pos=s.base_pos + [0.0, 0.0, 0.05]))
+                p.step(np.zeros(N_JOINTS))
+            c = p.foot_contacts()
+            for sd in SIDES:
+                f = c[sd]
+                ref = FootContact(
+                    sd,
+                    f.in_contact,
+                    f.wrench,
+                    f.origin,
+                    positions=f.positions.copy(),
+                    normals=f.normals.copy(),
+                    forces=f.forces.copy(),
+                )
+                assert f.in_contact == ref.in_contact == (f.n_points > 0)
+                # standing, the Lemke solution may leave one of the 4 corners unloaded
+                assert f.n_points == ref.n_points and (f.n_points == 0) == lifted
+                assert lifted or f.n_points >= 3
+                for name in ("positions", "normals", "forces"):
+                    a, b = getattr(f, name), getattr(ref, name)
+                    assert a.shape == b.shape and np.array_equal(a, b)
+                    assert not a.flags.writeable
+                assert [q.normal_force for q in f.points] == [q.normal_force for q in ref.points]
+                assert not f.wrench.flags.writeable and not f.origin.flags.writeable
+                with pytest.raises(AttributeError, match="immutable"):
+                    f.in_contact = True

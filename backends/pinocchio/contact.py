@@ -338,11 +338,13 @@ def psd_solve(A, b, rtol: float = 1e-10):
     return out
 
 
-def foot_wrenches_numpy(P, forces, centres):
+def foot_report_numpy(P, forces, centres):
     """The wrench (2, 6) of each sole's loaded corners (f_z > 0) about its centre, by
-    `FootContact.from_points`'s operations, and the loaded mask (8,)."""
+    `FootContact.from_points`'s operations, the loaded mask (8,), and per sole the loaded
+    corners' (positions, forces), k x 3 copies of their rows: all read-only."""
     loaded = forces[:, 2] > 0.0
     W = np.zeros((2, 6))
+    feet = []
     for i in range(2):
         sel = N_PER_FOOT * i + np.flatnonzero(loaded[N_PER_FOOT * i : N_PER_FOOT * (i + 1)])
         if sel.size:
@@ -352,4 +354,10 @@ def foot_wrenches_numpy(P, forces, centres):
             W[i, 3] = float((r[:, 1] * f[:, 2] - r[:, 2] * f[:, 1]).sum())
             W[i, 4] = float((r[:, 2] * f[:, 0] - r[:, 0] * f[:, 2]).sum())
             W[i, 5] = float((r[:, 0] * f[:, 1] - r[:, 1] * f[:, 0]).sum())
-    return W, loaded
+        pos, frc = P[sel], forces[sel]  # fancy indexing: copies
+        pos.setflags(write=False)
+        frc.setflags(write=False)
+        feet.append((pos, frc))
+    W.setflags(write=False)
+    loaded.setflags(write=False)
+    return W, loaded, feet[0], feet[1]

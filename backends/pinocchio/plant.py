@@ -69,7 +69,7 @@ from .contact import (
     N_PER_FOOT,
     RigidStepNumpy,
     SoleCorners,
-    foot_wrenches_numpy,
+    foot_report_numpy,
 )
 from .lcp import (
     ContactProblem,
@@ -79,17 +79,17 @@ from .lcp import (
 )
 from .push import generalized_push
 
-try:  # the compiled twins of RigidStepNumpy, foot_wrenches_numpy, state_arrays_numpy
+try:  # the compiled twins of RigidStepNumpy, foot_report_numpy, state_arrays_numpy
     from .step_kernel import API as _STEP_API
     from .step_kernel import RigidStep as _RigidStepCompiled
-    from .step_kernel import foot_wrenches as _foot_wrenches_compiled
+    from .step_kernel import foot_report as _foot_report_compiled
     from .step_kernel import state_arrays as _state_arrays_compiled
 except ImportError:  # not built: the numpy step is used
-    _STEP_API = _RigidStepCompiled = _foot_wrenches_compiled = _state_arrays_compiled = None
-if _STEP_API != 4:  # not built, or a stale build
-    _RigidStepCompiled = _foot_wrenches_compiled = _state_arrays_compiled = None
+    _STEP_API = _RigidStepCompiled = _foot_report_compiled = _state_arrays_compiled = None
+if _STEP_API != 5:  # not built, or a stale build
+    _RigidStepCompiled = _foot_report_compiled = _state_arrays_compiled = None
 _RigidStep = RigidStepNumpy if _RigidStepCompiled is None else _RigidStepCompiled
-_foot_wrenches = foot_wrenches_numpy if _foot_wrenches_compiled is None else _foot_wrenches_compiled
+_foot_report = foot_report_numpy if _foot_report_compiled is None else _foot_report_compiled
 #: which implementation of the rigid-ground step runs: "compiled" or "numpy"
 RIGID_STEP = "numpy" if _RigidStepCompiled is None else "compiled"
 
@@ -565,19 +565,11 @@ class PinocchioPlant(Plant):
                 out[side] = FootContact(side, False, np.zeros(6), o, ())
         else:  # read-only, like the report's arrays (`_finish`): the loaded corners' rows
             P, forces, centres = self._report
-            W, loaded = _foot_wrenches(P, forces, centres)
-            W.setflags(write=False)
-            on = loaded.tolist()
-            for i, side in enumerate(SIDES):
-                sl = slice(N_PER_FOOT * i, N_PER_FOOT * (i + 1))
-                mask = loaded[sl]
-                k = on[sl].count(True)
-                pos, f = P[sl][mask], forces[sl][mask]
-                pos.setflags(write=False)
-                f.setflags(write=False)
-                out[side] = FootContact(
-                    side, k > 0, W[i], centres[i], positions=pos, normals=_NORMALS[:k], forces=f
-                )
+            W, _, right, left = _foot_report(P, forces, centres)
+            trusted = FootContact.trusted
+            for i, (side, (pos, f)) in enumerate(((SIDES[0], right), (SIDES[1], left))):
+                k = len(pos)
+                out[side] = trusted(side, k > 0, W[i], centres[i], pos, _NORMALS[:k], f)
         self._contacts_cache = out
         return out
 

@@ -2,7 +2,7 @@
 # cython: initializedcheck=False, nonecheck=False
 """Compiled rigid-ground step of the Pinocchio backend around the LCP, and its state read:
 `RigidStep` is `contact.RigidStepNumpy` (read its docstring for the method) without the
-Python/numpy call overhead, `foot_wrenches` is `contact.foot_wrenches_numpy`, `state_arrays`
+Python/numpy call overhead, `foot_report` is `contact.foot_report_numpy`, `state_arrays`
 is `plant.state_arrays_numpy`, with the same numbers bit for bit:
 
 * every dot product, factorisation and triangular solve calls the very BLAS / LAPACK routine
@@ -64,7 +64,7 @@ _dpotrs = <dpotrs_t>_capsule(_cython_lapack, "dpotrs")
 
 # the interface backends/pinocchio/plant.py expects; bump it with any change of RigidStep, so that a
 # stale build (the .pyx changed, not rebuilt) is not used
-API = 4
+API = 5
 
 cdef enum:
     NC = 8  # corners, right sole then left
@@ -573,25 +573,30 @@ cdef void _psd_solve(double *a, double *b, double *out, Py_ssize_t n,
         out[piv[i]] = y[i]
 
 
-def foot_wrenches(P, forces, centres):
-    """`contact.foot_wrenches_numpy`: the wrench of each sole's loaded corners
-    (f_z > 0) about its centre, with `FootContact.from_points`'s sums (sequential, as numpy
-    sums these few terms), and the loaded mask."""
+def foot_report(P, forces, centres):
+    """`contact.foot_report_numpy`: the wrench of each sole's loaded corners (f_z > 0) about
+    its centre, with `FootContact.from_points`'s sums (sequential, as numpy sums these few
+    terms), the loaded mask, and per sole the loaded corners' positions and forces (k x 3
+    copies of their rows): all read-only."""
     cdef const double[:, :] Pv = P, Fv = forces, Cv = centres
     W = np.zeros((2, 6))
     loaded = np.zeros(NC, dtype=bool)
     cdef double[:, ::1] w = W
     cdef unsigned char[::1] ld = loaded.view(np.uint8)
-    cdef Py_ssize_t f, j, i, a
+    cdef double[:, ::1] pk, fk
+    cdef Py_ssize_t f, j, i, a, k
     cdef double rx, ry, rz, fx, fy, fz, mx, my, mz
     cdef bint first
+    feet = []
     for f in range(2):
         first = True
+        k = 0
         for j in range(NF):
             i = NF * f + j
             if not (Fv[i, 2] > 0.0):
                 continue
             ld[i] = 1
+            k += 1
             rx = Pv[i, 0] - Cv[f, 0]
             ry = Pv[i, 1] - Cv[f, 1]
             rz = Pv[i, 2] - Cv[f, 2]
@@ -609,7 +614,22 @@ def foot_wrenches(P, forces, centres):
                 w[f, 3] = w[f, 3] + mx
                 w[f, 4] = w[f, 4] + my
                 w[f, 5] = w[f, 5] + mz
-    return W, loaded
+        pos, frc = np.empty((k, 3)), np.empty((k, 3))
+        pk, fk = pos, frc
+        k = 0
+        for j in range(NF):
+            i = NF * f + j
+            if ld[i]:
+                for a in range(3):
+                    pk[k, a] = Pv[i, a]
+                    fk[k, a] = Fv[i, a]
+                k += 1
+        pos.setflags(write=False)
+        frc.setflags(write=False)
+        feet.append((pos, frc))
+    W.setflags(write=False)
+    loaded.setflags(write=False)
+    return W, loaded, feet[0], feet[1]
 
 
 def state_arrays(q, v, pin_index):
