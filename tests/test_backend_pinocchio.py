@@ -605,3 +605,41 @@ def test_body_check_shortcuts_give_the_full_answer():
         assert check(s) == frozenset(full)
         hits += bool(full)
     assert 200 < hits < 1800
+
+
+def test_body_contacts_read_the_steps_placements_and_follow_the_state():
+    """The plant's `body_contacts` reads the joint placements of the step's own
+    ``computeAllTerms`` pass (no pass of its own): on random states, reset or stepped into,
+    it answers what `touching_links` (its own kinematics) answers on the plant's state, and
+    stepping after it gives the trajectory of a plant never asked (the shared pass is the
+    step's, not another)."""
+    from stridelab.backends.pinocchio.body import touching_links
+
+    robot = RobotParams()
+    fm = FloatingModel(robot)
+    rng = np.random.default_rng(1)
+    lo, hi = robot.joint_limits()
+    asked = make_plant("pinocchio", robot, PlantSettings(dt=1e-3))
+    quiet = make_plant("pinocchio", robot, PlantSettings(dt=1e-3))
+    hits = 0
+    for _ in range(60):
+        quat = rng.normal(size=4)
+        s = RobotState(
+            np.array([0.0, 0.0, rng.uniform(0.0, 1.0)]),
+            quat / np.linalg.norm(quat),
+            rng.normal(size=3),
+            rng.normal(size=3),
+            rng.uniform(lo, hi),
+            rng.normal(size=N_JOINTS),
+        )
+        asked.reset(s)
+        quiet.reset(s)
+        for _ in range(3):
+            got = asked.body_contacts()
+            assert got == touching_links(fm, asked.state())
+            hits += bool(got)
+            tau = rng.normal(size=N_JOINTS) * 20.0
+            asked.step(tau)
+            quiet.step(tau)
+            assert np.array_equal(asked.state().as_vector(), quiet.state().as_vector())
+    assert 20 < hits < 170  # both answers occur

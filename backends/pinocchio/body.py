@@ -54,7 +54,10 @@ class BodyCheck:
         self.torso_reach = float(np.linalg.norm(_CORNERS, axis=1).max())
         self.q = np.empty(m.nq)
 
-    def __call__(self, state: RobotState) -> frozenset[str]:
+    def __call__(self, state: RobotState, placements=None) -> frozenset[str]:
+        """The links of ``state`` touching the ground. ``placements``: a callable giving
+        this model's joint placements (``data.oMi``) at ``state``, when the caller has (or
+        is about to make) that pass anyway; else the check makes its own, positions only."""
         out = set()
         p = state.base_pos
         pz = float(p[2])
@@ -67,6 +70,8 @@ class BodyCheck:
         for side, ids, reach in self.legs:
             if pz - reach[2] >= far:  # the ankle's bound, the lowest of the leg's three
                 continue
+            if oMi is None and placements is not None:
+                oMi = placements()
             if oMi is None:
                 q = self.q
                 q[:3] = p

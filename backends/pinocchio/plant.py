@@ -337,6 +337,7 @@ class PinocchioPlant(Plant):
             self._soft.clear()
         self._report: tuple | None = None
         self._contacts_cache: FootContacts | None = None
+        self._terms_fresh = False
 
     def state(self) -> RobotState:
         if self._state_cache is None:
@@ -348,6 +349,16 @@ class PinocchioPlant(Plant):
         return self._steps * self.settings.dt
 
     # ------------------------------------------------------------------ stepping
+    def _terms(self) -> None:
+        """Pinocchio's terms (``computeAllTerms``: M, nle, joint placements, Jacobians) and
+        the frame placements of the current (q, v) in ``_data``, computed once per state:
+        the step needs them, and `body_contacts` reads the joint placements of the same
+        pass before it (no kinematics pass of its own)."""
+        if not self._terms_fresh:
+            pin.computeAllTerms(self._model, self._data, self._q, self._v)
+            pin.updateFramePlacements(self._model, self._data)
+            self._terms_fresh = True
+
     def _step(self, torques: np.ndarray) -> None:
         if self._rigid is not None:
             self._step_rigid(torques)
@@ -361,8 +372,7 @@ class PinocchioPlant(Plant):
         q, v = self._q, self._v
         tau = self._tau
         tau[6 + self._pin_index] = tau_j
-        pin.computeAllTerms(m, d, q, v)
-        pin.updateFramePlacements(m, d)
+        self._terms()
         pin.cholesky.decompose(m, d)
         Minv = pin.cholesky.computeMinv(m, d)
         ext = self._pushed(m, d)
@@ -416,8 +426,7 @@ class PinocchioPlant(Plant):
         m, d, rs = self._model, self._data, self._rigid
         q, v = self._q, self._v
         dt = self.settings.dt
-        pin.computeAllTerms(m, d, q, v)
-        pin.updateFramePlacements(m, d)
+        self._terms()
         fr, fl = self._corners.foot_frames
         Mr, Ml = d.oMf[fr], d.oMf[fl]
         ext = self._pushed(m, d)
@@ -473,6 +482,7 @@ class PinocchioPlant(Plant):
 
     def _finish(self, v_new, P, forces, centres) -> None:
         self._v = v_new
+        self._terms_fresh = False
         self._steps += 1
         self._state_cache = None
         self._contacts_cache = None
@@ -590,7 +600,12 @@ class PinocchioPlant(Plant):
             from .body import BodyCheck
 
             self._body = BodyCheck(self._fm)
-        return self._body(self.state())
+        return self._body(self.state(), self._placements)
+
+    def _placements(self):
+        """The joint placements (``oMi``) of the current state: the step's `_terms`."""
+        self._terms()
+        return self._data.oMi
 
     # ------------------------------------------------------------------ snapshot
     def _snapshot(self) -> Any:
@@ -620,6 +635,7 @@ class PinocchioPlant(Plant):
         self._report = None if s["report"] is None else _read_only(*(a.copy() for a in s["report"]))
         self._state_cache = s["state"]
         self._contacts_cache = None
+        self._terms_fresh = False
 
     # ------------------------------------------------------------------ dynamics
     def mass_matrix(self) -> np.ndarray:
