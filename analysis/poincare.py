@@ -148,6 +148,72 @@ class RestrictedPoincareMap:
         pin.framesForwardKinematics(m, d, self.chain.pin_configuration(q))
         return float(d.oMf[self.chain.swing_sole_frame].translation[2])
 
+    #: bisection steps on the RK4 step length for an event (1 ms / 2^40: 1e-15 s)
+    BISECTIONS = 40
+    #: half-width of the bracket about the regula-falsi estimate of an event, in steps of
+    #: h / 2^40: 64 (6e-14 s at h = 1 ms) is 60x the instants over which round-off can make
+    #: the sign of the event function flicker (1e-16 m or rad over 0.1-1 m/s or rad/s)
+    BRACKET = 64
+
+    def _event(self, y: np.ndarray, y_end: np.ndarray, g, g0: float, g1: float) -> np.ndarray:
+        """The state at the event in the RK4 step from ``y`` (``y_end`` at its end): the step
+        length ``hi`` that `BISECTIONS` bisections of [0, h] on the sign of ``g(state) > 0``
+        give (g0 = g(y) > 0 >= g1 = g(y_end)), and ``rk4(y, hi)``.
+
+        The bisection's midpoints and decisions are replayed exactly, but a midpoint is
+        integrated only where its sign is not known already: regula-falsi steps find an
+        instant r within about w/16 of the crossing (w: `BRACKET` grid steps), and g > 0 at
+        r - w, g <= 0 at r + w (both integrated, both well clear of the round-off about the
+        crossing) decide every midpoint outside (r - w, r + w), as g (the swing sole's
+        height, θ* - θ) is monotone over one 1 ms step: about 14 integrations instead of 41.
+        Should a check fail, every midpoint is integrated, as before."""
+        h = self.h
+        cache = {h: y_end}
+
+        def at(t: float) -> np.ndarray:
+            if t not in cache:
+                cache[t] = self._rk4(y, t)
+            return cache[t]
+
+        pos, neg = 0.0, h  # every midpoint <= pos has g > 0, every one >= neg has g <= 0
+        w = h * self.BRACKET / 2.0**self.BISECTIONS
+        slope = (g0 - g1) / h  # |g'| over the step, near enough to turn g into a distance
+        a, ga, b, gb, side = 0.0, g0, h, g1, 0
+        for _ in range(8):  # Illinois regula falsi: g(a) > 0 >= g(b)
+            t = (a * gb - b * ga) / (gb - ga)
+            if not a < t < b:
+                break
+            gt = g(at(t))
+            if abs(gt) <= slope * w / 16:  # t within about w/16 of the crossing
+                lo_t, hi_t = t - w, t + w
+                if 0.0 < lo_t and hi_t < h and g(at(lo_t)) > 0 and not g(at(hi_t)) > 0:
+                    pos, neg = lo_t, hi_t
+                break
+            if gt > 0:
+                a, ga = t, gt
+                if side == 1:
+                    gb *= 0.5
+                side = 1
+            else:
+                b, gb = t, gt
+                if side == -1:
+                    ga *= 0.5
+                side = -1
+        lo, hi = 0.0, h
+        for _ in range(self.BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            if mid <= pos:
+                above = True
+            elif mid >= neg:
+                above = False
+            else:
+                above = g(at(mid)) > 0
+            if above:
+                lo = mid
+            else:
+                hi = mid
+        return at(hi)
+
     def flow_to_impact(self, q, dq, t_max: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
         """Integrate until the swing sole reaches the ground after mid-step."""
         y = np.concatenate([q, dq])
@@ -157,15 +223,8 @@ class RestrictedPoincareMap:
             y1 = self._rk4(y, self.h, record=True)
             h1 = self._swing_height(y1[:14])
             if theta(y1[:14]) > th_mid and h1 <= 0.0 < hprev:
-                # bisection on the RK4 step length for the touchdown instant
-                lo, hi = 0.0, self.h
-                for _ in range(40):
-                    mid = 0.5 * (lo + hi)
-                    if self._swing_height(self._rk4(y, mid)[:14]) > 0:
-                        lo = mid
-                    else:
-                        hi = mid
-                y1 = self._rk4(y, hi)
+                # the touchdown instant: bisection on the RK4 step length
+                y1 = self._event(y, y1, lambda s: self._swing_height(s[:14]), hprev, h1)
                 return y1[:14], y1[14:]
             y, hprev = y1, h1
             if not np.all(np.isfinite(y)) or np.abs(y).max() > 1e3:
@@ -180,6 +239,9 @@ class RestrictedPoincareMap:
         post = self.chain.coordinates(res.state, "left")
         return post.q, post.dq
 
+    def _before_section(self, y: np.ndarray) -> float:
+        return self.theta_star - theta(y[:14])
+
     def flow_to_section(self, q, dq, t_max: float = 3.0, full: bool = False):
         """From the start of a step, integrate to θ = θ*; return x = [q2, q̇2, θ̇] there
         (and, with ``full``, the stance coordinates q, q̇ there too)."""
@@ -189,14 +251,9 @@ class RestrictedPoincareMap:
             y1 = self._rk4(y, self.h, record=True)
             th1 = theta(y1[:14])
             if th_prev < self.theta_star <= th1:
-                lo, hi = 0.0, self.h
-                for _ in range(40):
-                    mid = 0.5 * (lo + hi)
-                    if theta(self._rk4(y, mid)[:14]) < self.theta_star:
-                        lo = mid
-                    else:
-                        hi = mid
-                y1 = self._rk4(y, hi)
+                # θ* - θ > 0 iff θ < θ* (IEEE subtraction): the plain bisection's test
+                ts = self.theta_star
+                y1 = self._event(y, y1, self._before_section, ts - th_prev, ts - th1)
                 x = np.array([y1[1], y1[15], float(THETA_WEIGHTS @ y1[14:])])
                 return (x, y1[:14], y1[14:]) if full else x
             y, th_prev = y1, th1

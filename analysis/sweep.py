@@ -9,12 +9,15 @@ not yet in the results file and returns one record per point, in point order:
     {"key": "<hash>", "point": {...}, "result": {...}}      or
     {"key": "<hash>", "point": {...}, "error": "Type: message"}
 
-* **Where**: ``jobs=1`` runs in this process, without Dask (debugging, tests that need it).
-  Otherwise a `LocalCluster` with one single-threaded worker process per core (numerical
-  libraries held to one thread each) is started and its dashboard address printed;
-  ``scheduler="tcp://host:8786"`` joins an existing cluster instead — one started by
-  ``dask scheduler`` / ``dask worker`` by hand, or by `dask-jobqueue` on SLURM or PBS — with
-  no code of ours.
+* **Where**: ``jobs=1`` runs in this process (debugging, tests that need it). Otherwise, on
+  this machine, ``jobs`` single-threaded worker processes (default one per core, numerical
+  libraries held to one thread each; `_LocalPool`, forked from a `multiprocessing`
+  forkserver that has imported ``fn``'s module once) compute the points one at a time, with
+  no scheduler: a local Dask cluster cost 3-4 s to start and 0.5 s of CPU per point (the
+  Fig. 5 scan, `benchmarks/bench_sweep.py`). ``scheduler="tcp://host:8786"`` runs the points
+  on an existing Dask cluster instead — one started by ``dask scheduler`` / ``dask worker``
+  by hand, or by `dask-jobqueue` on SLURM or PBS — with no code of ours; ``client`` reuses a
+  Dask client (`sweep_client`, a local cluster with its dashboard when ``jobs`` > 1).
 * **Resume**: each record is appended (one line, written whole and fsynced, under an
   exclusive `flock` so that two processes sharing a file never interleave or lose one;
   `analysis.records`) the moment its point finishes. A rerun reads the file and evaluates
@@ -29,9 +32,10 @@ not yet in the results file and returns one record per point, in point order:
   results (gait hash, robot, score version, ...): records made under another key are never
   reused.
 * **Faults**: an evaluation that raises is recorded with its error and the sweep goes on; a
-  worker that dies mid-point (kill -9) costs that point a retry on another worker (Dask's
-  scheduler reschedules it); Ctrl-C stops the cluster and keeps every finished point
-  (`SweepInterrupted` says how many).
+  worker that dies mid-point (kill -9) costs that point a retry on another worker (a new
+  local worker takes its place; on Dask, the scheduler reschedules it), and after
+  ``retries`` retries the point is recorded with a ``KilledWorker`` error; Ctrl-C stops the
+  workers and keeps every finished point (`SweepInterrupted` says how many).
 """
 
 from __future__ import annotations
@@ -40,8 +44,10 @@ import hashlib
 import json
 import numbers
 import os
+import signal
 import sys
 import time
+from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -166,9 +172,10 @@ def run_sweep(
     on_record: Callable[[dict], None] | None = None,
 ) -> list[dict]:
     """Evaluate ``fn`` at every point not yet in ``out`` (module docstring); returns one record
-    per point, in point order. ``jobs``: worker processes of a local cluster (default: every
-    core; 1: in this process); ``scheduler``: the address of an existing Dask scheduler;
+    per point, in point order. ``jobs``: local worker processes (default: every core; 1: in
+    this process); ``scheduler``: the address of an existing Dask scheduler;
     ``client``: a Dask client to reuse (`sweep_client`), for studies made of many sweeps;
+    ``retries``: how many times a point whose worker died is computed again;
     ``on_record(record)`` is called as each new point finishes."""
     check_jobs(jobs)
     pts = [json.loads(canonical(p)) for p in points]  # plain data, as it will be stored
@@ -259,6 +266,15 @@ def run_sweep(
             and (jobs == 1 or (jobs is None and (os.cpu_count() or 1) == 1))
         ):
             _share(todo, in_process, done, refresh, claims is not None)
+        elif todo and scheduler is None:
+            with _LocalPool(fn, jobs or os.cpu_count() or 1, label) as pool:
+
+                def on_pool(pcs: list[str]) -> None:
+                    ours = [pc for pc in pcs if pc not in done and mine(pc)]
+                    if ours:
+                        pool.run(ours, keep, retries)
+
+                _share(todo, on_pool, done, refresh, claims is not None)
         elif todo:
             with sweep_client(jobs, scheduler, label) as c:
                 _share(todo, on_dask(c), done, refresh, claims is not None)
@@ -368,6 +384,145 @@ class sweep_client:  # noqa: N801 - used as a context manager, like open()
             self.client.close()
         if self.cluster is not None:
             self.cluster.close()
+
+
+#: numerical libraries in worker processes: one thread each (the workers are the parallelism)
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _pool_worker(conn, fn: Callable[[dict], Any]) -> None:
+    """A local worker: evaluate each point received (its canonical JSON) and send back its
+    record's ``result`` or ``error``; None or a closed pipe ends it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops us
+    while True:
+        try:
+            pc = conn.recv()
+        except (EOFError, OSError):
+            return
+        if pc is None:
+            return
+        res = _call(fn, json.loads(pc))
+        try:
+            conn.send(res)
+        except Exception as e:  # noqa: BLE001 - e.g. a result that does not pickle
+            conn.send({"error": f"{type(e).__name__}: {e}"})
+
+
+def _death(code: int | None) -> str:
+    if code is not None and code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit code {code}"
+
+
+class _LocalPool:
+    """``with _LocalPool(fn, n, label) as pool: pool.run(points, keep, retries)``: up to ``n``
+    worker processes of this machine, each computing one point at a time; the records are
+    kept (``keep``) here, in the parent, as each point finishes. The workers are forked from a
+    `multiprocessing` forkserver (spawned where there is none) that has imported ``fn``'s
+    module and the main module once, so that a worker starts in milliseconds and no
+    thread of this process is forked. A worker that dies mid-point is replaced and its point
+    computed again, ``retries`` times at most, then recorded as a ``KilledWorker`` error.
+    Leaving the block (Ctrl-C included) ends the workers."""
+
+    def __init__(self, fn: Callable[[dict], Any], n: int, label: str) -> None:
+        import multiprocessing as mp
+
+        self.fn, self.n, self.label = fn, n, label
+        if "forkserver" in mp.get_all_start_methods():
+            self.ctx = mp.get_context("forkserver")
+            # only read when the forkserver starts (the first pool of this process)
+            self.ctx.set_forkserver_preload(["__main__", fn.__module__])
+        else:  # pragma: no cover - Windows
+            self.ctx = mp.get_context("spawn")
+        self.workers: list = []  # (process, connection)
+
+    def __enter__(self) -> _LocalPool:
+        return self
+
+    def _start(self):
+        for v in _THREAD_VARS:  # inherited by the forkserver when it starts, so by the workers
+            os.environ[v] = "1"
+        mine, theirs = self.ctx.Pipe()
+        p = self.ctx.Process(
+            target=_pool_worker, args=(theirs, self.fn), daemon=True, name=f"{self.label}-worker"
+        )
+        p.start()
+        theirs.close()  # the worker holds its end: its death is an EOF here
+        w = (p, mine)
+        self.workers.append(w)
+        return w
+
+    def run(self, todo: list[str], keep: Callable[[str, dict], None], retries: int) -> None:
+        from multiprocessing.connection import wait
+
+        queue, deaths = deque(todo), Counter()
+        if not self.workers:
+            for _ in range(min(self.n, len(queue))):
+                self._start()
+            print(
+                f"stridelab {self.label}: {len(self.workers)} local worker processes",
+                file=sys.stderr,
+            )
+        idle = list(self.workers)
+        busy: dict = {}  # connection -> (worker, point)
+        while queue or busy:
+            while queue and idle:
+                w = idle.pop()
+                pc = queue.popleft()
+                w[1].send(pc)
+                busy[w[1]] = (w, pc)
+            ready = set(wait([*busy, *(w[0].sentinel for w, _ in busy.values())]))
+            for conn, (w, pc) in list(busy.items()):
+                if conn not in ready and w[0].sentinel not in ready:
+                    continue
+                res = None
+                try:  # its result (sent, perhaps, just before it ended), or EOF: it died
+                    if conn in ready or conn.poll():
+                        res = conn.recv()
+                except (EOFError, OSError):
+                    pass
+                del busy[conn]
+                if res is not None:
+                    idle.append(w)
+                    keep(pc, res)
+                    continue
+                w[0].join()
+                conn.close()
+                self.workers.remove(w)
+                deaths[pc] += 1
+                if deaths[pc] <= retries:
+                    queue.appendleft(pc)
+                else:
+                    keep(
+                        pc,
+                        {
+                            "error": f"KilledWorker: the worker process computing this point "
+                            f"died {deaths[pc]} times ({_death(w[0].exitcode)})"
+                        },
+                    )
+                if queue:
+                    idle.append(self._start())
+
+    def __exit__(self, *exc) -> None:
+        interrupted = exc[0] is not None
+        for p, conn in self.workers:
+            try:
+                if interrupted:
+                    p.terminate()
+                else:
+                    conn.send(None)
+            except OSError:
+                pass
+        for p, conn in self.workers:
+            p.join(timeout=5.0)
+            if p.is_alive():
+                p.kill()
+                p.join()
+            conn.close()
+        self.workers = []
 
 
 def _submit_all(client, fn, todo: list[str], keep, retries: int, label: str) -> None:
