@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from stridelab.analysis.poincare import PoincareResult, RestrictedPoincareMap
 from stridelab.controllers.reference_gait import ReferenceGait
@@ -86,3 +88,42 @@ def test_contact_demands_at_the_fixed_point_are_the_gaits():
     mu = GAIT.params["mu"]
     assert d["max_friction_ratio"] == pytest.approx(m["stance_friction_ratio"] * mu, rel=0.01)
     assert d["within_friction"] and np.allclose(d["x_next"], pm.x_star, atol=1e-6)
+
+
+class _PlainBisection(RestrictedPoincareMap):
+    """The map with every event also located by the plain 40-step bisection (every midpoint
+    integrated), asserting that `_event`'s shortcut gives the same state, bit for bit."""
+
+    events = 0
+
+    def _event(self, y, y_end, g, g0, g1):
+        fast = super()._event(y, y_end, g, g0, g1)
+        lo, hi = 0.0, self.h
+        for _ in range(self.BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            if g(self._rk4(y, mid)) > 0:
+                lo = mid
+            else:
+                hi = mid
+        np.testing.assert_array_equal(fast, self._rk4(y, hi))
+        type(self).events += 1
+        return fast
+
+
+@settings(max_examples=4, deadline=None, derandomize=True)
+@given(
+    m16=st.floats(-2.0, 10.0),
+    dx=st.tuples(*[st.floats(-0.02, 0.02)] * 3),
+)
+def test_event_location_is_the_plain_bisection_bit_for_bit(m16, dx):
+    """The touchdown and the section are located by replaying the 40-step bisection on the
+    RK4 step length, integrating only the midpoints whose sign is not known from a bracket
+    about the crossing: over the Fig. 5 range of M1(6,1) and section errors up to 0.02 (twice
+    the paper's perturbation), each event's state equals the plain bisection's exactly, so
+    P(x) and A_z are unchanged by it."""
+    m1 = np.zeros(10)
+    m1[5] = m16
+    pm = _PlainBisection(GAIT, m1=m1)
+    before = _PlainBisection.events
+    pm(pm.x_star + np.asarray(dx))
+    assert _PlainBisection.events == before + 2  # the touchdown and the next section

@@ -4,6 +4,7 @@ across keys; faults cost a point, not the sweep; in-process and Dask give the sa
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -74,21 +75,95 @@ def test_jobs_out_of_range_are_refused_before_any_worker_starts(jobs, tmp_path):
         sweep_client(jobs)
 
 
-@pytest.mark.slow
-def test_dask_gives_the_in_process_records_and_survives_a_killed_worker(tmp_path):
-    """A 2-worker LocalCluster: the same records as jobs=1; a worker killed (SIGKILL, by the
-    evaluation itself) mid-point costs that point a retry, and every point has its result."""
-    a = run_sweep(square, POINTS, jobs=1)
-    b = run_sweep(square, POINTS, jobs=2)
-    assert [r["result"] for r in a] == [r["result"] for r in b]
+def _killed_worker_sweep(tmp_path, **where) -> list[dict]:
+    """die_once on 6 points, the 4th killing its worker (SIGKILL, by the evaluation itself)
+    the first time it is computed; checks that it did and that the file holds 6 whole
+    records."""
     marker = tmp_path / "killed"
     pts = [{"x": i, "victim": 3, "marker": str(marker)} for i in range(6)]
     out = tmp_path / "k.jsonl"
-    recs = run_sweep(die_once, pts, out=out, jobs=2)
+    recs = run_sweep(die_once, pts, out=out, **where)
     assert marker.exists()  # a worker did die
-    assert [r["result"]["y"] for r in recs] == [i * i for i in range(6)]
     assert len(read_records(out)) == 6
     assert all(json.loads(ln) for ln in out.read_text().splitlines())
+    return recs
+
+
+def test_local_workers_give_the_in_process_records_and_survive_a_killed_worker(tmp_path):
+    """2 local worker processes (jobs=2, no scheduler): the same records as jobs=1; a worker
+    killed mid-point is replaced and costs that point a retry, and every point has its
+    result, computed by more than one process."""
+    a = run_sweep(square, POINTS, jobs=1)
+    b = run_sweep(square, POINTS, jobs=2)
+    assert [r["result"] for r in a] == [r["result"] for r in b]
+    recs = _killed_worker_sweep(tmp_path, jobs=2)
+    assert [r["result"]["y"] for r in recs] == [i * i for i in range(6)]
+    assert len({r["result"]["pid"] for r in recs}) >= 2
+
+
+def test_a_point_whose_worker_dies_past_its_retries_is_recorded_as_an_error(tmp_path):
+    """retries=0: the point whose worker died is recorded with a KilledWorker error naming
+    the signal, and the sweep goes on on a new worker (the other 5 points have results)."""
+    recs = _killed_worker_sweep(tmp_path, jobs=2, retries=0)
+    assert "KilledWorker" in recs[3]["error"] and "SIGKILL" in recs[3]["error"]
+    assert [r["result"]["y"] for i, r in enumerate(recs) if i != 3] == [0, 1, 4, 16, 25]
+
+
+@pytest.mark.slow
+def test_dask_gives_the_in_process_records_and_survives_a_killed_worker(tmp_path):
+    """A 2-worker Dask LocalCluster (`sweep_client`, as a study of many sweeps uses it): the
+    same records as jobs=1; a killed worker costs its point a retry (the scheduler's), and
+    every point has its result."""
+    a = run_sweep(square, POINTS, jobs=1)
+    with sweep_client(2) as client:
+        b = run_sweep(square, POINTS, client=client)
+        assert [r["result"] for r in a] == [r["result"] for r in b]
+        recs = _killed_worker_sweep(tmp_path, client=client)
+    assert [r["result"]["y"] for r in recs] == [i * i for i in range(6)]
+
+
+_INTERRUPTED = """
+import sys
+from stridelab.analysis.sweep import run_sweep, SweepInterrupted
+from stridelab.testing.sweeps import busy
+try:
+    run_sweep(busy, [{"x": i, "seconds": 0.3} for i in range(40)], out=sys.argv[1], jobs=2)
+except SweepInterrupted as e:
+    print(e)
+    sys.exit(130)
+"""
+
+
+def test_ctrl_c_ends_the_local_workers_and_keeps_the_finished_points(tmp_path):
+    """SIGINT to the whole process group (what Ctrl-C in a terminal sends) once 2 points are
+    kept: the sweep stops with SweepInterrupted, the file holds whole records only, and no
+    process of the group (workers, forkserver) is left behind."""
+    out = tmp_path / "i.jsonl"
+    p = subprocess.Popen(
+        [sys.executable, "-c", _INTERRUPTED, str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    t_end = time.monotonic() + 120
+    while (not out.exists() or len(read_records(out)) < 2) and time.monotonic() < t_end:
+        time.sleep(0.02)
+    os.killpg(p.pid, signal.SIGINT)
+    so, se = p.communicate(timeout=60)
+    assert p.returncode == 130, se[-2000:]
+    kept = len(read_records(out))
+    assert 2 <= kept < 40 and f"{kept} of 40 points finished" in so
+    assert len(out.read_text().splitlines()) == kept  # whole lines, each a record
+    t_end = time.monotonic() + 10
+    while time.monotonic() < t_end:
+        try:
+            os.killpg(p.pid, 0)  # anyone left in the group?
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    else:
+        raise AssertionError("a worker process outlived the interrupted sweep")
 
 
 _SHARER = """
