@@ -394,6 +394,7 @@ def _pool_worker(conn, fn: Callable[[dict], Any]) -> None:
     """A local worker: evaluate each point received (its canonical JSON) and send back its
     record's ``result`` or ``error``; None or a closed pipe ends it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops us
+    conn.send("ready")  # started: the main module and fn's module imported
     while True:
         try:
             pc = conn.recv()
@@ -455,13 +456,31 @@ class _LocalPool:
         self.workers.append(w)
         return w
 
+    def _ready(self, w) -> None:
+        """Wait for a new worker's "ready"; one that ends first did not start at all."""
+        from multiprocessing.connection import wait
+
+        p, conn = w
+        wait([conn, p.sentinel])
+        try:
+            if conn.poll() and conn.recv() == "ready":
+                return
+        except (EOFError, OSError):
+            pass
+        p.join()
+        raise StridelabError(
+            f"stridelab {self.label}: a worker process ended as it started "
+            f"({_death(p.exitcode)}; its error is above): a script that runs a sweep needs "
+            'its code under `if __name__ == "__main__":`, and fn must be importable'
+        )
+
     def run(self, todo: list[str], keep: Callable[[str, dict], None], retries: int) -> None:
         from multiprocessing.connection import wait
 
         queue, deaths = deque(todo), Counter()
         if not self.workers:
-            for _ in range(min(self.n, len(queue))):
-                self._start()
+            for w in [self._start() for _ in range(min(self.n, len(queue)))]:
+                self._ready(w)
             print(
                 f"stridelab {self.label}: {len(self.workers)} local worker processes",
                 file=sys.stderr,
@@ -504,7 +523,9 @@ class _LocalPool:
                         },
                     )
                 if queue:
-                    idle.append(self._start())
+                    w = self._start()
+                    self._ready(w)
+                    idle.append(w)
 
     def __exit__(self, *exc) -> None:
         interrupted = exc[0] is not None

@@ -1,7 +1,8 @@
-"""The sweep runner (`analysis.sweep`) on running local Dask clusters (their start, about
-2-4 s, is set-up, not timed): Dask's overhead per point on a trivial function, and a 40-point
-sweep of 0.25 s CPU-bound points in process, with 1 worker and with 2 (the speed-up on this
-2-core machine)."""
+"""The sweep runner (`analysis.sweep`): its overhead per point on a trivial function, and a
+40-point sweep of 0.25 s CPU-bound points in process, with 1 worker and with 2 (the speed-up
+on this 2-core machine), on local worker processes (``jobs``: their start, from a forkserver
+started in the warm-up, is timed) and on running local Dask clusters (their start, about
+2-4 s, is set-up, not timed)."""
 
 from __future__ import annotations
 
@@ -42,6 +43,11 @@ def cases():
         1,
     )
     yield (
+        "sweep: 200 trivial points, 2 local workers (jobs=2, start timed)",
+        lambda: run_sweep(square, tiny, jobs=2),
+        1,
+    )
+    yield (
         "sweep: 40 points x 0.25 s CPU, in process (jobs=1)",
         lambda: run_sweep(busy, POINTS_40, jobs=1),
         1,
@@ -54,5 +60,10 @@ def cases():
     yield (
         "sweep: 40 points x 0.25 s CPU, 2 Dask workers",
         lambda: run_sweep(busy, POINTS_40, client=two),
+        1,
+    )
+    yield (
+        "sweep: 40 points x 0.25 s CPU, 2 local workers (jobs=2)",
+        lambda: run_sweep(busy, POINTS_40, jobs=2),
         1,
     )

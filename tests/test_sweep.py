@@ -228,3 +228,18 @@ def test_a_killed_sharer_leaves_its_points_to_the_other(tmp_path):
     assert sorted(by_a | set(res["computed"])) == list(range(n))
     assert not by_a & set(res["computed"])
     assert len(read_records(out)) == n
+
+
+def test_a_script_without_a_main_guard_is_refused_in_one_line(tmp_path):
+    """Worker processes import the main module (multiprocessing's rule): a script that runs
+    a sweep at import time makes each worker end as it starts. The sweep stops with one
+    line saying so, instead of recording every point as a dead worker's."""
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "from stridelab.analysis.sweep import run_sweep\n"
+        "from stridelab.testing.sweeps import square\n"
+        "run_sweep(square, [{'x': i} for i in range(4)], jobs=2)\n"
+    )
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert p.returncode != 0
+    assert 'needs its code under `if __name__ == "__main__":`' in p.stderr.splitlines()[-1]
