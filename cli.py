@@ -253,14 +253,14 @@ _RUN_OPTIONS = (
     "--stiffness",
     type=float,
     default=None,
-    help="soft ground: spring per contact point, N/m [default: 3.4e4; the robot sinks "
-    "1 mm standing, 2 mm on one sole]",
+    help="soft ground: spring per contact point, N/m [default: 3.4e5, `core.grounds`; "
+    "the robot sinks 0.1 mm standing, 0.2 mm on one sole]",
 )
 @click.option(
     "--damping",
     type=float,
     default=None,
-    help="soft ground: damper per contact point, N s/m [default: 300]",
+    help="soft ground: damper per contact point, N s/m [default: 949]",
 )
 @click.option(
     "--friction",

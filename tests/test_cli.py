@@ -233,3 +233,21 @@ def test_backends_lists_each_engines_options_from_its_table():
     for name in ("pinocchio", "pybullet", "dart"):
         for spec in sl.core.registry.host().backend(name).option_specs:
             assert f"{spec.name}={spec.default!r}: " in r.stdout
+
+
+def test_walk_help_states_the_soft_ground_it_builds():
+    """`walk --help` gives the soft ground's defaults that ``--ground soft`` really builds
+    (`core.grounds`: 10x the first soft ground), not GroundModel's own 3.4e4 N/m."""
+    import re
+
+    from click.testing import CliRunner
+
+    from stridelab.cli import main
+    from stridelab.core.grounds import SOFT_DAMPING, SOFT_STIFFNESS
+    from stridelab.core.registry import make_ground
+
+    text = " ".join(CliRunner().invoke(main, ["walk", "--help"]).output.split())
+    k = float(re.search(r"--stiffness FLOAT .*?\[default: ([0-9.e+]+)", text).group(1))
+    c = float(re.search(r"--damping FLOAT .*?\[default: ([0-9.e+]+)\]", text).group(1))
+    g = make_ground("soft")
+    assert (k, c) == (SOFT_STIFFNESS, SOFT_DAMPING) == (g.stiffness, g.damping)

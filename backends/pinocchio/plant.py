@@ -238,8 +238,13 @@ class PinocchioPlant(Plant):
     #: stance sole still turns at 3 rad/s after the impulse tick, and the ground yaw moment
     #: the law then asks, 100-380 N m against ~26 N m of friction, makes it slip);
     #: dt = 0.5 ms walks all 5. (Measured on the gait designed without the phase-slope
-    #: bound. With the shipped gait and `WALKING_M1`, 1 ms walks all 5 and the paper's
-    #: perturbation too; 0.5 ms is kept, the step every figure in README.md was measured at.)
+    #: bound. With the shipped gait and `WALKING_M1`, 1 ms walked all 5 and the paper's
+    #: perturbation too, before the actuator limits.) With the 150 N m limits (issue 14's
+    #: re-measurement): at 1 ms the new stance sole rocks 10-140 µm over the ticks after a
+    #: landing, the law asks 0.4-9 kN m there (at 0.5 ms mostly 155-190 N m), and clipped
+    #: to 150 N m the foot rotates: §6.2 falls after 10 steps, the gait's start after 8,
+    #: 4 of 8 starts walk 20, Monte Carlo 9/12 (0.5 ms: 20, 20, 8/8, 11/12). 1 ms walks
+    #: with ``velocity="projected"``; 0.5 ms stays the default.
     walk_defaults: ClassVar[dict[str, Any]] = {"dt": 5e-4, "sink": 0.0}
 
     def __init__(self, robot: RobotParams, settings: PlantSettings, **options: Any) -> None:
