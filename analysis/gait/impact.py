@@ -74,3 +74,75 @@ def impact_map_paper(chain: StanceChain, q: np.ndarray, data: pin.Data | None = 
     corners = np.array([[a, b], [a, -b], [-a, -b], [-a, b]])
     joint = vplus[6:]
     return ImpactMap(np.array(q, float), joint, E_MATRIX @ joint, vplus[:6], lam, corners)
+
+
+@dataclass(frozen=True)
+class ImpactMapDerivative:
+    """∂/∂q_j of the `ImpactMap` matrices at ``q``, the direction j on the last axis:
+    ``joint`` (14, 14, 14), ``relabel`` (14, 14, 14), ``root`` (6, 14, 14), ``impulse``
+    (6, 14, 14); e.g. ∂(impulse @ q̇)/∂q = einsum("rcj,c->rj", impulse, q̇)."""
+
+    joint: np.ndarray
+    relabel: np.ndarray
+    root: np.ndarray
+    impulse: np.ndarray
+
+
+def impact_map_derivative(
+    chain: StanceChain,
+    q: np.ndarray,
+    data: pin.Data | None = None,
+    model_no_gravity: pin.Model | None = None,
+) -> ImpactMapDerivative:
+    """Exact derivatives of `impact_map_paper`'s matrices with respect to the configuration.
+
+    With X = M⁻¹Jᵀ, G = J X, Λ-map L = -G⁻¹ J_q (J_q: the joint columns of J) and
+    v⁺-map V = P + X L, differentiating along q_j (dM, dJ the derivatives of M and J):
+
+        dX = M⁻¹ (dJᵀ - dM X),   dG = dJ X + J dX,   dL = -G⁻¹ (dJ_q + dG L),   dV = dX L + X dL.
+
+    dM = ∂(M e_i)/∂q column by column, from `pin.computeRNEADerivatives` at v = 0, a = e_i on
+    a gravity-free copy of the model (RNEA there is M(q) a); dJ = ∂J/∂q_j from
+    `pin.getFrameJacobianTimeVariation` with the velocity e_j (J̇ = Σ_j ∂J/∂q_j q̇_j).
+    """
+    m = chain.model
+    d = m.createData() if data is None else data
+    if model_no_gravity is None:
+        model_no_gravity = pin.Model(m)
+        model_no_gravity.gravity = pin.Motion.Zero()
+    d0 = model_no_gravity.createData()
+    nv = m.nv
+    qp = chain.pin_configuration(q)
+    sf = chain.swing_sole_frame
+    M = pin.crba(m, d, qp)
+    M = np.triu(M) + np.triu(M, 1).T
+    pin.computeJointJacobians(m, d, qp)
+    pin.updateFramePlacements(m, d)
+    J = pin.getFrameJacobian(m, d, sf, pin.LOCAL_WORLD_ALIGNED)
+    X = np.linalg.solve(M, J.T)  # (20, 6)
+    G = J @ X
+    L = -np.linalg.solve(G, J[:, 6:])  # (6, 14)
+    zero = np.zeros(nv)
+    dM = np.empty((14, nv, nv))  # dM[j] = ∂M/∂q_j
+    for i in range(nv):
+        e = np.zeros(nv)
+        e[i] = 1.0
+        dtau_dq = pin.computeRNEADerivatives(model_no_gravity, d0, qp, zero, e)[0]
+        dM[:, :, i] = dtau_dq[:, 6:].T
+    dJ = np.empty((14, 6, nv))
+    for j in range(14):
+        e = np.zeros(nv)
+        e[6 + j] = 1.0
+        pin.computeJointJacobiansTimeVariation(m, d, qp, e)
+        dJ[j] = pin.getFrameJacobianTimeVariation(m, d, sf, pin.LOCAL_WORLD_ALIGNED)
+    dX = np.linalg.solve(M, (dJ.transpose(0, 2, 1) - dM @ X).transpose(1, 0, 2).reshape(nv, -1))
+    dX = dX.reshape(nv, 14, 6).transpose(1, 0, 2)  # (14, 20, 6)
+    dG = dJ @ X + J @ dX  # (14, 6, 6)
+    dL = -np.linalg.solve(G, (dJ[:, :, 6:] + dG @ L).transpose(1, 0, 2).reshape(6, -1))
+    dL = dL.reshape(6, 14, 14).transpose(1, 0, 2)  # (14, 6, 14)
+    dV = dX @ L + X @ dL  # (14, 20, 14)
+    dV = dV.transpose(1, 2, 0)  # (20, 14, 14): row, column, direction
+    joint = dV[6:]
+    return ImpactMapDerivative(
+        joint, np.einsum("ab,bcj->acj", E_MATRIX, joint), dV[:6], dL.transpose(1, 2, 0)
+    )

@@ -33,7 +33,7 @@ import pinocchio as pin
 
 from ...core.robot import RobotParams
 from ...core.stance import E_MATRIX, THETA_WEIGHTS, StanceChain
-from .impact import ImpactMap, impact_map_paper
+from .impact import ImpactMap, ImpactMapDerivative, impact_map_derivative, impact_map_paper
 from .params import GaitParams
 
 N_Q = 14
@@ -138,6 +138,9 @@ class GaitProblem:
         self._q0 = np.concatenate([pin.SE3ToXYZQUAT(pin.SE3.Identity()), np.zeros(N_Q)])
         self._zero6 = np.zeros(6)
         self._impact_cache: dict[bytes, ImpactMap] = {}
+        self._model_no_gravity = pin.Model(self.model)
+        self._model_no_gravity.gravity = pin.Motion.Zero()
+        self.data_der = self.model.createData()
         self.direction = self._forward_theta_sign()
         lo_x = np.concatenate([self.q_lo, np.full(N_Q, -10.0 * self.T), np.tile(self.q_lo, 3)])
         hi_x = np.concatenate([self.q_hi, np.full(N_Q, 10.0 * self.T), np.tile(self.q_hi, 3)])
@@ -342,3 +345,217 @@ class GaitProblem:
             (vz_rel - p.release_speed) / 0.1,
         ]
         return eq, np.concatenate(ineq)
+
+    # ------------------------------------------------------------------ derivatives
+    def jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Exact ∂f/∂x (70), ∂eq/∂x (6, 70) and ∂ineq/∂x (m, 70) at ``x``.
+
+        The chain rule of `evaluate_many`'s formulas: the samples' q, q̇, q̈ are linear in the
+        polynomial conditions B (``phi``), B is linear in x but for q̇_i T = E Δ(q_f) q̇_f T
+        (`impact_map_derivative`); Γ and the ground wrench go through pinocchio's RNEA
+        derivatives (∂τ/∂q, ∂τ/∂q̇, M), poses through the frame Jacobians (dR = [Jω dq]× R),
+        the landing sole's velocity through the Jacobian's time variation (∂(J q̇)/∂q_j =
+        ∂J/∂q_j q̇). Where a formula has a kink (max, clip) this is the derivative of the
+        branch taken at ``x``."""
+        p = self.params
+        T = self.T
+        x = np.asarray(x, float)
+        q_f, v_x, _ = self.split(x)
+        B, imp = self.conditions(x)
+        dimp = impact_map_derivative(self.chain, q_f, self.data_der, self._model_no_gravity)
+        eye = np.eye(N_Q)
+        D = np.zeros((7, N_Q, N_VAR))  # ∂B[r, :]/∂x
+        D[0, :, :N_Q] = E_MATRIX
+        D[1, :, :N_Q] = np.einsum("acj,c->aj", dimp.relabel, v_x)
+        D[1, :, N_Q : 2 * N_Q] = imp.relabel
+        D[2, :, :N_Q] = eye
+        D[3, :, N_Q : 2 * N_Q] = eye
+        for r in range(3):
+            D[4 + r, :, (2 + r) * N_Q : (3 + r) * N_Q] = eye
+        Q, dQ, ddQ = self.phi[0] @ B, self.phi[1] @ B / T, self.phi[2] @ B / (T * T)
+        dQx = np.einsum("kr,rjx->kjx", self.phi[0], D)
+        dVx = np.einsum("kr,rjx->kjx", self.phi[1], D) / T
+        dAx = np.einsum("kr,rjx->kjx", self.phi[2], D) / (T * T)
+        n = Q.shape[0]
+        m, d = self.model, self.data_der
+        tf, sf = self.chain.torso_frame, self.chain.swing_sole_frame
+        lwa = pin.LOCAL_WORLD_ALIGNED
+        tau = np.empty((n, 20))
+        dtau = np.empty((n, 20, N_VAR))
+        Rt, Rs, Ps = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty((n, 3))
+        Jt, Js = np.empty((n, 3, N_Q)), np.empty((n, 6, N_Q))
+        qp, vp, ap = self._q0.copy(), np.zeros(20), np.zeros(20)
+        for k in range(n):
+            qp[7:], vp[6:], ap[6:] = Q[k], dQ[k], ddQ[k]
+            tau[k] = pin.rnea(m, d, qp, vp, ap)
+            t_q, t_v, t_a = pin.computeRNEADerivatives(m, d, qp, vp, ap)
+            dtau[k] = t_q[:, 6:] @ dQx[k] + t_v[:, 6:] @ dVx[k] + t_a[:, 6:] @ dAx[k]
+            pin.computeJointJacobians(m, d, qp)
+            Rt[k] = pin.updateFramePlacement(m, d, tf).rotation
+            Ms = pin.updateFramePlacement(m, d, sf)
+            Rs[k], Ps[k] = Ms.rotation, Ms.translation
+            Jt[k] = pin.getFrameJacobian(m, d, tf, lwa)[3:, 6:]
+            Js[k] = pin.getFrameJacobian(m, d, sf, lwa)[:, 6:]
+        W, G, dW, dG = tau[:, :6], tau[:, 6:], dtau[:, :6], dtau[:, 6:]
+        dRt = _rotation_derivative(Rt, Jt @ dQx)
+        dRs = _rotation_derivative(Rs, Js[:, 3:] @ dQx)
+        dPs = Js[:, :3] @ dQx
+
+        ax, ay = self.half_sole - p.zmp_margin - TIGHTEN["zmp"]
+        fr = (p.friction_use * p.mu) * (1.0 - TIGHTEN["friction"])
+        fz, dfz = W[:, 2], dW[:, 2]
+        fzs = np.maximum(fz, 1.0)
+        dfzs = dfz * (fz > 1.0)[:, None]
+        c = _col
+        dzx = -dW[:, 4] / c(fzs) + c(W[:, 4] / fzs**2) * dfzs
+        dzy = dW[:, 3] / c(fzs) - c(W[:, 3] / fzs**2) * dfzs
+        roll, droll = _atan2_d(Rt[:, 2, 1], Rt[:, 2, 2], dRt[:, 2, 1], dRt[:, 2, 2])
+        pitch, dpitch = _arcsin_neg_d(Rt[:, 2, 0], dRt[:, 2, 0])
+        yaw, dyaw = _atan2_d(Rt[:, 1, 0], Rt[:, 0, 0], dRt[:, 1, 0], dRt[:, 0, 0])
+        tilt = p.torso_tilt_max - TIGHTEN["tilt"]
+        yawm = p.torso_yaw_max - TIGHTEN["tilt"]
+        swt = p.swing_tilt_max - TIGHTEN["tilt"]
+        dcz = dPs[1:-1, None] + np.einsum("kijx,cj->kcix", dRs[1:-1], self.corners)
+        th_rate = self.direction * (dQ @ THETA_WEIGHTS)
+        dth = self.direction * np.einsum("j,kjx->kx", THETA_WEIGHTS, dVx)
+        slope = p.phase_slope_max - TIGHTEN["slope"]
+        thm = slope * np.maximum(th_rate, 1e-3)
+        dthm = slope * dth * (th_rate > 1e-3)[:, None]
+        ratio = dQ / thm[:, None]
+        dratio = dVx / thm[:, None, None] - (dQ / thm[:, None] ** 2)[..., None] * dthm[:, None]
+        srol, dsrol = _atan2_d(Rs[:, 2, 1], Rs[:, 2, 2], dRs[:, 2, 1], dRs[:, 2, 2])
+        spit, dspit = _arcsin_neg_d(Rs[:, 2, 0], dRs[:, 2, 0])
+        lyaw = p.leg_yaw_max - TIGHTEN["tilt"]
+        w01 = W[:, 0] ** 2 + W[:, 1] ** 2
+        dw01 = 2.0 * (c(W[:, 0]) * dW[:, 0] + c(W[:, 1]) * dW[:, 1])
+        rows = [
+            -dzx / ax,
+            dzx / ax,
+            -dzy / ay,
+            dzy / ay,
+            dfz / self.weight,
+            -dw01 / c((fr * fzs) ** 2) + c(2.0 * w01 / (fr**2 * fzs**3)) * dfzs,
+            -2.0 * c(roll / tilt**2) * droll,
+            -2.0 * c(pitch / tilt**2) * dpitch,
+            -2.0 * c(yaw / yawm**2) * dyaw,
+            dcz[..., 2, :] / 0.02,
+            dcz[..., 1, :] / 0.05,
+            -2.0 * c((Q - self.q_mid) / self.q_half**2) * dQx,
+            -2.0 * c(G / self.effort**2) * dG,
+            -2.0 * c(dQ / self.speed_max**2) * dVx,
+            -2.0 * c(Q[:, YAW] / lyaw**2) * dQx[:, YAW],
+            -dcz[..., 2, :] / 0.05,
+            -2.0 * c(srol / swt**2) * dsrol,
+            -2.0 * c(spit / swt**2) * dspit,
+            dth,
+            -2.0 * c(ratio) * dratio,
+            dQx[:, 3] / 0.2,
+            dQx[:, 10] / 0.2,
+        ]
+        scale = T / p.step_length
+        dcost = 2.0 * scale * np.einsum("k,kj,kjx->x", self.simpson, G, dG)
+        dreg = 2.0 * p.smoothing * scale * np.einsum("k,kj,kjx->x", self.simpson, ddQ, dAx)
+        gf = (dcost + dreg) / self.cost_scale
+        Je, Jend = self._end_of_step_jacobian(Q[-1], dQ[-1], dQx[-1], dVx[-1], imp, dimp)
+        Ji = np.concatenate([r.reshape(-1, N_VAR) for r in rows] + [Jend])
+        return gf, Je, Ji
+
+    def _end_of_step_jacobian(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        dq: np.ndarray,
+        dv: np.ndarray,
+        imp: ImpactMap,
+        dimp: ImpactMapDerivative,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """∂/∂x of `_end_of_step` (``eq``, ``ineq``) given ∂q/∂x, ∂q̇/∂x at the last sample."""
+        p = self.params
+        m, d = self.model, self.data_der
+        sf = self.chain.swing_sole_frame
+        lwa = pin.LOCAL_WORLD_ALIGNED
+        qp = self._q0.copy()
+        qp[7:] = q
+        pin.computeJointJacobians(m, d, qp)
+        R = pin.updateFramePlacement(m, d, sf).rotation
+        J = pin.getFrameJacobian(m, d, sf, lwa)[:, 6:]
+        JL = pin.getFrameJacobian(m, d, sf, pin.LOCAL)[3:, 6:]
+        deq = np.vstack([J[:3] @ dq, pin.Jlog3(R) @ JL @ dq]) / 0.01
+        dJv = np.empty((6, N_Q))  # ∂(J q̇)/∂q_j = ∂J/∂q_j q̇
+        e = np.zeros(20)
+        for j in range(N_Q):
+            e[:] = 0.0
+            e[6 + j] = 1.0
+            pin.computeJointJacobiansTimeVariation(m, d, qp, e)
+            dJv[:, j] = pin.getFrameJacobianTimeVariation(m, d, sf, lwa)[:, 6:] @ v
+        vs = J @ v
+        dvs = dJv @ dq + J @ dv
+        rc = self.corners @ R.T
+        drc = np.cross((J[3:] @ dq).T[None], rc[:, None]).transpose(0, 2, 1)  # (4, 3, 70)
+        wr = np.cross(vs[3:], rc)
+        dwr = np.cross(dvs[3:].T[None], rc[:, None]).transpose(0, 2, 1) + np.cross(
+            vs[3:][None, :, None], drc, axisa=1, axisb=1, axisc=1
+        )
+        v_land = vs[:3] + wr
+        dv_land = dvs[:3][None] + dwr
+        lam = imp.impulse @ v
+        dlam = imp.impulse @ dv
+        dlam[:, :N_Q] += np.einsum("rcj,c->rj", dimp.impulse, v)
+        lz = max(lam[2], 1e-9)
+        dlz = dlam[2] if lam[2] > 1e-9 else np.zeros(N_VAR)
+        fr = (p.friction_use * p.mu) * (1.0 - TIGHTEN["friction"])
+        bx, by = self.half_sole - p.impulse_margin
+        dcx = -dlam[4] / lz + lam[4] / lz**2 * dlz
+        dcy = dlam[3] / lz - lam[3] / lz**2 * dlz
+        l01 = lam[0] ** 2 + lam[1] ** 2
+        dtw = imp.root @ dv
+        dtw[:, :N_Q] += np.einsum("rcj,c->rj", dimp.root, v)
+        cx, cy = imp.corners[:, 0], imp.corners[:, 1]
+        dvz_rel = dtw[2][None] + cy[:, None] * dtw[3][None] - cx[:, None] * dtw[4][None]
+        rows = [
+            -(dvs[2][None] + dwr[:, 2]) / 0.1,
+            -2.0 * np.einsum("ci,cix->cx", v_land, dv_land) / p.landing_speed_max**2,
+            np.array(
+                [
+                    dlam[2] / (self.weight * 0.05),
+                    -2.0 * (lam[0] * dlam[0] + lam[1] * dlam[1]) / (fr * lz) ** 2
+                    + 2.0 * l01 / (fr**2 * lz**3) * dlz,
+                    -dcx / bx,
+                    dcx / bx,
+                    -dcy / by,
+                    dcy / by,
+                ]
+            ),
+            dvz_rel / 0.1,
+        ]
+        return deq, np.concatenate(rows)
+
+
+#: Levi-Civita symbol: (a × b)_i = ε_ibc a_b b_c
+_EPS = np.zeros((3, 3, 3))
+_EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
+_EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
+
+
+def _col(a: np.ndarray) -> np.ndarray:
+    """``a`` with a trailing axis for the variables (broadcasts against a derivative)."""
+    return np.asarray(a)[..., None]
+
+
+def _rotation_derivative(R: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """∂R/∂x (k, 3, 3, nx) from R (k, 3, 3) and the world angular ∂ω/∂x (k, 3, nx):
+    ∂R/∂x_m = [ω_m]× R."""
+    return np.einsum("ibc,kbx,kcj->kijx", _EPS, w, R)
+
+
+def _atan2_d(y, x, dy, dx) -> tuple[np.ndarray, np.ndarray]:
+    """atan2(y, x) and its derivative from those of y and x (trailing variable axis)."""
+    r2 = x * x + y * y
+    return np.arctan2(y, x), (_col(x) * dy - _col(y) * dx) / _col(r2)
+
+
+def _arcsin_neg_d(r, dr) -> tuple[np.ndarray, np.ndarray]:
+    """arcsin(clip(-r, -1, 1)) and its derivative (zero where clipped)."""
+    inside = np.abs(r) < 1.0
+    g = np.where(inside, -1.0 / np.sqrt(np.where(inside, 1.0 - r * r, 1.0)), 0.0)
+    return np.arcsin(np.clip(-r, -1.0, 1.0)), _col(g) * dr

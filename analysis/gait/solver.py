@@ -22,10 +22,15 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
+from ...core.errors import InvalidInput
 from .problem import Evaluation, GaitProblem
 
 #: scale of the variables (rad, and rad for q̇ T): the optimiser sees z = x / X_SCALE
+X_SCALE = np.concatenate([np.full(14, 0.5), np.full(14, 1.0), np.full(42, 0.5)])
+#: step in z of the forward-difference Jacobian (``derivatives="forward"``)
 FD_STEP = 1e-6
+#: how `CachedProgram` gets its Jacobians: `GaitProblem.jacobian`, or forward differences
+DERIVATIVES = ("exact", "forward")
 
 
 @dataclass
@@ -46,7 +51,18 @@ class SolveResult:
 class CachedProgram:
     """The scaled program z -> (f, eq, ineq) with caches and best-feasible tracking."""
 
-    def __init__(self, problem: GaitProblem, x_scale: np.ndarray, feas_tol: float = 1e-6):
+    def __init__(
+        self,
+        problem: GaitProblem,
+        x_scale: np.ndarray,
+        feas_tol: float = 1e-6,
+        derivatives: str = "forward",
+    ):
+        if derivatives not in DERIVATIVES:
+            raise InvalidInput(
+                f"derivatives={derivatives!r} unknown: valid {', '.join(DERIVATIVES)}"
+            )
+        self.derivatives = derivatives
         self.p = problem
         self.scale = np.asarray(x_scale, float)
         self.feas_tol = feas_tol
@@ -78,21 +94,30 @@ class CachedProgram:
         if J is None:
             if len(self._jac) > 8:
                 self._jac.clear()
-            e0 = self.value(z)
-            n = z.size
-            gf = np.empty(n)
-            Je = np.empty((e0.eq.size, n))
-            Ji = np.empty((e0.ineq.size, n))
-            Z = np.tile(z, (n, 1))
-            Z[np.arange(n), np.arange(n)] += FD_STEP  # row i: z with its entry i stepped
-            for i, e in enumerate(self.p.evaluate_many(Z * self.scale)):
-                gf[i] = (e.f - e0.f) / FD_STEP
-                Je[:, i] = (e.eq - e0.eq) / FD_STEP
-                Ji[:, i] = (e.ineq - e0.ineq) / FD_STEP
+            if self.derivatives == "exact":
+                gf, Je, Ji = self.p.jacobian(z * self.scale)
+                J = (gf * self.scale, Je * self.scale, Ji * self.scale)
+            else:
+                J = self._forward_difference(z)
             self.n_jac += 1
-            J = (gf, Je, Ji)
             self._jac[key] = J
         return J
+
+    def _forward_difference(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One-sided differences with step `FD_STEP` in z, the 70 stepped iterates evaluated
+        as one batch (`GaitProblem.evaluate_many`)."""
+        e0 = self.value(z)
+        n = z.size
+        gf = np.empty(n)
+        Je = np.empty((e0.eq.size, n))
+        Ji = np.empty((e0.ineq.size, n))
+        Z = np.tile(z, (n, 1))
+        Z[np.arange(n), np.arange(n)] += FD_STEP  # row i: z with its entry i stepped
+        for i, e in enumerate(self.p.evaluate_many(Z * self.scale)):
+            gf[i] = (e.f - e0.f) / FD_STEP
+            Je[:, i] = (e.eq - e0.eq) / FD_STEP
+            Ji[:, i] = (e.ineq - e0.ineq) / FD_STEP
+        return gf, Je, Ji
 
 
 def solve(
@@ -101,10 +126,12 @@ def solve(
     maxiter: int = 400,
     ftol: float = 1e-10,
     progress: Callable[[int, float, float], None] | None = None,
+    derivatives: str = "exact",
 ) -> SolveResult:
-    """SLSQP from ``x0``; returns the best feasible iterate (or the last one if none was)."""
-    scale = np.concatenate([np.full(14, 0.5), np.full(14, 1.0), np.full(42, 0.5)])
-    prog = CachedProgram(problem, scale)
+    """SLSQP from ``x0``; returns the best feasible iterate (or the last one if none was).
+    ``derivatives``: "exact" (`GaitProblem.jacobian`) or "forward" (differences)."""
+    prog = CachedProgram(problem, X_SCALE, derivatives=derivatives)
+    scale = X_SCALE
     lo, hi = problem.bounds
     z0 = np.clip(np.asarray(x0, float), lo, hi) / scale
     bounds = list(zip(lo / scale, hi / scale, strict=True))
