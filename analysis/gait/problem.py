@@ -373,10 +373,11 @@ class GaitProblem:
         for r in range(3):
             D[4 + r, :, (2 + r) * N_Q : (3 + r) * N_Q] = eye
         Q, dQ, ddQ = self.phi[0] @ B, self.phi[1] @ B / T, self.phi[2] @ B / (T * T)
-        dQx = np.einsum("kr,rjx->kjx", self.phi[0], D)
-        dVx = np.einsum("kr,rjx->kjx", self.phi[1], D) / T
-        dAx = np.einsum("kr,rjx->kjx", self.phi[2], D) / (T * T)
         n = Q.shape[0]
+        Df = D.reshape(7, -1)
+        dQx = (self.phi[0] @ Df).reshape(n, N_Q, N_VAR)
+        dVx = (self.phi[1] @ Df).reshape(n, N_Q, N_VAR) / T
+        dAx = (self.phi[2] @ Df).reshape(n, N_Q, N_VAR) / (T * T)
         m, d = self.model, self.data_der
         tf, sf = self.chain.torso_frame, self.chain.swing_sole_frame
         lwa = pin.LOCAL_WORLD_ALIGNED
@@ -415,7 +416,8 @@ class GaitProblem:
         tilt = p.torso_tilt_max - TIGHTEN["tilt"]
         yawm = p.torso_yaw_max - TIGHTEN["tilt"]
         swt = p.swing_tilt_max - TIGHTEN["tilt"]
-        dcz = dPs[1:-1, None] + np.einsum("kijx,cj->kcix", dRs[1:-1], self.corners)
+        # corners c of the interior samples: ∂(P + R r_c)/∂x, (n-2, 4, 3, 70)
+        dcz = dPs[1:-1, None] + np.moveaxis(dRs[1:-1].transpose(0, 1, 3, 2) @ self.corners.T, 3, 1)
         th_rate = self.direction * (dQ @ THETA_WEIGHTS)
         dth = self.direction * np.einsum("j,kjx->kx", THETA_WEIGHTS, dVx)
         slope = p.phase_slope_max - TIGHTEN["slope"]
@@ -531,12 +533,6 @@ class GaitProblem:
         return deq, np.concatenate(rows)
 
 
-#: Levi-Civita symbol: (a × b)_i = ε_ibc a_b b_c
-_EPS = np.zeros((3, 3, 3))
-_EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
-_EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
-
-
 def _col(a: np.ndarray) -> np.ndarray:
     """``a`` with a trailing axis for the variables (broadcasts against a derivative)."""
     return np.asarray(a)[..., None]
@@ -544,8 +540,13 @@ def _col(a: np.ndarray) -> np.ndarray:
 
 def _rotation_derivative(R: np.ndarray, w: np.ndarray) -> np.ndarray:
     """∂R/∂x (k, 3, 3, nx) from R (k, 3, 3) and the world angular ∂ω/∂x (k, 3, nx):
-    ∂R/∂x_m = [ω_m]× R."""
-    return np.einsum("ibc,kbx,kcj->kijx", _EPS, w, R)
+    ∂R/∂x_m = [ω_m]× R, column j of it ω_m × R[:, j]."""
+    a, b = w[:, :, None, :], R[:, :, :, None]
+    out = np.empty((*R.shape, w.shape[-1]))
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
 
 
 def _atan2_d(y, x, dy, dx) -> tuple[np.ndarray, np.ndarray]:
