@@ -1,10 +1,12 @@
 """The reference gait: the optimiser's evaluations and the `ReferenceGait` calls a controller
 tick makes.
 
-``python -m benchmarks.run -k gait`` times the pieces. The from-scratch design (minutes, not
-microseconds) is timed once by ``python -m benchmarks.bench_gait --design [--jobs N]``, which
-prints its wall time and how far the result is from the shipped gait (tolerance `REPRO_Q`,
-`REPRO_COST`).
+``python -m benchmarks.run -k gait`` times the pieces. The from-scratch design (seconds, not
+microseconds) is timed once by ``python -m benchmarks.bench_gait --design [--jobs N]
+[--derivatives exact|forward|both]``, which prints its wall and CPU time and how far the result
+is from the shipped gait (tolerance `REPRO_Q`, `REPRO_COST`); ``both`` runs the design with
+forward-difference Jacobians (the design before issue 14) and with exact ones in the same
+process and also prints how far the two results are apart.
 """
 
 from __future__ import annotations
@@ -41,7 +43,10 @@ def cases():
     z = x / scale
 
     def jac():
-        CachedProgram(pr, scale).jacobian(z)
+        CachedProgram(pr, scale, derivatives="forward").jacobian(z)
+
+    def jac_exact():
+        CachedProgram(pr, scale, derivatives="exact").jacobian(z)
 
     th = 0.4 * g.theta_i + 0.6 * g.theta_f
     ths = np.linspace(g.theta_i, g.theta_f, 1000)
@@ -59,6 +64,7 @@ def cases():
         50,
     )
     yield "gait: forward-difference Jacobian (70 + 1 evaluations)", jac, 2
+    yield "gait: exact Jacobian (RNEA derivatives, impact-map derivative)", jac_exact, 10
     yield "gait: impact map in paper coordinates", lambda: impact_map_paper(pr.chain, x[:14]), 200
     yield "gait: h_d(θ) scalar, new θ", h_fresh, 5000
     yield "gait: path(θ) -> (h, h', h'') scalar", lambda: g.path(th), 5000
@@ -74,25 +80,30 @@ def cases():
     yield "gait: dense re-check (1201 samples, impact)", lambda: evaluate(g), 1
 
 
-def design_once(jobs: int, starts: int) -> int:
+def design_once(jobs: int, starts: int, derivatives: str = "exact"):
+    """One design from scratch: prints its figures, returns (ok, gait)."""
     from stridelab.analysis.gait.design import compare, design
     from stridelab.analysis.gait.params import GaitParams
     from stridelab.controllers.reference_gait import ReferenceGait
 
     shipped = ReferenceGait.load()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     g = design(
         GaitParams(**shipped.params),
         shipped.robot,
         starts=starts,
         seed=int(shipped.design.get("seed", 0)),
         jobs=jobs,
+        derivatives=derivatives,
     )
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     d = compare(g, shipped)
+    cpu_note = "" if jobs == 1 else " in this process; the starts ran in workers"
     print(
-        f"gait design from scratch: {wall:.1f} s wall ({starts} starts, {jobs} job(s)); "
-        f"start costs {', '.join(f'{c:.3f}' for c in g.design['start_costs'])}"
+        f"gait design from scratch, {derivatives} Jacobians: {wall:.1f} s wall, "
+        f"{cpu:.1f} s CPU{cpu_note} ({starts} starts, {jobs} job(s)); "
+        f"start costs {', '.join(f'{c:.3f}' for c in g.design['start_costs'])}, "
+        f"iterations {g.design['start_iterations']}, chosen start {g.design['chosen_start']}"
     )
     print(
         f"vs shipped: max |dq| {d['max_q']:.2e} rad, max |d(dq)| {d['max_dq']:.2e} rad/s, "
@@ -105,7 +116,7 @@ def design_once(jobs: int, starts: int) -> int:
         if ok
         else f"NOT REPRODUCED within {REPRO_Q:g} rad / {REPRO_COST:g} relative cost / 300 s"
     )
-    return 0 if ok else 1
+    return ok, g
 
 
 if __name__ == "__main__":
@@ -113,9 +124,21 @@ if __name__ == "__main__":
     ap.add_argument("--design", action="store_true", help="time one design from scratch")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--starts", type=int, default=4)
+    ap.add_argument("--derivatives", choices=["exact", "forward", "both"], default="exact")
     a = ap.parse_args()
     if a.design:
-        raise SystemExit(design_once(a.jobs, a.starts))
+        if a.derivatives != "both":
+            raise SystemExit(0 if design_once(a.jobs, a.starts, a.derivatives)[0] else 1)
+        from stridelab.analysis.gait.design import compare
+
+        ok_f, g_f = design_once(a.jobs, a.starts, "forward")
+        ok_e, g_e = design_once(a.jobs, a.starts, "exact")
+        d = compare(g_e, g_f)
+        print(
+            f"exact vs forward-difference design: max |dq| {d['max_q']:.2e} rad, "
+            f"max |d(dq)| {d['max_dq']:.2e} rad/s, cost rel {d['cost_rel']:.2e}"
+        )
+        raise SystemExit(0 if ok_f and ok_e else 1)
     from benchmarks.run import main
 
     raise SystemExit(main(["-k", "gait"]))

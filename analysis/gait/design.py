@@ -1,12 +1,12 @@
 """Design the reference gait (issue 7): multi-start SLSQP on `gait/problem.py`, dense re-check.
 
-`design` builds the program for `GaitParams`, runs SLSQP (`gait/solver.py`) from ``starts``
-hand-shaped starting points (`gait/start.py`; start 0 nominal, the others drawn with ``seed``),
-keeps the cheapest start whose dense re-check (`gait/check.py`, 1201 samples, independent of the
-transcription) meets every threshold, and returns it as a `ReferenceGait` carrying the design
-parameters, the robot, the variables, the metrics and a record of the run (cost of every
-start, iterations, wall time). When no start passes the dense re-check, the best one is
-re-solved with twice the samples before giving up (`SolverFailure`).
+`design` builds the program for `GaitParams`, runs SLSQP (`gait/solver.py`, exact Jacobians)
+from ``starts`` hand-shaped starting points (`gait/start.py`; start 0 nominal, the others drawn
+with ``seed``), keeps the cheapest start whose dense re-check (`gait/check.py`, 1201 samples,
+independent of the transcription) meets every threshold, and returns it as a `ReferenceGait`
+carrying the design parameters, the robot, the variables, the metrics and a record of the run
+(cost of every start, iterations, wall time). When no start passes the dense re-check, the best
+one is re-solved with twice the samples before giving up (`SolverFailure`).
 
 Starts are independent and deterministic, so ``jobs > 1`` (processes) gives the same gait as
 ``jobs = 1``, only sooner.
@@ -26,12 +26,13 @@ from ...core.robot import RobotParams
 from .check import evaluate as dense_check
 from .params import GaitParams
 from .problem import GaitProblem
-from .solver import SolveResult, solve
+from .solver import DERIVATIVES, SolveResult, solve
 from .start import shapes, starting_point
 
 #: the physical cost is divided by this (N² m s) so the optimiser sees O(1)
 COST_SCALE = 1e3
 MAX_STARTS = 32
+_JACOBIANS = {"exact": "exact", "forward": "forward-difference"}
 
 #: progress callback: (event, start index, iteration, cost, violation); event is "iter",
 #: "done" (a start finished: iteration = its iterations) or "refine"
@@ -53,6 +54,7 @@ def _run_start(
     starts: int,
     progress: Progress | None,
     maxiter: int,
+    derivatives: str = "exact",
 ) -> StartOutcome:
     p = GaitParams.from_dict(params)
     problem = GaitProblem(p, RobotParams.from_dict(robot), cost_scale=COST_SCALE)
@@ -64,14 +66,15 @@ def _run_start(
         def cb(it: int, cost: float, viol: float) -> None:
             progress("iter", index, it, cost, viol)
 
-    r = solve(problem, x0, maxiter=maxiter, progress=cb)
+    r = solve(problem, x0, maxiter=maxiter, progress=cb, derivatives=derivatives)
     return StartOutcome(index, shape.__dict__, r)
 
 
 def start_point(point: dict) -> StartOutcome:
     """One start of the design as a sweep point (`analysis.sweep`): ``params``, ``robot``
-    (dicts), ``index``, ``seed``, ``starts``, ``maxiter``. Its iterations are not reported
-    while it runs (workers are other processes); the sweep reports each start as it ends."""
+    (dicts), ``index``, ``seed``, ``starts``, ``maxiter`` and optionally ``derivatives``. Its
+    iterations are not reported while it runs (workers are other processes); the sweep
+    reports each start as it ends."""
     return _run_start(
         point["params"],
         point["robot"],
@@ -80,6 +83,7 @@ def start_point(point: dict) -> StartOutcome:
         point["starts"],
         None,
         point["maxiter"],
+        point.get("derivatives", "exact"),
     )
 
 
@@ -103,9 +107,12 @@ def design(
     jobs: int = 1,
     maxiter: int = 400,
     progress: Progress | None = None,
+    derivatives: str = "exact",
 ) -> ReferenceGait:
     """Design the gait; see the module docstring. Raises `SolverFailure` when no start
-    meets every constraint on the dense re-check."""
+    meets every constraint on the dense re-check. ``derivatives``: the optimiser's
+    Jacobians, "exact" (`GaitProblem.jacobian`) or "forward" (forward differences, the
+    design before issue 14; kept for comparison)."""
     p = GaitParams() if params is None else params
     r = RobotParams() if robot is None else robot
     if not (isinstance(starts, int) and 1 <= starts <= MAX_STARTS):
@@ -114,17 +121,19 @@ def design(
         raise InvalidInput(f"jobs={jobs!r} out of range: valid 1..64")
     if not (isinstance(seed, int) and seed >= 0):
         raise InvalidInput(f"seed={seed!r} out of range: valid integers >= 0")
+    if derivatives not in DERIVATIVES:
+        raise InvalidInput(f"derivatives={derivatives!r} unknown: valid {', '.join(DERIVATIVES)}")
     t0 = time.perf_counter()
     pd, rd = p.to_dict(), r.to_dict()
     outcomes: list[StartOutcome] = []
     if jobs == 1 or starts == 1:
         for i in range(starts):
-            o = _run_start(pd, rd, i, seed, starts, progress, maxiter)
+            o = _run_start(pd, rd, i, seed, starts, progress, maxiter, derivatives)
             outcomes.append(o)
             if progress is not None:
                 progress("done", i, o.result.iterations, o.result.cost, o.result.violation)
     else:
-        outcomes = _parallel(pd, rd, seed, starts, jobs, maxiter, progress)
+        outcomes = _parallel(pd, rd, seed, starts, jobs, maxiter, progress, derivatives)
     problem = GaitProblem(p, r, cost_scale=COST_SCALE)
     ranked = sorted(outcomes, key=lambda o: (not o.result.feasible, o.result.objective))
     chosen, gait, metrics, refined = None, None, None, False
@@ -143,7 +152,7 @@ def design(
         if progress is not None:
             progress("refine", best.index, 0, best.result.cost, best.result.violation)
         fine = GaitProblem(replace(p, samples=min(2 * p.samples, 60)), r, cost_scale=COST_SCALE)
-        rr = solve(fine, best.result.x, maxiter=maxiter)
+        rr = solve(fine, best.result.x, maxiter=maxiter, derivatives=derivatives)
         if rr.feasible:
             g = gait_from_x(problem, rr.x)
             m = dense_check(g)
@@ -166,7 +175,7 @@ def design(
         for o in sorted(outcomes, key=lambda o: o.index)
     ]
     gait.design = {
-        "solver": "scipy SLSQP, forward-difference Jacobians, best feasible iterate",
+        "solver": f"scipy SLSQP, {_JACOBIANS[derivatives]} Jacobians, best feasible iterate",
         "starts": starts,
         "seed": seed,
         "chosen_start": chosen.index,
@@ -204,7 +213,7 @@ def _versions() -> dict:
     }
 
 
-def _parallel(pd, rd, seed, starts, jobs, maxiter, progress) -> list[StartOutcome]:
+def _parallel(pd, rd, seed, starts, jobs, maxiter, progress, derivatives) -> list[StartOutcome]:
     """The starts on ``jobs`` local Dask workers (`analysis.sweep.run_sweep`)."""
     from ..sweep import run_sweep
 
@@ -225,6 +234,7 @@ def _parallel(pd, rd, seed, starts, jobs, maxiter, progress) -> list[StartOutcom
                 "seed": seed,
                 "starts": starts,
                 "maxiter": maxiter,
+                "derivatives": derivatives,
             }
             for i in range(starts)
         ],

@@ -1,16 +1,19 @@
 """SLSQP on the gait program: scaled variables, cached values and Jacobians, best feasible
 iterate kept.
 
-docs/design.md's measured recipe. The program has 70 variables, ~1200 sampled inequalities and 6
-equalities; its functions are one sweep of RNEA and kinematics over the samples (< 1 ms), so
-forward-difference Jacobians (70 sweeps) are affordable; the 70 stepped iterates go through
-`GaitProblem.evaluate_many` together (numpy's work done once for all of them, the same numbers
-as 70 separate evaluations). Values and Jacobians are cached
-separately by the exact bytes of the iterate: SLSQP asks for the cost, the constraints and
-their Jacobians at the same point through separate callbacks, and its line search must not pay
-for Jacobians. Every evaluation that meets the constraints (to ``feas_tol`` in the scaled
-units) competes for "best feasible": SLSQP can end on a slightly infeasible or worse iterate
-than one it has visited.
+docs/design.md's measured recipe. The program has 70 variables, ~2140 sampled inequalities and 6
+equalities; its functions are one sweep of RNEA and kinematics over the samples (~1 ms). The
+Jacobians are exact (`GaitProblem.jacobian`: one sweep of RNEA derivatives and frame Jacobians,
+~5 ms, where forward differences cost 70 sweeps, ~35 ms, and carry a truncation error of up to
+1e-3 on entries of ~700); ``derivatives="forward"`` keeps the forward differences, their 70
+stepped iterates evaluated as one batch (`GaitProblem.evaluate_many`: numpy's work done once,
+the same numbers as 70 separate evaluations). Values and Jacobians are cached separately by
+the exact bytes of the iterate: SLSQP asks for the cost, the constraints and their Jacobians
+at the same point through separate callbacks, and its line search must not pay for
+Jacobians. Every evaluation that meets the constraints (to ``feas_tol`` in the scaled units)
+competes for "best feasible": SLSQP can end on a slightly infeasible or worse iterate than one
+it has visited. With exact Jacobians SLSQP's own QP step (2150 constraints) is ~80 % of a
+start's time.
 """
 
 from __future__ import annotations
