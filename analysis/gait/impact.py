@@ -76,6 +76,13 @@ def impact_map_paper(chain: StanceChain, q: np.ndarray, data: pin.Data | None = 
     return ImpactMap(np.array(q, float), joint, E_MATRIX @ joint, vplus[:6], lam, corners)
 
 
+def model_without_gravity(model: pin.Model) -> tuple[pin.Model, pin.Data]:
+    """A copy of ``model`` with zero gravity, and its data."""
+    m0 = pin.Model(model)
+    m0.gravity = pin.Motion.Zero()
+    return m0, m0.createData()
+
+
 @dataclass(frozen=True)
 class ImpactMapDerivative:
     """∂/∂q_j of the `ImpactMap` matrices at ``q``, the direction j on the last axis:
@@ -92,7 +99,7 @@ def impact_map_derivative(
     chain: StanceChain,
     q: np.ndarray,
     data: pin.Data | None = None,
-    model_no_gravity: pin.Model | None = None,
+    no_gravity: tuple[pin.Model, pin.Data] | None = None,
 ) -> ImpactMapDerivative:
     """Exact derivatives of `impact_map_paper`'s matrices with respect to the configuration.
 
@@ -102,15 +109,13 @@ def impact_map_derivative(
         dX = M⁻¹ (dJᵀ - dM X),   dG = dJ X + J dX,   dL = -G⁻¹ (dJ_q + dG L),   dV = dX L + X dL.
 
     dM = ∂(M e_i)/∂q column by column, from `pin.computeRNEADerivatives` at v = 0, a = e_i on
-    a gravity-free copy of the model (RNEA there is M(q) a); dJ = ∂J/∂q_j from
+    a gravity-free copy of the model (RNEA there is M(q) a; ``no_gravity``: that copy and its
+    data, made here when not given); dJ = ∂J/∂q_j from
     `pin.getFrameJacobianTimeVariation` with the velocity e_j (J̇ = Σ_j ∂J/∂q_j q̇_j).
     """
     m = chain.model
     d = m.createData() if data is None else data
-    if model_no_gravity is None:
-        model_no_gravity = pin.Model(m)
-        model_no_gravity.gravity = pin.Motion.Zero()
-    d0 = model_no_gravity.createData()
+    m0, d0 = model_without_gravity(m) if no_gravity is None else no_gravity
     nv = m.nv
     qp = chain.pin_configuration(q)
     sf = chain.swing_sole_frame
@@ -127,7 +132,7 @@ def impact_map_derivative(
     for i in range(nv):
         e = np.zeros(nv)
         e[i] = 1.0
-        dtau_dq = pin.computeRNEADerivatives(model_no_gravity, d0, qp, zero, e)[0]
+        dtau_dq = pin.computeRNEADerivatives(m0, d0, qp, zero, e)[0]
         dM[:, :, i] = dtau_dq[:, 6:].T
     dJ = np.empty((14, 6, nv))
     for j in range(14):

@@ -33,7 +33,13 @@ import pinocchio as pin
 
 from ...core.robot import RobotParams
 from ...core.stance import E_MATRIX, THETA_WEIGHTS, StanceChain
-from .impact import ImpactMap, ImpactMapDerivative, impact_map_derivative, impact_map_paper
+from .impact import (
+    ImpactMap,
+    ImpactMapDerivative,
+    impact_map_derivative,
+    impact_map_paper,
+    model_without_gravity,
+)
 from .params import GaitParams
 
 N_Q = 14
@@ -138,8 +144,7 @@ class GaitProblem:
         self._q0 = np.concatenate([pin.SE3ToXYZQUAT(pin.SE3.Identity()), np.zeros(N_Q)])
         self._zero6 = np.zeros(6)
         self._impact_cache: dict[bytes, ImpactMap] = {}
-        self._model_no_gravity = pin.Model(self.model)
-        self._model_no_gravity.gravity = pin.Motion.Zero()
+        self._no_gravity = model_without_gravity(self.model)
         self.data_der = self.model.createData()
         self.direction = self._forward_theta_sign()
         lo_x = np.concatenate([self.q_lo, np.full(N_Q, -10.0 * self.T), np.tile(self.q_lo, 3)])
@@ -362,7 +367,7 @@ class GaitProblem:
         x = np.asarray(x, float)
         q_f, v_x, _ = self.split(x)
         B, imp = self.conditions(x)
-        dimp = impact_map_derivative(self.chain, q_f, self.data_der, self._model_no_gravity)
+        dimp = impact_map_derivative(self.chain, q_f, self.data_der, self._no_gravity)
         eye = np.eye(N_Q)
         D = np.zeros((7, N_Q, N_VAR))  # ∂B[r, :]/∂x
         D[0, :, :N_Q] = E_MATRIX
