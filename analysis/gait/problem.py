@@ -22,6 +22,10 @@ part, cone and centre of pressure, the released sole's four corners moving up.
 
 The optimiser's margins are a little tighter than the acceptance thresholds (`TIGHTEN`) so that
 the dense re-check (`gait/check.py`) between samples still meets the thresholds.
+
+`GaitProblem.jacobian` gives the exact derivatives of the objective and of every constraint
+(the chain rule of `evaluate_many`'s formulas; `tests/test_gait_derivatives.py` checks them
+against finite differences of `evaluate_many`).
 """
 
 from __future__ import annotations
