@@ -103,7 +103,9 @@ def design_once(jobs: int, starts: int, derivatives: str = "exact"):
         f"gait design from scratch, {derivatives} Jacobians: {wall:.1f} s wall, "
         f"{cpu:.1f} s CPU{cpu_note} ({starts} starts, {jobs} job(s)); "
         f"start costs {', '.join(f'{c:.3f}' for c in g.design['start_costs'])}, "
-        f"iterations {g.design['start_iterations']}, chosen start {g.design['chosen_start']}"
+        f"iterations {g.design['start_iterations']}, chosen start {g.design['chosen_start']}, "
+        f"max |dq| of each start to it "
+        f"{', '.join(f'{v:.1e}' for v in g.design['start_max_dq_to_chosen'])} rad"
     )
     print(
         f"vs shipped: max |dq| {d['max_q']:.2e} rad, max |d(dq)| {d['max_dq']:.2e} rad/s, "
