@@ -131,7 +131,17 @@ def test_impact_map_derivative_is_second_order_consistent(problem):
 
 
 def test_unknown_derivatives_name_the_options(problem):
+    """A bad ``derivatives`` is one line naming the valid ones."""
     from stridelab.core.errors import InvalidInput
 
     with pytest.raises(InvalidInput, match="valid exact, forward"):
         CachedProgram(problem[0], X_SCALE, derivatives="complex")
+
+
+def test_design_rejects_unknown_derivatives():
+    """`design` checks ``derivatives`` before any work, one line naming the valid ones."""
+    from stridelab.analysis.gait.design import design
+    from stridelab.core.errors import InvalidInput
+
+    with pytest.raises(InvalidInput, match="valid exact, forward"):
+        design(derivatives="central")
