@@ -52,7 +52,10 @@ class SolveResult:
 
 
 class CachedProgram:
-    """The scaled program z -> (f, eq, ineq) with caches and best-feasible tracking."""
+    """The scaled program z -> (f, eq, ineq) with caches and best-feasible tracking.
+
+    ``derivatives``: "exact" (what `solve` uses) or "forward"; the default stays "forward",
+    the Jacobian `tests/test_perf_out_gait.py` pins bit for bit to one-at-a-time differences."""
 
     def __init__(
         self,
