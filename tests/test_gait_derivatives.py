@@ -86,13 +86,35 @@ def test_exact_jacobian_matches_extrapolated_central_differences_anywhere(
     ~1e-12 relative; rounding noise / h, ~4e-8 on the impact map's rows; tolerance 1e-7
     (measured: at most 6e-9 on entries up to ~700). (Plain central
     differences of step 1e-5 are off by h^2 f'''/6: up to 8e-6 on the ZMP rows, whose third
-    derivative is large.)"""
+    derivative is large.) The landing orientation's rows (log3 of the swing sole's rotation, /
+    0.01) also carry Pinocchio's own inconsistency between ``Jlog3`` and the derivative of its
+    ``log3``: up to 3e-9 relative at rotation angles of 1.5e-4 to 2e-4 rad (one of its small-
+    angle branches; measured on 400 random rotations from 1e-6 to 0.1 rad, below 1e-13 outside
+    that band), so there the tolerance adds 5e-9 of the row's largest entry (hypothesis found a
+    start at 1.5e-4 rad: 2.0e-7 on entries of 100). Entries whose function has a kink of
+    max/clip within the step (the two central differences disagree beyond their O(h^2)
+    truncation; the exact Jacobian takes the branch in use) are left out, and must be under 1 %
+    of the Jacobian: at the shipped optimum, where there are none within 1e-3,
+    `test_exact_jacobian_errors_of_central_differences_fall_as_h_squared` checks all."""
     pr, _ = problem
     x = starting_point(pr.chain, pr.params, shapes(4, 0)[start])
     x = x + size * np.random.default_rng(seed).uniform(-1.0, 1.0, N_VAR)
     x = np.clip(x, *pr.bounds)
     exact = _stacked(pr.jacobian(x))
-    richardson = (4.0 * _central(pr, x, 5e-5) - _central(pr, x, 1e-4)) / 3.0
+    c1, c2 = _central(pr, x, 1e-4), _central(pr, x, 5e-5)
+    richardson = (4.0 * c2 - c1) / 3.0
+    # a max/clip kink within the step: the two differences disagree at O(1) there, where
+    # smooth entries agree to their O(h^2) truncation (below 1e-5 of the entry)
+    kink = np.abs(c1 - c2) > 1e-6 + 1e-5 * np.abs(c2)
+    assert kink.mean() < 0.01  # a few constraints' samples, not the program
+    exact[kink] = richardson[kink] = 0.0
+    rot = slice(4, 7)  # rows [f, eq[0:3] (position), eq[3:6] (log3 of the rotation), ineq]
+    # Jlog3's error (3e-9 on entries of ~1) reaches a row through the sole's whole Jacobian:
+    # it is relative to the row's largest entries, not to each entry
+    for r in range(rot.start, rot.stop):
+        tol = 1e-7 + 5e-9 * np.abs(richardson[r]).max()
+        np.testing.assert_allclose(exact[r], richardson[r], rtol=0, atol=tol)
+    exact[rot] = richardson[rot] = 0.0
     np.testing.assert_allclose(exact, richardson, rtol=0, atol=1e-7)
 
 

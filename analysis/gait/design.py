@@ -214,7 +214,7 @@ def _versions() -> dict:
 
 
 def _parallel(pd, rd, seed, starts, jobs, maxiter, progress, derivatives) -> list[StartOutcome]:
-    """The starts on ``jobs`` local Dask workers (`analysis.sweep.run_sweep`)."""
+    """The starts on ``jobs`` local worker processes (`analysis.sweep.run_sweep`)."""
     from ..sweep import run_sweep
 
     def keep(r: dict) -> None:
