@@ -38,7 +38,7 @@ def test_a_batch_evaluates_each_row_as_alone(problem):
 def test_jacobian_is_the_one_at_a_time_forward_difference(problem):
     pr, g = problem
     z = np.asarray(g.variables) / SCALE
-    gf, Je, Ji = CachedProgram(pr, SCALE).jacobian(z)
+    gf, Je, Ji = CachedProgram(pr, SCALE, derivatives="forward").jacobian(z)
     e0 = pr.evaluate(z * SCALE)
     for i in (0, 13, 14, 27, 28, 69):  # q_f (through the impact map), q̇_f T, via-points
         zi = z.copy()

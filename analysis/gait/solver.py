@@ -54,15 +54,15 @@ class SolveResult:
 class CachedProgram:
     """The scaled program z -> (f, eq, ineq) with caches and best-feasible tracking.
 
-    ``derivatives``: "exact" (what `solve` uses) or "forward"; the default stays "forward",
-    the Jacobian `tests/test_perf_out_gait.py` pins bit for bit to one-at-a-time differences."""
+    ``derivatives``: "exact" (`GaitProblem.jacobian`, the default and what `solve` uses) or
+    "forward" (one-at-a-time forward differences of step `FD_STEP` in z)."""
 
     def __init__(
         self,
         problem: GaitProblem,
         x_scale: np.ndarray,
         feas_tol: float = 1e-6,
-        derivatives: str = "forward",
+        derivatives: str = "exact",
     ):
         if derivatives not in DERIVATIVES:
             raise InvalidInput(
