@@ -164,9 +164,13 @@ class RestrictedPoincareMap:
         integrated only where its sign is not known already: regula-falsi steps find an
         instant r within about w/16 of the crossing (w: `BRACKET` grid steps), and g > 0 at
         r - w, g <= 0 at r + w (both integrated, both well clear of the round-off about the
-        crossing) decide every midpoint outside (r - w, r + w), as g (the swing sole's
-        height, θ* - θ) is monotone over one 1 ms step: about 14 integrations instead of 41.
-        Should a check fail, every midpoint is integrated, as before."""
+        crossing) decide every midpoint outside (r - w, r + w): about 14 integrations
+        instead of 41. That relies on g (the swing sole's height, θ* - θ) being monotone
+        over the one RK4 step ``h`` that holds the event, which is not checked: the sole is
+        descending and θ rising through it (at 1 ms a step is 0.1 % of a gait step). Where
+        the regula falsi does not settle, or a check at r ± w fails, every midpoint is
+        integrated, as before; a g that turned back within the step but outside (r - w,
+        r + w) would not be caught."""
         h = self.h
         cache = {h: y_end}
 

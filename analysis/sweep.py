@@ -40,12 +40,14 @@ not yet in the results file and returns one record per point, in point order:
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import numbers
 import os
 import signal
 import sys
+import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
@@ -230,18 +232,19 @@ def run_sweep(
     def keep(point_c: str, res: dict) -> None:
         nonlocal finished
         rec = {"key": k, "point": json.loads(point_c), **res}
-        if path is not None:
-            append_record(path, rec)
-        if claims is not None:
-            claims.release(claim_name(point_c))
-        if point_c in done:  # computed here and elsewhere both (a claim race): kept once
-            return
-        done[point_c] = rec
-        if on_record is not None:
-            on_record(rec)
-        finished += 1
-        if progress:
-            progress(finished, total)
+        with _interrupt_deferred():  # the file, the count and on_record agree on Ctrl-C
+            if path is not None:
+                append_record(path, rec)
+            if claims is not None:
+                claims.release(claim_name(point_c))
+            if point_c in done:  # computed here and elsewhere both (a claim race): kept once
+                return
+            done[point_c] = rec
+            if on_record is not None:
+                on_record(rec)
+            finished += 1
+            if progress:
+                progress(finished, total)
 
     def in_process(pcs: list[str]) -> None:
         for pc in pcs:
@@ -269,10 +272,10 @@ def run_sweep(
         elif todo and scheduler is None:
             with _LocalPool(fn, jobs or os.cpu_count() or 1, label) as pool:
 
-                def on_pool(pcs: list[str]) -> None:
-                    ours = [pc for pc in pcs if pc not in done and mine(pc)]
-                    if ours:
-                        pool.run(ours, keep, retries)
+                def on_pool(pcs: list[str]) -> None:  # each claimed as it is sent
+                    todo_here = [pc for pc in pcs if pc not in done]
+                    if todo_here:
+                        pool.run(todo_here, keep, retries, lambda pc: pc not in done and mine(pc))
 
                 _share(todo, on_pool, done, refresh, claims is not None)
         elif todo:
@@ -409,6 +412,31 @@ def _pool_worker(conn, fn: Callable[[dict], Any]) -> None:
             conn.send({"error": f"{type(e).__name__}: {e}"})
 
 
+@contextlib.contextmanager
+def _interrupt_deferred():
+    """Hold Ctrl-C (SIGINT, blocked in the main thread where the system can) while a finished
+    point is written and counted: it is raised right after, so that a record in the file is
+    always one the interruption's count and ``on_record`` have seen."""
+    block = hasattr(signal, "pthread_sigmask") and (
+        threading.current_thread() is threading.main_thread()
+    )
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if block else None
+    try:
+        yield
+    finally:
+        if block:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _received(conn) -> dict | None:
+    """A worker's record (``result`` or ``error``) if one is waiting on ``conn``, else None
+    (nothing sent, or the pipe closed: the worker ended)."""
+    try:
+        return conn.recv() if conn.poll() else None
+    except (EOFError, OSError):
+        return None
+
+
 def _death(code: int | None) -> str:
     if code is not None and code < 0:
         try:
@@ -474,58 +502,91 @@ class _LocalPool:
             'its code under `if __name__ == "__main__":`, and fn must be importable'
         )
 
-    def run(self, todo: list[str], keep: Callable[[str, dict], None], retries: int) -> None:
+    def _drop(self, w) -> None:
+        """Forget a worker that has ended (its process joined, its pipe closed)."""
+        w[0].join()
+        w[1].close()
+        self.workers.remove(w)
+
+    def _fresh(self):
+        w = self._start()
+        self._ready(w)
+        return w
+
+    def run(
+        self,
+        todo: list[str],
+        keep: Callable[[str, dict], None],
+        retries: int,
+        take: Callable[[str], bool] = lambda pc: True,
+    ) -> None:
+        """Compute ``todo``'s points; ``take(pc)`` is asked just before a point is sent to a
+        worker (False: another process computes it, or has: skipped), so that processes
+        sharing a results file claim points one at a time, as they are computed."""
         from multiprocessing.connection import wait
 
-        queue, deaths = deque(todo), Counter()
-        if not self.workers:
-            for w in [self._start() for _ in range(min(self.n, len(queue)))]:
-                self._ready(w)
+        queue = deque((pc, False) for pc in todo)  # (point, taken already)
+        deaths: Counter = Counter()
+        first = not self.workers
+        for _ in range(min(self.n, len(queue)) - len(self.workers)):  # top up to the work
+            self._fresh()
+        if first:
             print(
                 f"stridelab {self.label}: {len(self.workers)} local worker processes",
                 file=sys.stderr,
             )
         idle = list(self.workers)
         busy: dict = {}  # connection -> (worker, point)
-        while queue or busy:
-            while queue and idle:
-                w = idle.pop()
-                pc = queue.popleft()
-                w[1].send(pc)
-                busy[w[1]] = (w, pc)
-            ready = set(wait([*busy, *(w[0].sentinel for w, _ in busy.values())]))
-            for conn, (w, pc) in list(busy.items()):
-                if conn not in ready and w[0].sentinel not in ready:
+        try:
+            while queue or busy:
+                while queue and idle:
+                    pc, taken = queue.popleft()
+                    if not (taken or take(pc)):
+                        continue
+                    w = idle.pop()
+                    try:
+                        w[1].send(pc)
+                    except OSError:  # it died while idle: the point was not started
+                        self._drop(w)
+                        queue.appendleft((pc, True))
+                        idle.append(self._fresh())
+                        continue
+                    busy[w[1]] = (w, pc)
+                if not busy:
                     continue
-                res = None
-                try:  # its result (sent, perhaps, just before it ended), or EOF: it died
-                    if conn in ready or conn.poll():
-                        res = conn.recv()
-                except (EOFError, OSError):
-                    pass
-                del busy[conn]
+                ready = set(wait([*busy, *(w[0].sentinel for w, _ in busy.values())]))
+                for conn, (w, pc) in list(busy.items()):
+                    if conn not in ready and w[0].sentinel not in ready:
+                        continue
+                    res = _received(conn)  # its result (sent, perhaps, just before it ended)
+                    del busy[conn]
+                    if res is not None:
+                        keep(pc, res)
+                        if w[0].is_alive():
+                            idle.append(w)
+                            continue
+                        self._drop(w)  # it sent its result, then ended
+                    else:  # EOF: it died computing the point
+                        self._drop(w)
+                        deaths[pc] += 1
+                        if deaths[pc] <= retries:
+                            queue.appendleft((pc, True))
+                        else:
+                            keep(
+                                pc,
+                                {
+                                    "error": f"KilledWorker: the worker process computing this "
+                                    f"point died {deaths[pc]} times ({_death(w[0].exitcode)})"
+                                },
+                            )
+                    if queue:
+                        idle.append(self._fresh())
+        except KeyboardInterrupt:  # keep what the workers have already sent
+            for conn, (_, pc) in busy.items():
+                res = _received(conn)
                 if res is not None:
-                    idle.append(w)
                     keep(pc, res)
-                    continue
-                w[0].join()
-                conn.close()
-                self.workers.remove(w)
-                deaths[pc] += 1
-                if deaths[pc] <= retries:
-                    queue.appendleft(pc)
-                else:
-                    keep(
-                        pc,
-                        {
-                            "error": f"KilledWorker: the worker process computing this point "
-                            f"died {deaths[pc]} times ({_death(w[0].exitcode)})"
-                        },
-                    )
-                if queue:
-                    w = self._start()
-                    self._ready(w)
-                    idle.append(w)
+            raise
 
     def __exit__(self, *exc) -> None:
         interrupted = exc[0] is not None

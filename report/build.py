@@ -1,7 +1,7 @@
 """`stridelab report`: the paper's experiments on every chosen engine, as one HTML page.
 
 `plan` lists the experiments (points for `report.experiments.evaluate`), `run_report` runs
-the missing ones as one sweep (`analysis.sweep.run_sweep`: on a local Dask cluster, each
+the missing ones as one sweep (`analysis.sweep.run_sweep`: on local worker processes, each
 record appended to ``<out>/results.jsonl`` as it finishes; a rerun with no source file
 changed reuses them all), then `CLAIMS` turns the records into rows (the paper's figure, what
 it reports, each engine's measured figure and a verdict computed from it) and

@@ -39,3 +39,11 @@ def die_once(point: dict) -> dict:
             os.kill(os.getpid(), 9)
     time.sleep(0.05)
     return {"y": float(point["x"]) ** 2, "pid": os.getpid()}
+
+
+def waits(point: dict) -> dict:
+    """Wait ``point["seconds"]`` of wall time (a point that takes time without taking a
+    core: processes sharing a results file overlap however loaded the machine is) and
+    return x² and the process that computed it."""
+    time.sleep(float(point.get("seconds", 0.1)))
+    return {"y": float(point["x"]) ** 2, "pid": os.getpid()}

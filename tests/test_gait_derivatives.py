@@ -72,7 +72,7 @@ def test_exact_jacobian_is_the_forward_difference_minus_its_truncation(problem, 
     np.testing.assert_allclose(fwd - FD_STEP / 2 * d2, exact, rtol=0, atol=2e-5)  # ... and only it
 
 
-@settings(max_examples=5, deadline=None)
+@settings(max_examples=5, deadline=None, derandomize=True)
 @given(
     start=st.integers(0, 3),
     seed=st.integers(0, 2**31 - 1),
@@ -84,7 +84,7 @@ def test_exact_jacobian_matches_extrapolated_central_differences_anywhere(
     """At a start (perturbed by up to 0.05 rad), the exact Jacobian agrees with Richardson-
     extrapolated central differences (4 D(h/2) - D(h)) / 3, h = 1e-4: truncation O(h^4),
     ~1e-12 relative; rounding noise / h, ~4e-8 on the impact map's rows; tolerance 1e-7
-    (measured: at most 6e-9 on entries up to ~700). (Plain central
+    (measured: at most 3.9e-8 over 150 random examples, on entries up to ~700). (Plain central
     differences of step 1e-5 are off by h^2 f'''/6: up to 8e-6 on the ZMP rows, whose third
     derivative is large.) The landing orientation's rows (log3 of the swing sole's rotation, /
     0.01) also carry Pinocchio's own inconsistency between ``Jlog3`` and the derivative of its
@@ -93,7 +93,7 @@ def test_exact_jacobian_matches_extrapolated_central_differences_anywhere(
     that band), so there the tolerance adds 5e-9 of the row's largest entry (hypothesis found a
     start at 1.5e-4 rad: 2.0e-7 on entries of 100). Entries whose function has a kink of
     max/clip within the step (the two central differences disagree beyond their O(h^2)
-    truncation; the exact Jacobian takes the branch in use) are left out, and must be under 1 %
+    truncation; the exact Jacobian takes the branch in use) are left out, and must be under 0.1 %
     of the Jacobian: at the shipped optimum, where there are none within 1e-3,
     `test_exact_jacobian_errors_of_central_differences_fall_as_h_squared` checks all."""
     pr, _ = problem
@@ -106,7 +106,7 @@ def test_exact_jacobian_matches_extrapolated_central_differences_anywhere(
     # a max/clip kink within the step: the two differences disagree at O(1) there, where
     # smooth entries agree to their O(h^2) truncation (below 1e-5 of the entry)
     kink = np.abs(c1 - c2) > 1e-6 + 1e-5 * np.abs(c2)
-    assert kink.mean() < 0.01  # a few constraints' samples, not the program
+    assert kink.mean() < 1e-3  # a few constraints' samples (measured: at most 4 of 150570)
     exact[kink] = richardson[kink] = 0.0
     rot = slice(4, 7)  # rows [f, eq[0:3] (position), eq[3:6] (log3 of the rotation), ineq]
     # Jlog3's error (3e-9 on entries of ~1) reaches a row through the sole's whole Jacobian:

@@ -95,9 +95,22 @@ class _PlainBisection(RestrictedPoincareMap):
     integrated), asserting that `_event`'s shortcut gives the same state, bit for bit."""
 
     events = 0
+    #: RK4 integrations each shortcut event made (the plain bisection makes 40 or 41)
+    integrations: list[int] = []
 
     def _event(self, y, y_end, g, g0, g1):
-        fast = super()._event(y, y_end, g, g0, g1)
+        calls, rk4 = [0], self._rk4
+
+        def counted(*args, **kwargs):
+            calls[0] += 1
+            return rk4(*args, **kwargs)
+
+        self._rk4 = counted
+        try:
+            fast = super()._event(y, y_end, g, g0, g1)
+        finally:
+            del self._rk4
+        type(self).integrations.append(calls[0])
         lo, hi = 0.0, self.h
         for _ in range(self.BISECTIONS):
             mid = 0.5 * (lo + hi)
@@ -127,3 +140,5 @@ def test_event_location_is_the_plain_bisection_bit_for_bit(m16, dx):
     before = _PlainBisection.events
     pm(pm.x_star + np.asarray(dx))
     assert _PlainBisection.events == before + 2  # the touchdown and the next section
+    # ... and the shortcut did decide them (the regula falsi settled, the checks held)
+    assert max(_PlainBisection.integrations[-2:]) <= 20, _PlainBisection.integrations[-2:]

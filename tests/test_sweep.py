@@ -169,20 +169,22 @@ def test_ctrl_c_ends_the_local_workers_and_keeps_the_finished_points(tmp_path):
 _SHARER = """
 import json, sys
 from stridelab.analysis.sweep import run_sweep
-from stridelab.testing.sweeps import busy
-path, n = sys.argv[1], int(sys.argv[2])
-mine = []
-recs = run_sweep(busy, [{"x": i, "seconds": 0.15} for i in range(n)], out=path, key="share",
-                 jobs=1, on_record=mine.append)
-print(json.dumps({"computed": [r["point"]["x"] for r in mine],
-                  "results": [r["result"]["y"] for r in recs]}))
+from stridelab.testing.sweeps import busy, waits
+if __name__ == "__main__":
+    path, n, jobs = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    fn, pts = (busy, [{"x": i, "seconds": 0.15} for i in range(n)]) if jobs == 1 else (
+        waits, [{"x": i, "seconds": 0.3} for i in range(n)])
+    mine = []
+    recs = run_sweep(fn, pts, out=path, key="share", jobs=jobs, on_record=mine.append)
+    print(json.dumps({"computed": [r["point"]["x"] for r in mine],
+                      "results": [r["result"]["y"] for r in recs]}))
 """
 
 
-def _sharers(path, n: int, count: int = 2) -> list[subprocess.Popen]:
+def _sharers(path, n: int, count: int = 2, jobs: int = 1) -> list[subprocess.Popen]:
     return [
         subprocess.Popen(
-            [sys.executable, "-c", _SHARER, str(path), str(n)],
+            [sys.executable, "-c", _SHARER, str(path), str(n), str(jobs)],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -207,6 +209,48 @@ def test_two_processes_on_one_results_file_share_the_points(tmp_path):
     assert all(g["results"] == [i * i for i in range(n)] for g in got)
     assert sorted(r["point"]["x"] for r in read_records(out)) == list(range(n))
     assert not (tmp_path / "shared.jsonl.claims").exists()  # cleaned up
+
+
+def test_processes_with_local_pools_share_a_results_file_point_by_point(tmp_path):
+    """Two processes with 2 local workers each on one file, 24 points of 0.3 s of wall time:
+    each point is claimed as it is sent to a worker (not a whole batch up front), so the
+    process started second computes some of them too (it starts within ~2 s; the first
+    alone would need 3.6 s), every point is computed once and both return all 24."""
+    out, n = tmp_path / "shared.jsonl", 24
+    procs = _sharers(out, n, jobs=2)
+    got = []
+    for pr in procs:
+        so, se = pr.communicate(timeout=300)
+        assert pr.returncode == 0, se[-2000:]
+        got.append(json.loads(so))
+    computed = sorted(x for g in got for x in g["computed"])
+    assert computed == list(range(n))  # nothing twice, nothing left out
+    assert all(g["computed"] for g in got), [len(g["computed"]) for g in got]
+    assert all(g["results"] == [i * i for i in range(n)] for g in got)
+    assert sorted(r["point"]["x"] for r in read_records(out)) == list(range(n))
+
+
+def test_a_local_worker_that_dies_while_idle_is_replaced(tmp_path):
+    """A pool worker killed -9 between two batches of a sweep (as while a sharing process
+    waits for its neighbours' points): the next batch replaces it and computes every point,
+    none recorded as failed."""
+    from stridelab.analysis.sweep import _LocalPool
+    from stridelab.testing.sweeps import waits
+
+    got: list = []
+    with _LocalPool(waits, 2, "test") as pool:
+        pool.run(['{"seconds":0.05,"x":1}', '{"seconds":0.05,"x":2}'], _keep(got), 1)
+        victim = pool.workers[0][0]
+        os.kill(victim.pid, signal.SIGKILL)
+        victim.join(timeout=10)
+        pool.run(['{"seconds":0.05,"x":3}', '{"seconds":0.05,"x":4}'], _keep(got), 1)
+        assert victim not in [p for p, _ in pool.workers] and len(pool.workers) == 2
+    assert sorted(json.loads(pc)["x"] for pc, _ in got) == [1, 2, 3, 4]
+    assert all(r["result"]["y"] == json.loads(pc)["x"] ** 2 for pc, r in got), got
+
+
+def _keep(into: list):
+    return lambda pc, res: into.append((pc, res))
 
 
 def test_a_killed_sharer_leaves_its_points_to_the_other(tmp_path):
