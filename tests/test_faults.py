@@ -140,8 +140,12 @@ def test_kill_9_at_any_moment_of_walk_out_leaves_nothing_or_the_whole_run(tmp_pa
     save included): y.npz is absent, or it is the complete run (as many ticks as an
     undisturbed run, reason 'steps'). A kill during the save may leave the hidden
     temporary file ``.y.npz.<pid>.tmp`` beside it, never a y.npz that does not load.
-    About 60 s."""
+    The kill times are fractions of the undisturbed run's own CPU time (a fixed grid of
+    2-5.3 s stopped reaching the run's start once the walk took under 2 s). About 60 s."""
+    import resource
+
     ref = tmp_path / "ref.npz"
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     full = subprocess.run(
         [STRIDELAB, "walk", "--steps", "2", "--out", str(ref)],
         cwd=tmp_path,
@@ -150,15 +154,20 @@ def test_kill_9_at_any_moment_of_walk_out_leaves_nothing_or_the_whole_run(tmp_pa
         text=True,
         timeout=300,
     )
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     assert full.returncode == 0, full.stderr
+    cpu_full = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
     n_full = len(Trajectory.load(ref))
     seen = {"absent": 0, "complete": 0}
-    for k in range(12):
+    # from the imports, through the walk and the save, to well past the end (a run's CPU
+    # time varies by some 10 % on a shared machine)
+    fractions = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0, 1.1, 1.3, 1.6)
+    for k, frac in enumerate(fractions):
         d = tmp_path / f"k{k}"
         d.mkdir()
         y = d / "y.npz"
         victim = _start(["walk", "--steps", "2", "--out", str(y)], d)
-        t_kill = 2.0 + 0.3 * k  # CPU seconds: from the imports to past the end of the run
+        t_kill = frac * cpu_full  # CPU seconds of the victim
         t_end = time.monotonic() + 300
         while (
             victim.poll() is None and _cpu_seconds(victim.pid) < t_kill and time.monotonic() < t_end
