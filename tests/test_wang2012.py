@@ -233,3 +233,19 @@ def test_correction_polynomial_meets_eq27():
     # continuity of value, slope and curvature at the midpoint (footnote 1)
     p, dp, ddp = c(0.5 - 1e-6)
     assert abs(p[0]) < 1e-15 and abs(dp[0]) < 1e-10 and abs(ddp[0]) < 1e-4
+
+
+def test_an_eps_whose_gains_overflow_is_bad_input():
+    """ε and ε_yaw must give finite gains K/ε, K/ε² (eq. 16, 21, 29): 1e-160 made Kp/ε²
+    infinite and 1e-200 divided by zero; both are now one-line errors naming the parameter,
+    while 1e-100 (gains up to 1e200, finite) is still accepted."""
+    from stridelab.controllers.wang2012 import Wang2012Gains
+    from stridelab.core.errors import InvalidParameter
+
+    for name in ("eps", "eps_yaw"):
+        for e in (1e-160, 1e-200):
+            with pytest.raises(InvalidParameter, match=f"{name}=.*too small") as err:
+                Wang2012Gains(**{name: e})
+            assert "\n" not in str(err.value)
+    kd, kp = Wang2012Gains(eps=1e-100).joint_gains()
+    assert np.all(np.isfinite(kd)) and np.all(np.isfinite(kp)) and kp.max() == pytest.approx(1e200)
