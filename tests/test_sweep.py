@@ -193,41 +193,27 @@ def _sharers(path, n: int, count: int = 2, jobs: int = 1) -> list[subprocess.Pop
     ]
 
 
-def test_two_processes_on_one_results_file_share_the_points(tmp_path):
-    """Two real processes run the same 8-point sweep (0.15 s of CPU each) on one file at
-    once: every point is computed by exactly one of them (its claim, `records.Claims`),
-    both return all 8 results, and the file holds each point once."""
-    out, n = tmp_path / "shared.jsonl", 8
-    procs = _sharers(out, n)
+@pytest.mark.parametrize("jobs, n", [(1, 8), (2, 24)])
+def test_processes_on_one_results_file_share_the_points(tmp_path, jobs, n):
+    """Two real processes run the same sweep on one file at once, in process (8 points of
+    0.15 s of CPU) or with 2 local workers each (24 points of 0.3 s of wall time): every
+    point is computed by exactly one of them (its claim, `records.Claims`, taken as it is
+    sent to a worker, not for a whole batch up front), both return all results, and the
+    file holds each point once. With the pools the process started second computes some
+    too (it starts within ~2 s; the first alone would need 3.6 s)."""
+    out = tmp_path / "shared.jsonl"
     got = []
-    for pr in procs:
+    for pr in _sharers(out, n, jobs=jobs):
         so, se = pr.communicate(timeout=300)
         assert pr.returncode == 0, se[-2000:]
         got.append(json.loads(so))
     computed = sorted(x for g in got for x in g["computed"])
     assert computed == list(range(n))  # nothing twice, nothing left out
+    if jobs > 1:
+        assert all(g["computed"] for g in got), [len(g["computed"]) for g in got]
     assert all(g["results"] == [i * i for i in range(n)] for g in got)
     assert sorted(r["point"]["x"] for r in read_records(out)) == list(range(n))
     assert not (tmp_path / "shared.jsonl.claims").exists()  # cleaned up
-
-
-def test_processes_with_local_pools_share_a_results_file_point_by_point(tmp_path):
-    """Two processes with 2 local workers each on one file, 24 points of 0.3 s of wall time:
-    each point is claimed as it is sent to a worker (not a whole batch up front), so the
-    process started second computes some of them too (it starts within ~2 s; the first
-    alone would need 3.6 s), every point is computed once and both return all 24."""
-    out, n = tmp_path / "shared.jsonl", 24
-    procs = _sharers(out, n, jobs=2)
-    got = []
-    for pr in procs:
-        so, se = pr.communicate(timeout=300)
-        assert pr.returncode == 0, se[-2000:]
-        got.append(json.loads(so))
-    computed = sorted(x for g in got for x in g["computed"])
-    assert computed == list(range(n))  # nothing twice, nothing left out
-    assert all(g["computed"] for g in got), [len(g["computed"]) for g in got]
-    assert all(g["results"] == [i * i for i in range(n)] for g in got)
-    assert sorted(r["point"]["x"] for r in read_records(out)) == list(range(n))
 
 
 def test_a_local_worker_that_dies_while_idle_is_replaced(tmp_path):
