@@ -100,18 +100,20 @@ class Wang2012Gains:
         if self.eps_yaw is not None and not (self.eps_yaw > 0 and np.isfinite(self.eps_yaw)):
             raise InvalidParameter("eps_yaw", self.eps_yaw, "must be positive and finite, or None")
         # the gains K/ε and K/ε² (eq. 16, 21, 29) must be numbers too: an ε of 1e-160 made
-        # Kp/ε² infinite (the run then diverged at once) and 1e-200 divided by zero
+        # Kp/ε² infinite (the run then diverged at once), 1e-200 divided by zero, and 1e200
+        # overflowed ε² (gains of exactly 0)
         for name, e, (kd, kp) in (
             ("eps", self.eps, (max(self.K1, self.Kd), max(self.K2, self.Kp))),
             ("eps_yaw", self.eps_yaw, (self.Kd, self.Kp)),
         ):
             if e is None:
                 continue
-            with np.errstate(over="ignore", divide="ignore"):
-                ok = np.isfinite(kd / np.float64(e)) and np.isfinite(kp / np.float64(e) ** 2)
+            with np.errstate(over="ignore", divide="ignore", under="ignore"):
+                e2 = np.float64(e) ** 2
+                ok = 0.0 < e2 < np.inf and np.isfinite(kd / np.float64(e)) and kp / e2 < np.inf
             if not ok:
                 raise InvalidParameter(
-                    name, e, "too small: the gains K/eps and K/eps^2 overflow (must be finite)"
+                    name, e, "out of range: eps^2 and the gains K/eps, K/eps^2 must be finite"
                 )
 
     def joint_gains(self) -> tuple[np.ndarray, np.ndarray]:

@@ -237,14 +237,14 @@ def test_correction_polynomial_meets_eq27():
 
 def test_an_eps_whose_gains_overflow_is_bad_input():
     """ε and ε_yaw must give finite gains K/ε, K/ε² (eq. 16, 21, 29): 1e-160 made Kp/ε²
-    infinite and 1e-200 divided by zero; both are now one-line errors naming the parameter,
-    while 1e-100 (gains up to 1e200, finite) is still accepted."""
+    infinite, 1e-200 divided by zero and 1e200 overflowed ε²; each is now a one-line error
+    naming the parameter, while 1e-100 (gains up to 1e200, finite) is still accepted."""
     from stridelab.controllers.wang2012 import Wang2012Gains
     from stridelab.core.errors import InvalidParameter
 
     for name in ("eps", "eps_yaw"):
-        for e in (1e-160, 1e-200):
-            with pytest.raises(InvalidParameter, match=f"{name}=.*too small") as err:
+        for e in (1e-160, 1e-200, 1e200):
+            with pytest.raises(InvalidParameter, match=f"{name}=.*out of range") as err:
                 Wang2012Gains(**{name: e})
             assert "\n" not in str(err.value)
     kd, kp = Wang2012Gains(eps=1e-100).joint_gains()
