@@ -428,9 +428,10 @@ def _interrupt_deferred():
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
-def _received(conn) -> dict | None:
-    """A worker's record (``result`` or ``error``) if one is waiting on ``conn``, else None
-    (nothing sent, or the pipe closed: the worker ended)."""
+def _received(conn) -> Any:
+    """What a worker sent on ``conn`` (its "ready", or a record's ``result`` or ``error``)
+    if something is waiting there, else None (nothing sent, or the pipe closed: the worker
+    ended)."""
     try:
         return conn.recv() if conn.poll() else None
     except (EOFError, OSError):
@@ -490,11 +491,8 @@ class _LocalPool:
 
         p, conn = w
         wait([conn, p.sentinel])
-        try:
-            if conn.poll() and conn.recv() == "ready":
-                return
-        except (EOFError, OSError):
-            pass
+        if _received(conn) == "ready":
+            return
         p.join()
         raise StridelabError(
             f"stridelab {self.label}: a worker process ended as it started "
@@ -591,13 +589,11 @@ class _LocalPool:
     def __exit__(self, *exc) -> None:
         interrupted = exc[0] is not None
         for p, conn in self.workers:
-            try:
+            with contextlib.suppress(OSError):  # a worker that has ended already: joined below
                 if interrupted:
                     p.terminate()
                 else:
                     conn.send(None)
-            except OSError:
-                pass
         for p, conn in self.workers:
             p.join(timeout=5.0)
             if p.is_alive():

@@ -19,17 +19,6 @@ from stridelab.core.state import RobotState
 ROBOT = RobotParams()
 
 
-def _standing(backend: str, ticks: int = 200):
-    """The robot put down flat and held by a joint PD (gains low enough for dt = 1 ms on
-    either engine) for ``ticks`` steps: both soles loaded, 4 corners each."""
-    p = make_plant(backend, ROBOT, PlantSettings())
-    p.reset(RobotState.standing(ROBOT))
-    for _ in range(ticks):
-        s = p.state()
-        p.step(-200.0 * s.q - 5.0 * s.dq)
-    return p
-
-
 def test_points_and_arrays_are_two_views_of_one_report():
     P = np.array([[0.1, 0.0, 0.0], [0.0, 0.1, 0.0]])
     N = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
@@ -57,11 +46,11 @@ def test_points_and_arrays_are_two_views_of_one_report():
 
 
 @pytest.mark.parametrize("backend", ["pybullet", "dart"])
-def test_engine_report_arrays_sum_to_its_wrench(backend):
+def test_engine_report_arrays_sum_to_its_wrench(backend, standing):
     """Each engine builds the arrays and sums the wrench itself; `from_points` over the
     points built from those arrays gives the same wrench to round-off (the two sum the same
     terms in another order: 1e-12 of the 136 N a sole carries)."""
-    with _standing(backend) as p:
+    with standing(backend) as p:
         c = p.foot_contacts()
         for sd in SIDES:
             f = c[sd]
@@ -109,8 +98,8 @@ def test_pybullet_one_query_serves_feet_and_body(monkeypatch):
     assert all(np.array_equal(a, b) for a, b in zip(answers[0][1], answers[1][1], strict=True))
 
 
-def test_dart_state_is_read_once_per_step_and_follows_resets():
-    with _standing("dart", 20) as p:
+def test_dart_state_is_read_once_per_step_and_follows_resets(standing):
+    with standing("dart", 20) as p:
         s = p.state()
         assert p.state() is s  # one state per step
         p.step(np.zeros(N_JOINTS))
@@ -121,11 +110,11 @@ def test_dart_state_is_read_once_per_step_and_follows_resets():
         assert p.state() is not s and p.state().allclose(s, atol=1e-15)
 
 
-def test_pinocchio_trusted_contacts_are_what_the_checked_constructor_builds():
+def test_pinocchio_trusted_contacts_are_what_the_checked_constructor_builds(standing):
     """The Pinocchio plant builds its contacts with `FootContact.trusted` (no checks): each
     is, field for field and bit for bit, what ``FootContact(...)`` builds from the same
     arrays, read-only and immutable like it; a sole in the air has no points."""
-    with _standing("pinocchio") as p:
+    with standing("pinocchio") as p:
         for lifted in (False, True):
             if lifted:  # the robot 5 cm up: both soles in the air this tick
                 s = p.state()

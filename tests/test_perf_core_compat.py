@@ -16,8 +16,7 @@ import stridelab.analysis.walking as walking
 import stridelab.core.simulation as simulation
 from stridelab.core.guards import FootKinematics, StanceLift, Touchdown
 from stridelab.core.models import FloatingModel
-from stridelab.core.plant import ContactPoint, FootContact, PlantSettings
-from stridelab.core.registry import make_plant
+from stridelab.core.plant import ContactPoint, FootContact
 from stridelab.core.robot import N_JOINTS, SIDES, RobotParams
 from stridelab.core.state import RobotState
 from stridelab.core.trajectory import Recorder
@@ -100,19 +99,9 @@ def test_foot_contact_rejects_half_an_array_report():
     assert c.n_points == 2 and c.wrench[2] == 2.0
 
 
-def _standing(backend: str, ticks: int = 200):
-    """The robot put down flat and held by a joint PD for ``ticks`` steps."""
-    p = make_plant(backend, ROBOT, PlantSettings())
-    p.reset(RobotState.standing(ROBOT))
-    for _ in range(ticks):
-        s = p.state()
-        p.step(-200.0 * s.q - 5.0 * s.dq)
-    return p
-
-
 @pytest.mark.parametrize("backend", ["pinocchio", "pybullet", "dart"])
-def test_contact_point_arrays_are_read_only_on_every_engine(backend):
-    with _standing(backend) as p:
+def test_contact_point_arrays_are_read_only_on_every_engine(backend, standing):
+    with standing(backend) as p:
         c = p.foot_contacts()
         for sd in SIDES:
             f = c[sd]
@@ -192,8 +181,8 @@ def test_freeze_takes_a_floating_model_as_before():
         )
 
 
-def test_dart_state_arrays_are_held_by_the_state_alone():
-    with _standing("dart", 5) as p:
+def test_dart_state_arrays_are_held_by_the_state_alone(standing):
+    with standing("dart", 5) as p:
         p.step(np.zeros(N_JOINTS))
         s = p.state()
         assert p._after is None and not s.base_pos.flags.writeable
