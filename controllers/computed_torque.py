@@ -18,7 +18,7 @@ from ..core.plant import FootContacts
 from ..core.robot import RobotParams
 from ..core.stance import THETA_WEIGHTS, StanceChain, theta
 from ..core.state import RobotState
-from .reference import Correction, PathController, ReferencePath, sole_point_world
+from .reference import Correction, PathController, ReferencePath
 
 
 class ComputedTorqueController(PathController):
@@ -112,16 +112,15 @@ class ComputedTorqueController(PathController):
         return self.chain.paper_torques_to_canonical(tau, self.stance)
 
     def diagnostics(self) -> dict[str, np.ndarray]:
-        """Desired ZMP (sole frame and world), θ, q2 error, the model's ground wrench."""
+        """Desired ZMP (stance-sole frame; the run's trajectory derives ``zmp_d_world`` from
+        it, `core.trajectory.Recorder.freeze`), θ, q2 error, the model's ground wrench."""
         if self._tick is None:
             return {}
         state, q, wrench = self._tick
         th = theta(q)
         zd = self.ref.zmp(th)
-        pose = self.chain.sole_pose(state, self.stance)
         return {
             "zmp_d": zd,
-            "zmp_d_world": sole_point_world(pose, self.stance, zd),
             "theta": np.array([th]),
             "q2_error": np.array([q[1] - self.ref.h(th)[1]]),
             "model_wrench": wrench,

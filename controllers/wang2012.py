@@ -36,7 +36,6 @@ from .reference import (
     PathController,
     ReferencePath,
     SteeringCorrection,
-    sole_point_world,
 )
 
 try:  # the compiled row assembly (controllers/_wang2012_kernel.pyx); numpy otherwise
@@ -309,6 +308,7 @@ class _NumpyLaw:
         _, _, x, info = _dgesv(self.A, self.B)
         ddq[:] = -x
         return info
+
 
 
 class Wang2012Controller(PathController):
@@ -787,14 +787,13 @@ class Wang2012Controller(PathController):
         return self.chain.paper_torques_to_canonical(tau_p, self.stance)
 
     def diagnostics(self) -> dict[str, np.ndarray]:
-        """Desired ZMP (sole frame and world), θ, q2 error, the model's ground wrench."""
+        """Desired ZMP (stance-sole frame; the run's trajectory derives ``zmp_d_world`` from
+        it, `core.trajectory.Recorder.freeze`), θ, q2 error, the model's ground wrench."""
         if self._tick is None:
             return {}
         state, q, r, ddq = self._tick
-        pose = self.chain.sole_pose(state, self.stance)
         out = {
             "zmp_d": r.zmp_d,
-            "zmp_d_world": sole_point_world(pose, self.stance, r.zmp_d),
             "theta": np.array([r.theta]),
             "q2_error": np.array([q[1] - r.h[1]]),
             "model_wrench": r.Mr @ ddq + r.hr,

@@ -419,7 +419,7 @@ def simulate(
         "detail": detail,
         **(meta or {}),
     }
-    traj = rec.freeze(info, robot.sole_corners_in_foot())
+    traj = rec.freeze(info, robot.sole_corners_in_foot(), robot.sole_center_in_foot())
     end_state = state if reason not in ("diverged", "error", "interrupted") else good
     result = SimulationResult(traj, fell, reason, detail, end_state, plant.time, wall, step_index)
     if interrupted:

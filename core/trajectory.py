@@ -284,12 +284,22 @@ class Recorder:
         """The plant's `saturated` after the step of the last recorded tick."""
         self._saturated[self._n - 1] = saturated
 
-    def freeze(self, meta: dict[str, Any], corners_in_foot: Any = None) -> Trajectory:
+    def freeze(
+        self, meta: dict[str, Any], corners_in_foot: Any = None, sole_center: Any = None
+    ) -> Trajectory:
         """The `Trajectory`; ``corners_in_foot`` (4, 3), P1..P4 in the foot frame
         (`RobotParams.sole_corners_in_foot`), gives the sole corners from the recorded foot
         poses (zeros without it). A `FloatingModel` of the robot (the argument before the
-        foot poses were recorded) is accepted too: its robot's corners are used."""
+        foot poses were recorded) is accepted too: its robot's corners are used.
+
+        ``sole_center`` (3, `RobotParams.sole_center_in_foot`; default: the corners' mean)
+        places the stance sole frame for the one derived diagnostic: a controller's
+        ``zmp_d`` (the desired ZMP in the stance-sole frame, the convention of
+        `controllers.reference.zmp_world`) gets ``zmp_d_world`` on the recorded stance
+        sole (`stance_sole_points`) unless the controller recorded one itself."""
         if hasattr(corners_in_foot, "robot"):
+            if sole_center is None:
+                sole_center = corners_in_foot.robot.sole_center_in_foot()
             corners_in_foot = corners_in_foot.robot.sole_corners_in_foot()
         n = self._n
         a = {k: v[:n].copy() for k, v in self._raw.items()}
@@ -302,6 +312,15 @@ class Recorder:
             else np.zeros((n, 2, 4, 3))
         )
         extras = {k: col[:n].copy() for k, col in self._extras.items()}
+        zd = extras.get("zmp_d")
+        if zd is not None and zd.shape[1:] == (2,) and "zmp_d_world" not in extras:
+            if corners_in_foot is not None:
+                c = (
+                    np.asarray(corners_in_foot, float).mean(axis=0)
+                    if sole_center is None
+                    else np.asarray(sole_center, float)
+                )
+                extras["zmp_d_world"] = stance_sole_points(poses_t, a["stance"], zd, c)
         return Trajectory(**a, events=list(self.events), meta=meta, extras=extras)
 
 
@@ -340,3 +359,22 @@ def sole_corners_of_poses(poses_t: np.ndarray, corners_in_foot: np.ndarray) -> n
     rotations = np.swapaxes(poses_t[..., :3, :3], -1, -2)
     prod = np.matmul(rotations, np.asarray(corners_in_foot, float).T)
     return np.swapaxes(prod, -1, -2) + poses_t[:, :, None, 3, :3]
+
+
+def stance_sole_points(
+    poses_t: np.ndarray, stance: np.ndarray, points: np.ndarray, sole_center: np.ndarray
+) -> np.ndarray:
+    """World points (N, 3) of per-tick points (N, 2) given in the stance-sole frame (x
+    forward, y left for right stance; the mirror image's, y right, for left stance: the
+    paper's coordinates, `controllers.reference.zmp_world`), from the transposed foot
+    placements (N, 2, 4, 4, `core.guards.FootKinematics.poses_t`), the stance index per tick
+    (0 right, 1 left) and the sole centre in the foot frame (3): R (c + (x, ±y, 0)) + p of
+    the stance foot, for all ticks at once."""
+    n = len(points)
+    pose = poses_t[np.arange(n), stance.astype(np.intp)]
+    local = np.empty((n, 3))
+    local[:, 0] = points[:, 0]
+    local[:, 1] = np.where(stance == 0, points[:, 1], -points[:, 1])
+    local[:, 2] = 0.0
+    local += sole_center
+    return np.matmul(local[:, None, :], pose[:, :3, :3])[:, 0, :] + pose[:, 3, :3]

@@ -130,3 +130,37 @@ def test_recorder_extras_late_and_missing_keys_are_nan_and_rows_survive_growth()
     assert np.isnan(b[:3]).all() and np.array_equal(b[3:], np.arange(3.0, 8.0))
     # no foot poses given: the sole corners are zeros, as documented
     assert not tr.sole_corners.any()
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_derived_zmp_d_world_is_the_controllers_sole_point(seed):
+    """``zmp_d_world``, derived after the run from a controller's ``zmp_d`` (stance-sole
+    frame) and the recorded foot placements, is the point the controllers computed per tick
+    before (`controllers.reference.sole_point_world` of `StanceChain.sole_pose`, the mirror
+    image's for left stance), for either stance; a ``zmp_d_world`` the controller records
+    itself is kept as recorded."""
+    from stridelab.controllers.reference import sole_point_world
+    from stridelab.core.stance import StanceChain
+
+    rng = np.random.default_rng(seed)
+    states = _states(seed, 6)
+    chain = StanceChain(ROBOT)
+    kin = FootKinematics(FM)
+    rec, own = Recorder(2), Recorder(2)
+    expected = []
+    for k, s in enumerate(states):
+        side = int(rng.integers(0, 2))
+        zd = rng.uniform(-0.15, 0.15, 2)
+        kin.update(s.as_vector())
+        rec.add(0.0, s.as_vector(), np.zeros(14), _contacts(), side, 0, {"zmp_d": zd}, kin)
+        own.add(0.0, s.as_vector(), np.zeros(14), _contacts(), side, 0,
+                {"zmp_d": zd, "zmp_d_world": np.full(3, float(k))}, kin)  # fmt: skip
+        expected.append(sole_point_world(chain.sole_pose(s, SIDES[side]), SIDES[side], zd))
+    sc, centre = ROBOT.sole_corners_in_foot(), ROBOT.sole_center_in_foot()
+    got = rec.freeze({}, sc, centre).extras["zmp_d_world"]
+    # two kinematics paths (foot frame and centre offset; the chain's sole frame, mirrored
+    # for left stance) to points O(1 m) from the origin: round-off ~1e-15, a wrong frame,
+    # sign or mirror is O(0.01 m)
+    np.testing.assert_allclose(got, np.array(expected), rtol=0, atol=1e-12)
+    assert np.array_equal(own.freeze({}, sc, centre).extras["zmp_d_world"][:, 0], np.arange(6.0))

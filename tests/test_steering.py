@@ -279,11 +279,19 @@ def test_the_shipped_design_is_reproduced(shipped):
 def test_heading_invariance_on_the_engine():
     """Rotating the whole start about z by 90° changes nothing but the heading, on the
     Pinocchio engine (where, unlike the ideal map, it is not built in): the section states
-    agree to 1e-9 and the heading is shifted by 90° to 1e-9 rad (rounding over two steps).
+    agree and the heading is shifted by 90°, both to 1e-5.
 
     90°, not any angle: the engine's friction pyramid has 4 edges along the world axes, so
-    only quarter turns map it onto itself. Rotated by 20°, the second section's q̇2 moved by
-    5e-4 rad/s (measured): the pyramid's anisotropy at the impact."""
+    only quarter turns map it onto itself. Rotated by 20°, the second section moved by
+    5.1e-4 (measured): the pyramid's anisotropy at the impact.
+
+    Why 1e-5 and not rounding: the two runs round differently, and the engine's contact
+    step decides its active set by thresholds (a corner force or gap within rounding of
+    zero). With the law's torques computed as M q̈ + nle instead of by RNEA (the same to
+    round-off; tried and not kept) the two runs agreed to 3e-12 until t = 0.667 s, where on
+    one tick the stance sole's LCP chose differently (its normal force 0.011 N apart). That
+    moved the second section by 3.8e-7 and the heading by 5.2e-7 rad, and a 1e-9 tolerance
+    failed. 1e-5 is 25x that, and 50x below the 20° anisotropy."""
     import pinocchio as pin
 
     chain = StanceChain(ROBOT)
@@ -314,11 +322,11 @@ def test_heading_invariance_on_the_engine():
     xa = [c["x"] for c in poincare_crossings(out[0].trajectory, chain, ctrl.theta_section)]
     xb = [c["x"] for c in poincare_crossings(out[1].trajectory, chain, ctrl.theta_section)]
     assert len(xa) == len(xb) == 2
-    np.testing.assert_allclose(xa, xb, atol=1e-9)
+    np.testing.assert_allclose(xa, xb, rtol=0, atol=1e-5)
     fm = FloatingModel(ROBOT)
     qa = heading(fm, out[0].end_state)[2]
     qb = heading(fm, out[1].end_state)[2]
-    assert wrap(qb - qa - np.pi / 2) == pytest.approx(0.0, abs=1e-9)
+    assert wrap(qb - qa - np.pi / 2) == pytest.approx(0.0, abs=1e-5)
 
 
 def test_without_steering_the_heading_drifts_and_with_it_returns(shipped):

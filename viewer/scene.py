@@ -4,10 +4,10 @@ draws it.
 `RunData` turns one trajectory into what one frame shows: the base pose and joint angles (the
 robot, from the same URDF every engine loads: `RobotParams.urdf()` of the run's recorded
 robot), the support polygon (convex hull of the loaded soles' corners), the ZMP and ZMP_d
-(the controller's ``zmp_d_world`` diagnostic, when it recorded one), each loaded sole's ground
-force as an arrow at that sole's centre of pressure, and for the whole run the footprints at
-impacts (the new stance sole's corners on each touchdown tick) and the path of the feet's
-midpoints at the start and at each touchdown.
+(``zmp_d_world``, derived from the controller's ``zmp_d``, when it has one), each loaded
+sole's ground force as an arrow at that sole's centre of pressure, and for the whole run the
+footprints at impacts (the new stance sole's corners on each touchdown tick) and the path
+of the feet's midpoints at the start and at each touchdown.
 
 `RobotScene` builds that on a `viser.ViserServer`. Several runs are drawn side by side
 (``layout="side"``: run k shifted by k · `SIDE_GAP` along y) or overlaid (``"overlay"``:
