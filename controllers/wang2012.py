@@ -310,7 +310,6 @@ class _NumpyLaw:
         return info
 
 
-
 class Wang2012Controller(PathController):
     """The paper's walking law. ``reference`` gives h_d(θ) and ZMP_d(θ) (default: the shipped
     `controllers.reference_gait.ReferenceGait`); ``m1`` the 10 entries of M1 (paper indexing;
