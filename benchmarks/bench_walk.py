@@ -4,13 +4,14 @@ backend.
 
 A tick is what the simulation loop asks of the controller every time step:
 ``torques(state, contacts, t)`` (coordinates, the 14 rows, the solve, inverse dynamics), then
-``diagnostics()`` (the desired ZMP in world by one position-only kinematics pass, θ, the q2
-error, the model's ground wrench). Each call takes the next of 64 states along a step of the
-reference gait (θ changes every tick as in a run, so the gait's per-θ memo never answers);
-the left-stance cases take their mirror images. Issue 14's targets: the `wang2012` tick
-(torques) within 50 µs, its diagnostics within 10 µs. The walk cases (``number=1``) time a whole
-``walk(backend, "wang2012", 2)`` with the backend's walk defaults and print its real-time
-factor (simulated / wall time); a backend that is not installed is skipped with its error.
+``diagnostics()`` (the desired ZMP in the sole frame, θ, the q2 error, the model's ground
+wrench; the trajectory derives the desired ZMP in world after the run). Each call takes
+the next of 64 states along a step of the reference gait (θ changes every tick as in a run,
+so the gait's per-θ memo never answers); the left-stance cases take their mirror images.
+Issue 14's targets: the `wang2012` tick (torques) within 50 µs, its diagnostics within
+10 µs. The walk cases (``number=1``) time a whole ``walk(backend, "wang2012", 2)`` with the
+backend's walk defaults and print its real-time factor (simulated / wall time); a backend
+that is not installed is skipped with its error.
 """
 
 from __future__ import annotations

@@ -118,7 +118,8 @@ def zmp_world(coords, zmp_sole: np.ndarray) -> np.ndarray:
 
 def sole_point_world(sole_pose, side, zmp_sole: np.ndarray) -> np.ndarray:
     """`zmp_world` from the stance sole's pose alone (`StanceChain.sole_pose`: the mirror
-    image's for left stance) and the stance side."""
+    image's for left stance) and the stance side: the per-tick form of what
+    `core.trajectory.stance_sole_points` derives for a whole run (its test's reference)."""
     p = sole_pose.rotation @ np.array([zmp_sole[0], zmp_sole[1], 0.0]) + sole_pose.translation
     if side == "left":
         p[1] = -p[1]

@@ -261,8 +261,10 @@ class StanceChain:
 
     def sole_pose(self, state: RobotState, side: Side) -> pin.SE3:
         """The stance sole's pose in world, as `coordinates` gives it (the mirror image's for
-        left stance), by one position-only kinematics pass: what a law needs of the floating
-        state besides its joint coordinates (the desired ZMP in world)."""
+        left stance), by one position-only kinematics pass: what a law would need of the
+        floating state besides its joint coordinates to place a sole-frame point in world (the
+        built-in laws leave that to the trajectory, `core.trajectory.stance_sole_points`,
+        whose test checks it against this)."""
         if side not in SIDES:
             raise InvalidInput(f"unknown stance side {side!r}; valid: right, left")
         qf, fl = self._qf, self.floating

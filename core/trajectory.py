@@ -193,7 +193,8 @@ class Recorder:
     torques, ground wrenches, contact flags, sole centres, stance, step, the controller's
     diagnostics) and the foot poses of the loop's one kinematics pass
     (`core.guards.FootKinematics`), into arrays preallocated for ``n`` ticks; `freeze`
-    derives the ZMP and the sole corners, vectorised, and makes the `Trajectory`."""
+    derives the ZMP, the sole corners and ``zmp_d_world``, vectorised, and makes the
+    `Trajectory`."""
 
     def __init__(self, n: int = 0) -> None:
         self._n = 0
@@ -369,7 +370,8 @@ def stance_sole_points(
     paper's coordinates, `controllers.reference.zmp_world`), from the transposed foot
     placements (N, 2, 4, 4, `core.guards.FootKinematics.poses_t`), the stance index per tick
     (0 right, 1 left) and the sole centre in the foot frame (3): R (c + (x, ±y, 0)) + p of
-    the stance foot, for all ticks at once."""
+    the stance foot, for all ticks at once. A tick recorded without placements (zeros,
+    `Recorder.add` without ``feet``) is NaN."""
     n = len(points)
     pose = poses_t[np.arange(n), stance.astype(np.intp)]
     local = np.empty((n, 3))
@@ -377,4 +379,6 @@ def stance_sole_points(
     local[:, 1] = np.where(stance == 0, points[:, 1], -points[:, 1])
     local[:, 2] = 0.0
     local += sole_center
-    return np.matmul(local[:, None, :], pose[:, :3, :3])[:, 0, :] + pose[:, 3, :3]
+    out = np.matmul(local[:, None, :], pose[:, :3, :3])[:, 0, :] + pose[:, 3, :3]
+    out[pose[:, 3, 3] != 1.0] = np.nan
+    return out

@@ -163,4 +163,11 @@ def test_derived_zmp_d_world_is_the_controllers_sole_point(seed):
     # for left stance) to points O(1 m) from the origin: round-off ~1e-15, a wrong frame,
     # sign or mirror is O(0.01 m)
     np.testing.assert_allclose(got, np.array(expected), rtol=0, atol=1e-12)
+    # the default centre (the corners' mean) is the same point to round-off
+    np.testing.assert_allclose(rec.freeze({}, sc).extras["zmp_d_world"], got, rtol=0, atol=1e-12)
     assert np.array_equal(own.freeze({}, sc, centre).extras["zmp_d_world"][:, 0], np.arange(6.0))
+    # a tick without zmp_d, or recorded without the foot placements, has none
+    rec.add(0.0, states[0].as_vector(), np.zeros(14), _contacts(), 0, 0, {"theta": 0.0}, kin)
+    rec.add(0.0, states[0].as_vector(), np.zeros(14), _contacts(), 0, 0, {"zmp_d": zd})
+    tail = rec.freeze({}, sc, centre).extras["zmp_d_world"][-2:]
+    assert np.isnan(tail).all()

@@ -60,7 +60,8 @@ def test_coordinates_round_trip(s, side):
 @given(states(), sides)
 def test_sole_pose_is_that_of_coordinates(s, side):
     """The position-only pass gives the stance sole pose of `coordinates` to the last bit (the
-    same Pinocchio placements on the same numbers): the laws' diagnostics use it."""
+    same Pinocchio placements on the same numbers): the derived ``zmp_d_world`` is checked
+    against it."""
     want = CHAIN.coordinates(s, side).sole_pose
     got = CHAIN.sole_pose(s, side)
     assert np.array_equal(got.rotation, want.rotation)
