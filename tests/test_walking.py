@@ -293,7 +293,9 @@ def _check_twenty_steps(backend, run, gait):
     assert m["max_stance_corner_height"] < 1e-3
     # ...and the ZMP tracks ZMP_d within 5 mm (issue 8) once an impact is over
     # (ZMP_SETTLE_TIME after each touchdown): measured at most 0.5 mm (pinocchio) and
-    # 3.1 mm (pybullet; 4.2 mm from q2 - 0.001). DART's contact set changes from tick
+    # 3.1 mm (pybullet; 4.2 mm from q2 - 0.001; pybullet's walk parts from round-off, and
+    # 13 of 14 runs from round-off-equivalent starts gave 2.4-3.7 mm, one 5.3 mm on one
+    # tick 9 ms after a touchdown: README). DART's contact set changes from tick
     # to tick (resting corners dropped and found again: ~2 % of the ticks carry under
     # half the weight, and ticks carrying most of it on 2 corners put the ZMP up to 12 cm
     # off): 95.8-96.0 % of its ticks are within 5 mm, and 0.9 bounds that rate
