@@ -3,7 +3,8 @@ evaluation function, Dask (`dask.distributed`) to run them, and a results file t
 every finished point.
 
 A sweep is a list of *points* (plain JSON parameters) and a top-level function
-``fn(point) -> dict`` (importable by the workers). `run_sweep` evaluates the points that are
+``fn(point) -> dict`` (importable by the workers; local workers refuse a lambda or a nested
+function in one line, before any starts). `run_sweep` evaluates the points that are
 not yet in the results file and returns one record per point, in point order:
 
     {"key": "<hash>", "point": {...}, "result": {...}}      or
@@ -459,7 +460,16 @@ class _LocalPool:
 
     def __init__(self, fn: Callable[[dict], Any], n: int, label: str) -> None:
         import multiprocessing as mp
+        import pickle
 
+        try:  # the workers get fn by reference: a lambda or a nested function has none
+            pickle.dumps(fn)
+        except Exception as e:  # noqa: BLE001 - pickle raises several kinds
+            raise InvalidInput(
+                f"stridelab {label}: fn {getattr(fn, '__qualname__', fn)!r} cannot be sent to "
+                f"worker processes ({type(e).__name__}); valid: a function defined at the top "
+                "level of an importable module, or jobs=1 (this process), or a Dask client"
+            ) from None
         self.fn, self.n, self.label = fn, n, label
         if "forkserver" in mp.get_all_start_methods():
             self.ctx = mp.get_context("forkserver")

@@ -260,6 +260,20 @@ def test_a_killed_sharer_leaves_its_points_to_the_other(tmp_path):
     assert len(read_records(out)) == n
 
 
+def test_a_function_the_workers_cannot_import_is_refused_in_one_line():
+    """Local workers get ``fn`` by reference (pickle): a lambda or a nested function is
+    refused before any worker starts, in one line naming what works; jobs=1 runs it."""
+
+    def twice(p):
+        return 2 * p["x"]
+
+    for fn in (lambda p: 2 * p["x"], twice):
+        with pytest.raises(InvalidInput, match="top level of an importable module") as e:
+            run_sweep(fn, [{"x": 1}, {"x": 2}], jobs=2)
+        assert "\n" not in str(e.value)
+        assert [r["result"] for r in run_sweep(fn, [{"x": 1}, {"x": 2}], jobs=1)] == [2, 4]
+
+
 def test_a_script_without_a_main_guard_is_refused_in_one_line(tmp_path):
     """Worker processes import the main module (multiprocessing's rule): a script that runs
     a sweep at import time makes each worker end as it starts. The sweep stops with one
