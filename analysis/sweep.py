@@ -153,10 +153,12 @@ def append_record(path: Path, rec: dict) -> None:
 
 
 def _call(fn: Callable[[dict], Any], point: dict) -> dict:
-    """Evaluate one point; an exception becomes the record's error."""
+    """Evaluate one point; an exception becomes the record's error, and so does a
+    ``sys.exit`` inside ``fn`` (it would end a worker, and the point would be retried as a
+    dead worker's); Ctrl-C is not caught."""
     try:
         return {"result": fn(point)}
-    except Exception as e:  # noqa: BLE001 - recorded, the sweep goes on
+    except (Exception, SystemExit) as e:  # noqa: BLE001 - recorded, the sweep goes on
         return {"error": f"{type(e).__name__}: {e}"}
 
 

@@ -29,6 +29,13 @@ def fail_on(point: dict) -> dict:
     return {"y": float(point["x"]) ** 2}
 
 
+def exit_on(point: dict) -> dict:
+    """``sys.exit(3)`` for ``point["x"] == point["bad"]``, else x² (an evaluation that exits)."""
+    if point["x"] == point.get("bad"):
+        raise SystemExit(3)
+    return {"y": float(point["x"]) ** 2}
+
+
 def die_once(point: dict) -> dict:
     """The first evaluation of ``point["x"] == point["victim"]`` kills its own process (as
     kill -9 would); ``point["marker"]`` is the file that remembers it happened."""

@@ -20,7 +20,7 @@ from stridelab.analysis.sweep import (
     sweep_client,
 )
 from stridelab.core.errors import InvalidInput
-from stridelab.testing.sweeps import die_once, fail_on, square
+from stridelab.testing.sweeps import die_once, exit_on, fail_on, square
 
 POINTS = [{"x": i} for i in range(6)]
 
@@ -258,6 +258,16 @@ def test_a_killed_sharer_leaves_its_points_to_the_other(tmp_path):
     assert sorted(by_a | set(res["computed"])) == list(range(n))
     assert not by_a & set(res["computed"])
     assert len(read_records(out)) == n
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_an_evaluation_that_exits_is_recorded_not_retried(jobs):
+    """``sys.exit`` inside fn is the point's error, in this process and on local workers
+    alike (on a worker it had ended the process: retried, then recorded as a dead
+    worker's); the other points are computed."""
+    recs = run_sweep(exit_on, [{"x": i, "bad": 2} for i in range(4)], jobs=jobs)
+    assert recs[2]["error"] == "SystemExit: 3"
+    assert [r["result"]["y"] for i, r in enumerate(recs) if i != 2] == [0.0, 1.0, 9.0]
 
 
 def test_a_function_the_workers_cannot_import_is_refused_in_one_line():
