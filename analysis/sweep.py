@@ -36,7 +36,8 @@ not yet in the results file and returns one record per point, in point order:
   worker that dies mid-point (kill -9) costs that point a retry on another worker (a new
   local worker takes its place; on Dask, the scheduler reschedules it), and after
   ``retries`` retries the point is recorded with a ``KilledWorker`` error; Ctrl-C stops the
-  workers and keeps every finished point (`SweepInterrupted` says how many).
+  workers and keeps every finished point (`SweepInterrupted` says how many); a sweep killed
+  -9 leaves no local worker computing (each ends within `PARENT_POLL` of it).
 """
 
 from __future__ import annotations
@@ -396,10 +397,29 @@ class sweep_client:  # noqa: N801 - used as a context manager, like open()
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def _pool_worker(conn, fn: Callable[[dict], Any]) -> None:
+#: how often a local worker checks that the sweep's process is alive
+PARENT_POLL = 0.25  # s
+
+
+def _exit_with(pid: int) -> None:
+    """End this process when process ``pid`` is gone (a sweep killed -9 cannot stop its
+    workers, and a worker's parent is the forkserver, not the sweep)."""
+    while True:
+        time.sleep(PARENT_POLL)
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        except PermissionError:  # pragma: no cover - alive, under another user (pid reused)
+            continue
+
+
+def _pool_worker(conn, fn: Callable[[dict], Any], parent: int) -> None:
     """A local worker: evaluate each point received (its canonical JSON) and send back its
-    record's ``result`` or ``error``; None or a closed pipe ends it."""
+    record's ``result`` or ``error``; None or a closed pipe ends it, and so does the end of
+    the sweep's process ``parent`` (checked every `PARENT_POLL`, mid-point too)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops us
+    threading.Thread(target=_exit_with, args=(parent,), daemon=True).start()
     conn.send("ready")  # started: the main module and fn's module imported
     while True:
         try:
@@ -489,7 +509,10 @@ class _LocalPool:
             os.environ[v] = "1"
         mine, theirs = self.ctx.Pipe()
         p = self.ctx.Process(
-            target=_pool_worker, args=(theirs, self.fn), daemon=True, name=f"{self.label}-worker"
+            target=_pool_worker,
+            args=(theirs, self.fn, os.getpid()),
+            daemon=True,
+            name=f"{self.label}-worker",
         )
         p.start()
         theirs.close()  # the worker holds its end: its death is an EOF here

@@ -166,6 +166,54 @@ def test_ctrl_c_ends_the_local_workers_and_keeps_the_finished_points(tmp_path):
         raise AssertionError("a worker process outlived the interrupted sweep")
 
 
+_ORPHANED = """
+import sys
+from stridelab.analysis.sweep import run_sweep
+from stridelab.testing.sweeps import waits
+if __name__ == "__main__":
+    run_sweep(waits, [{"x": i, "seconds": 60} for i in range(4)], jobs=2)
+"""
+
+
+def _group(pgid: int) -> list[int]:
+    """The processes of process group ``pgid`` (Linux /proc)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = open(f"/proc/{d}/stat").read()
+            except OSError:
+                continue
+            fields = stat[stat.rindex(")") + 2 :].split()
+            if fields[0] != "Z" and int(fields[2]) == pgid:  # state, ppid, pgrp
+                out.append(int(d))
+    return out
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads the process table in /proc")
+def test_a_sweep_killed_9_leaves_no_worker_computing(tmp_path):
+    """kill -9 of the sweep's process, while its 2 workers are 60 s into their points: the
+    workers end within seconds (they watch the sweep's process), not at the end of their
+    point, and the forkserver with them; no process of the group is left."""
+    script = tmp_path / "orphaned.py"
+    script.write_text(_ORPHANED)
+    p = subprocess.Popen([sys.executable, str(script)], start_new_session=True)
+    t_end = time.monotonic() + 120
+    while len(_group(p.pid)) < 4 and time.monotonic() < t_end:  # sweep, forkserver, 2 workers
+        time.sleep(0.05)
+    assert len(_group(p.pid)) >= 4, "the workers did not start"
+    time.sleep(0.5)  # the points are being computed
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait(timeout=30)
+    t_end = time.monotonic() + 15  # 60 s if the workers computed to the end of their point
+    while _group(p.pid) and time.monotonic() < t_end:
+        time.sleep(0.05)
+    left = _group(p.pid)
+    for pid in left:  # do not leave them to the rest of the suite
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"{len(left)} processes outlived the killed sweep"
+
+
 _SHARER = """
 import json, sys
 from stridelab.analysis.sweep import run_sweep
