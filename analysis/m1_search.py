@@ -213,9 +213,14 @@ def search(
     """CMA-ES from ``x0`` (10 entries). Returns the best record (with ``generation``);
     every evaluation goes to ``out`` as it finishes, and stored ones are replayed. Each
     generation's new candidates are a sweep (`analysis.sweep`) on ``jobs`` local workers
-    (1: in this process; None: every core) or on the Dask ``scheduler`` given."""
+    (1: in this process; None: every core; the sweep's process pool, started per
+    generation in milliseconds) or on the Dask ``scheduler`` given (one client for the
+    whole search)."""
+    import contextlib
+    import os
+
     from .records import Claims
-    from .sweep import SHARE_POLL, run_sweep, sweep_client
+    from .sweep import SHARE_POLL, check_jobs, run_sweep, sweep_client
 
     try:
         import cma
@@ -281,7 +286,13 @@ def search(
         return True
 
     try:
-        with sweep_client(jobs, scheduler, "m1-search") as client:
+        if scheduler is None:
+            check_jobs(jobs)
+        in_process = scheduler is None and (jobs or os.cpu_count() or 1) == 1
+        on_dask = scheduler is not None
+        with (
+            sweep_client(jobs, scheduler, "m1-search") if on_dask else contextlib.nullcontext()
+        ) as client:
             gen = 0
             while not es.stop():
                 X = es.ask()
@@ -307,7 +318,7 @@ def search(
                         }
                         for x in xs
                     ]
-                    if client is None:  # one at a time, each claimed just before
+                    if in_process:  # one at a time, each claimed just before
                         for x, p in zip(xs, pts, strict=True):
                             if _key(x) not in stored and mine(x):
                                 run_sweep(
@@ -319,9 +330,14 @@ def search(
                             for x, p in zip(xs, pts, strict=True)
                             if _key(x) not in stored and mine(x)
                         ]
-                        if ours:
+                        if ours:  # on the local pool (client None) or the Dask client
                             run_sweep(
-                                score_point, ours, client=client, label="m1-search", on_record=keep
+                                score_point,
+                                ours,
+                                jobs=jobs,
+                                client=client,
+                                label="m1-search",
+                                on_record=keep,
                             )
 
                 score_ours(X)

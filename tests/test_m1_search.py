@@ -121,6 +121,21 @@ def test_a_missing_gait_or_a_foreign_record_is_one_line_and_exit_2(tmp_path):
     assert r.exit_code == 2 and "not an m1-search file" in r.stderr
 
 
+@pytest.mark.slow
+def test_a_search_on_local_workers_scores_as_one_in_process(tmp_path):
+    """jobs=2 (the sweep's local process pool, no Dask) writes the same candidates with the
+    same scores as jobs=1, and finds the same best: each score is one deterministic walk."""
+    x0 = parse_m1(WALKING_M1)
+    runs = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"s{jobs}.jsonl"
+        best = search(x0, TINY, out, jobs=jobs)
+        recs = [json.loads(ln) for ln in out.read_text().splitlines()[1:]]
+        runs[jobs] = best, {tuple(r["m1"]): (r["cost"], r["steps"]) for r in recs}
+    assert runs[1][1] == runs[2][1] and len(runs[1][1]) == TINY.popsize
+    assert runs[1][0]["m1"] == runs[2][0]["m1"] and runs[1][0]["cost"] == runs[2][0]["cost"]
+
+
 _SEARCHER = """
 import json, sys
 import numpy as np
