@@ -28,7 +28,10 @@ landed in the first walk's "controller torques"). Every figure is the median of
 - controller alone: ``torques`` of a fresh controller on the replay's states and contacts
   (touchdowns replayed), outside the loop; in the loop the same calls cost more, as the
   engine's step between them evicts their data from the caches;
-- loop / (raw engine + controller) and the real-time factor (CPU time; wall time).
+- loop / (raw engine + controller) and the real-time factor (CPU time; wall time), of the
+  medians; and the same of the minima over the rounds (each figure's fastest round: the
+  estimate least moved by the others' load on a shared machine, whose noise puts single
+  rounds' ratios 1.3-2.1 apart).
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ from stridelab.core.simulation import simulate
 
 STEPS = 3
 #: each figure is the median over this many walks (the machine is shared)
-REPEATS = 3
+REPEATS = 5
 #: the raw-engine run: constant torques this long (s); the robot is still on its feet
 RAW_TIME = 0.2
 
@@ -172,10 +175,20 @@ def tick_table(backend: str, dt: float | None = None, steps: int = STEPS):
     ]
     for label, v in rows:
         print(f"      {label:48s} {_us(v)}")
+    lo = {k: min(r[k] for r in reps) for k in ("whole", "raw", "controller_alone")}
+    ratio_min = lo["whole"] / (lo["raw"] + lo["controller_alone"])
     print(f"      {'loop / (raw engine + controller)':48s} {ratio:8.2f} (repeats {ratios})")
     print(f"      {'real-time factor (CPU time; wall time)':48s} {rtf:8.2f} ({rtf_wall:.2f})")
+    print(
+        f"      {'minima: whole, raw engine, controller alone':48s} "
+        f"{_us(lo['whole'])} {_us(lo['raw'])} {_us(lo['controller_alone'])}"
+    )
+    print(
+        f"      {'minima: loop / (raw + controller); RTF (CPU)':48s} {ratio_min:8.2f}; "
+        f"{plant.dt / lo['whole']:.2f}"
+    )
     print(f"      (the raw engine's replay left the walk's states by at most {ph['drift']:.1e})")
-    return {**ph, "ratio": ratio}
+    return {**ph, "ratio": ratio, "ratio_min": ratio_min}
 
 
 def constraint_dynamics_case():
