@@ -985,7 +985,7 @@ def _poincare_yaw(gait, m1, r: float, as_json: bool) -> None:
     "--jobs",
     type=int,
     default=None,
-    help="local worker processes, a Dask cluster when more than 1 [default: every core]",
+    help="local worker processes (1: in this process) [default: every core]",
 )
 @click.option(
     "--scheduler",

@@ -214,8 +214,11 @@ def search(
     every evaluation goes to ``out`` as it finishes, and stored ones are replayed. Each
     generation's new candidates are a sweep (`analysis.sweep`) on ``jobs`` local workers
     (1: in this process; None: every core; the sweep's process pool, started per
-    generation in milliseconds) or on the Dask ``scheduler`` given (one client for the
-    whole search)."""
+    generation: its workers import the engines on their first candidate) or on the Dask
+    ``scheduler`` given (one client for the whole search). With local workers, or Dask, a
+    generation's candidates are claimed together as it starts (jobs=1: each just before it
+    is scored), so two processes on one ``out`` score each candidate once but share a
+    generation only with jobs=1."""
     import contextlib
     import os
 
@@ -334,7 +337,7 @@ def search(
                             run_sweep(
                                 score_point,
                                 ours,
-                                jobs=jobs,
+                                jobs=jobs if client is None else None,
                                 client=client,
                                 label="m1-search",
                                 on_record=keep,

@@ -14,7 +14,7 @@ not yet in the results file and returns one record per point, in point order:
   this machine, ``jobs`` single-threaded worker processes (default one per core, numerical
   libraries held to one thread each; `_LocalPool`, forked from a `multiprocessing`
   forkserver that has imported ``fn``'s module once) compute the points one at a time, with
-  no scheduler: a local Dask cluster cost 3-4 s to start and 0.5 s of CPU per point (the
+  no scheduler: a local Dask cluster cost 1.7-4 s to start and 0.5 s of CPU per point (the
   Fig. 5 scan, `benchmarks/bench_sweep.py`). ``scheduler="tcp://host:8786"`` runs the points
   on an existing Dask cluster instead — one started by ``dask scheduler`` / ``dask worker``
   by hand, or by `dask-jobqueue` on SLURM or PBS — with no code of ours; ``client`` reuses a
@@ -37,7 +37,7 @@ not yet in the results file and returns one record per point, in point order:
   local worker takes its place; on Dask, the scheduler reschedules it), and after
   ``retries`` retries the point is recorded with a ``KilledWorker`` error; Ctrl-C stops the
   workers and keeps every finished point (`SweepInterrupted` says how many); a sweep killed
-  -9 leaves no local worker computing (each ends within `PARENT_POLL` of it).
+  -9 leaves no local worker computing (each ends the moment the sweep's process does).
 """
 
 from __future__ import annotations
@@ -51,6 +51,7 @@ import signal
 import sys
 import threading
 import time
+import types
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -397,29 +398,27 @@ class sweep_client:  # noqa: N801 - used as a context manager, like open()
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-#: how often a local worker checks that the sweep's process is alive
-PARENT_POLL = 0.25  # s
+def _exit_with_parent() -> None:
+    """End this process the moment the sweep's process ends (a sweep killed -9 cannot stop
+    its workers, and a worker's parent is the forkserver, not the sweep): multiprocessing's
+    sentinel of the process that started this one, a pipe only that process holds open,
+    which its exit closes (reaped or not; no pid to be reused)."""
+    import multiprocessing as mp
+    from multiprocessing.connection import wait
+
+    parent = mp.parent_process()
+    if parent is None:  # pragma: no cover - not started by multiprocessing
+        return
+    wait([parent.sentinel])
+    os._exit(1)
 
 
-def _exit_with(pid: int) -> None:
-    """End this process when process ``pid`` is gone (a sweep killed -9 cannot stop its
-    workers, and a worker's parent is the forkserver, not the sweep)."""
-    while True:
-        time.sleep(PARENT_POLL)
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            os._exit(1)
-        except PermissionError:  # pragma: no cover - alive, under another user (pid reused)
-            continue
-
-
-def _pool_worker(conn, fn: Callable[[dict], Any], parent: int) -> None:
+def _pool_worker(conn, fn: Callable[[dict], Any]) -> None:
     """A local worker: evaluate each point received (its canonical JSON) and send back its
     record's ``result`` or ``error``; None or a closed pipe ends it, and so does the end of
-    the sweep's process ``parent`` (checked every `PARENT_POLL`, mid-point too)."""
+    the sweep's process (`_exit_with_parent`, mid-point too)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops us
-    threading.Thread(target=_exit_with, args=(parent,), daemon=True).start()
+    threading.Thread(target=_exit_with_parent, daemon=True).start()
     conn.send("ready")  # started: the main module and fn's module imported
     while True:
         try:
@@ -470,6 +469,10 @@ def _death(code: int | None) -> str:
     return f"exit code {code}"
 
 
+#: (label, workers) of the pools this process has announced on stderr
+_ANNOUNCED: set[tuple[str, int]] = set()
+
+
 class _LocalPool:
     """``with _LocalPool(fn, n, label) as pool: pool.run(points, keep, retries)``: up to ``n``
     worker processes of this machine, each computing one point at a time; the records are
@@ -482,16 +485,16 @@ class _LocalPool:
 
     def __init__(self, fn: Callable[[dict], Any], n: int, label: str) -> None:
         import multiprocessing as mp
-        import pickle
 
-        try:  # the workers get fn by reference: a lambda or a nested function has none
-            pickle.dumps(fn)
-        except Exception as e:  # noqa: BLE001 - pickle raises several kinds
+        # the workers get a function by reference (its module and name): a lambda or a
+        # nested function has none (other callables, partials and instances, go by value)
+        name = getattr(fn, "__qualname__", "")
+        if isinstance(fn, types.FunctionType) and ("<lambda>" in name or "<locals>" in name):
             raise InvalidInput(
-                f"stridelab {label}: fn {getattr(fn, '__qualname__', fn)!r} cannot be sent to "
-                f"worker processes ({type(e).__name__}); valid: a function defined at the top "
-                "level of an importable module, or jobs=1 (this process), or a Dask client"
-            ) from None
+                f"stridelab {label}: fn {name!r} cannot be sent to worker processes; valid: "
+                "a function defined at the top level of an importable module, or jobs=1 "
+                "(this process), or a Dask client"
+            )
         self.fn, self.n, self.label = fn, n, label
         if "forkserver" in mp.get_all_start_methods():
             self.ctx = mp.get_context("forkserver")
@@ -510,7 +513,7 @@ class _LocalPool:
         mine, theirs = self.ctx.Pipe()
         p = self.ctx.Process(
             target=_pool_worker,
-            args=(theirs, self.fn, os.getpid()),
+            args=(theirs, self.fn),
             daemon=True,
             name=f"{self.label}-worker",
         )
@@ -563,7 +566,9 @@ class _LocalPool:
         first = not self.workers
         for _ in range(min(self.n, len(queue)) - len(self.workers)):  # top up to the work
             self._fresh()
-        if first:
+        said = (self.label, len(self.workers))
+        if first and said not in _ANNOUNCED:  # once per process (m1-search: per generation)
+            _ANNOUNCED.add(said)
             print(
                 f"stridelab {self.label}: {len(self.workers)} local worker processes",
                 file=sys.stderr,

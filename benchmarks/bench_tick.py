@@ -29,9 +29,9 @@ landed in the first walk's "controller torques"). Every figure is the median of
   (touchdowns replayed), outside the loop; in the loop the same calls cost more, as the
   engine's step between them evicts their data from the caches;
 - loop / (raw engine + controller) and the real-time factor (CPU time; wall time), of the
-  medians; and the same of the minima over the rounds (each figure's fastest round: the
-  estimate least moved by the others' load on a shared machine, whose noise puts single
-  rounds' ratios 1.3-2.1 apart).
+  medians; and the ratio of the minima over the rounds (each figure's fastest round, not
+  necessarily the same round: the estimate least moved by the others' load on a shared
+  machine, whose noise puts single rounds' ratios 1.3-2.1 apart).
 """
 
 from __future__ import annotations
@@ -184,7 +184,7 @@ def tick_table(backend: str, dt: float | None = None, steps: int = STEPS):
         f"{_us(lo['whole'])} {_us(lo['raw'])} {_us(lo['controller_alone'])}"
     )
     print(
-        f"      {'minima: loop / (raw + controller); RTF (CPU)':48s} {ratio_min:8.2f}; "
+        f"      {'ratio of the minima; RTF of the fastest tick':48s} {ratio_min:8.2f}; "
         f"{plant.dt / lo['whole']:.2f}"
     )
     print(f"      (the raw engine's replay left the walk's states by at most {ph['drift']:.1e})")

@@ -194,7 +194,8 @@ def _group(pgid: int) -> list[int]:
 def test_a_sweep_killed_9_leaves_no_worker_computing(tmp_path):
     """kill -9 of the sweep's process, while its 2 workers are 60 s into their points: the
     workers end within seconds (they watch the sweep's process), not at the end of their
-    point, and the forkserver with them; no process of the group is left."""
+    point, and the forkserver with them; no process of the group is left. Checked before
+    the killed process is reaped (a zombie, as under a supervisor that waits later)."""
     script = tmp_path / "orphaned.py"
     script.write_text(_ORPHANED)
     p = subprocess.Popen([sys.executable, str(script)], start_new_session=True)
@@ -204,11 +205,11 @@ def test_a_sweep_killed_9_leaves_no_worker_computing(tmp_path):
     assert len(_group(p.pid)) >= 4, "the workers did not start"
     time.sleep(0.5)  # the points are being computed
     os.kill(p.pid, signal.SIGKILL)
-    p.wait(timeout=30)
     t_end = time.monotonic() + 15  # 60 s if the workers computed to the end of their point
-    while _group(p.pid) and time.monotonic() < t_end:
+    while _group(p.pid) and time.monotonic() < t_end:  # the zombie sweep is not counted
         time.sleep(0.05)
     left = _group(p.pid)
+    p.wait(timeout=30)
     for pid in left:  # do not leave them to the rest of the suite
         os.kill(pid, signal.SIGKILL)
     assert not left, f"{len(left)} processes outlived the killed sweep"
